@@ -1,0 +1,134 @@
+"""The hand configuration (pipelines/hand.toml), typed and validated.
+
+One file, read by the simulator, the controller's dynamic limits and the motor bridge.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+import msgspec
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_HAND_FILE = REPO_ROOT / "pipelines" / "hand.toml"
+
+
+class ConfigError(ValueError):
+    """A configuration file that cannot be used; the message names the file and field."""
+
+
+class _S(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    pass
+
+
+class Geometry(_S):
+    max_width_mm: float
+    min_width_mm: float
+    belt_length_mm: float
+    belt_width_mm: float
+    belt_thickness_mm: float
+    belt_top_y_mm: float
+    object_thickness_mm: float
+
+    @property
+    def belt_mid_y_mm(self) -> float:
+        return self.belt_top_y_mm - self.belt_length_mm / 2
+
+
+class BeltRubber(_S):
+    youngs_modulus_mpa: float
+    friction_on_pla: float
+    max_deflection_mm: float
+
+
+class Finger(_S):
+    lead_mm: float
+    screw_efficiency: float
+    max_vel_mm_s: float
+    max_acc_mm_s2: float
+    force_limit_n: float
+    carriage_mass_g: float
+
+
+class Belt(_S):
+    drive_radius_mm: float
+    max_vel_mm_s: float
+    max_acc_mm_s2: float
+
+
+class Motor(_S):
+    model_number: int
+    pulses_per_rev: int
+    velocity_unit_rpm: float
+    acceleration_unit_rpm_min: float
+    current_unit_ma: float
+    torque_constant_nm_per_a: float
+    velocity_limit: int
+
+
+class MotorId(_S):
+    id: int
+    direction: Literal[1, -1]
+
+
+class Motors(_S):
+    port: str
+    baud: int
+    finger_left: MotorId
+    finger_right: MotorId
+    belt_left: MotorId
+    belt_right: MotorId
+    shutdown_torque: Literal["hold", "release"]
+    command_timeout_ms: float
+
+    def by_role(self) -> dict[str, MotorId]:
+        """Motors in the order of HandState's lists."""
+        return {
+            "finger_left": self.finger_left,
+            "finger_right": self.finger_right,
+            "belt_left": self.belt_left,
+            "belt_right": self.belt_right,
+        }
+
+
+class Camera(_S):
+    width: int
+    height: int
+    fps: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distance_mm: float
+    axis_y_mm: float
+
+
+class HandConfig(_S):
+    geometry: Geometry
+    belt_rubber: BeltRubber
+    finger: Finger
+    belt: Belt
+    motor: Motor
+    motors: Motors
+    camera: Camera
+
+
+def load_hand(path: str | Path | None = None) -> HandConfig:
+    """Read and validate a hand file; errors name the file and the bad field."""
+    p = Path(path) if path else DEFAULT_HAND_FILE
+    try:
+        raw = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such hand file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    try:
+        cfg = msgspec.convert(raw, HandConfig)
+    except msgspec.ValidationError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+    g = cfg.geometry
+    if not 0 <= g.min_width_mm < g.max_width_mm:
+        raise ConfigError(f"{p}: geometry.min_width_mm must be in [0, max_width_mm)")
+    return cfg

@@ -1,0 +1,1 @@
+"""Nodes: thin shells (subscribe, call pure logic, publish) and the runtime they share."""

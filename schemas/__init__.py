@@ -1,0 +1,1 @@
+"""Typed messages and the one table of topics."""
