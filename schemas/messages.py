@@ -33,7 +33,7 @@ class Message(msgspec.Struct, forbid_unknown_fields=True):
         return f"beltgrip.{cls.__name__}.v{cls.VERSION}"
 
 
-class Header(msgspec.Struct, forbid_unknown_fields=True):
+class Header(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """Source stamp and sequence of the data, set once where the data is born.
 
     `stamp_ns` is the time of capture (camera exposure, motor read, simulator time), not of
@@ -50,7 +50,7 @@ class Header(msgspec.Struct, forbid_unknown_fields=True):
             raise ValueError(f"seq must be >= 0, got {self.seq}")
 
 
-class LR(msgspec.Struct, forbid_unknown_fields=True):
+class LR(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """A left/right pair (fingers or belts)."""
 
     left: float

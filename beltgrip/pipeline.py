@@ -1,0 +1,149 @@
+"""Pipeline files: which nodes run, with which parameters, on which host group.
+
+A pipeline file is TOML (or JSON, as the demo writes for a run's effective pipeline):
+
+    namespace = "hand0"            # prefix of every topic key
+    hand = "hand.toml"             # the hand configuration, relative to this file
+
+    [bus]                          # how every node reaches the bus
+    connect = ["tcp/127.0.0.1:7447"]
+
+    [nodes.router]                 # one process per table under [nodes]
+    type = "router"                # the module beltgrip.nodes.<type>
+    group = "workstation"          # robot | workstation (`beltgrip launch --only GROUP`)
+    [nodes.router.params]          # validated against beltgrip.nodes.<type>.Params
+    listen = ["tcp/127.0.0.1:7447"]
+
+Errors name the file and the field (`nodes.sim.params.seed: Expected int, got str`).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import Any, Literal
+
+import msgspec
+
+from beltgrip.hand import ConfigError, HandConfig, load_hand
+from beltgrip.nodes.runtime import BusConfig
+
+PIPELINES_DIR = Path(__file__).resolve().parent.parent / "pipelines"
+_NOT_NODE_TYPES = {"runtime", "__init__"}
+
+
+class NodeSpec(msgspec.Struct, forbid_unknown_fields=True):
+    type: str
+    group: Literal["robot", "workstation"] = "workstation"
+    # What the launcher does when this node exits by itself: "report" it and keep the
+    # others running, or "stop_all" (the simulator ending a trial ends the pipeline).
+    on_exit: Literal["report", "stop_all"] = "report"
+    params: dict[str, Any] = {}
+
+
+class BusSpec(msgspec.Struct, forbid_unknown_fields=True):
+    mode: Literal["client", "peer"] = "client"
+    connect: list[str] = []
+    # Extra Zenoh settings as {"path/in/config": value} (TLS, access control, ...).
+    zenoh: dict[str, Any] = {}
+    # How long a node keeps trying to reach the bus at start-up.
+    connect_timeout_ms: int = 10000
+
+
+class PipelineSpec(msgspec.Struct, forbid_unknown_fields=True):
+    nodes: dict[str, NodeSpec]
+    namespace: str = "hand0"
+    hand: str = "hand.toml"
+    bus: BusSpec = msgspec.field(default_factory=BusSpec)
+
+
+@dataclass
+class Pipeline:
+    """A validated pipeline: the spec, where it came from, each node's typed params."""
+
+    spec: PipelineSpec
+    path: Path
+    params: dict[str, Any]
+
+    @property
+    def dir(self) -> Path:
+        return self.path.parent
+
+    def hand(self) -> HandConfig:
+        return load_hand(self.hand_path())
+
+    def hand_path(self) -> Path:
+        return (self.dir / self.spec.hand).resolve()
+
+    def bus_for(self, name: str) -> BusConfig:
+        """The bus settings node `name` runs with (a node type may override them)."""
+        b = self.spec.bus
+        extra = dict(b.zenoh)
+        if b.mode == "client":
+            extra.setdefault("connect/timeout_ms", b.connect_timeout_ms)
+        base = BusConfig(mode=b.mode, connect=tuple(b.connect), zenoh_config=extra)
+        module = node_module(self.spec.nodes[name].type)
+        override = getattr(module, "bus_config", None)
+        return override(self.params[name], base) if override else base
+
+    def names(self, group: str | None = None) -> list[str]:
+        return [n for n, s in self.spec.nodes.items() if group is None or s.group == group]
+
+    def to_json(self) -> bytes:
+        return msgspec.json.format(msgspec.json.encode(self.spec), indent=2)
+
+
+def node_types() -> list[str]:
+    nodes_dir = Path(importlib.import_module("beltgrip.nodes").__file__).parent
+    return sorted(p.stem for p in nodes_dir.glob("*.py") if p.stem not in _NOT_NODE_TYPES)
+
+
+def node_module(node_type: str) -> ModuleType:
+    if node_type not in node_types():
+        raise ConfigError(f"unknown node type {node_type!r}; known: {', '.join(node_types())}")
+    return importlib.import_module(f"beltgrip.nodes.{node_type}")
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such pipeline file") from None
+    try:
+        return json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid {path.suffix[1:].upper()}: {exc}") from None
+
+
+def parse_pipeline(raw: dict[str, Any], path: Path) -> Pipeline:
+    """Validate a decoded pipeline document; every error names `path` and the field."""
+    try:
+        spec = msgspec.convert(raw, PipelineSpec)
+    except msgspec.ValidationError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    if not spec.nodes:
+        raise ConfigError(f"{path}: no nodes")
+    params: dict[str, Any] = {}
+    for name, node in spec.nodes.items():
+        if not name.replace("_", "").replace("-", "").isalnum():
+            raise ConfigError(f"{path}: nodes.{name}: a node name is letters, digits, - and _")
+        try:
+            module = node_module(node.type)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: nodes.{name}.type: {exc}") from None
+        try:
+            params[name] = msgspec.convert(node.params, module.Params)
+        except msgspec.ValidationError as exc:
+            raise ConfigError(f"{path}: nodes.{name}.params: {exc}") from None
+    return Pipeline(spec, path.resolve(), params)
+
+
+def load_pipeline(path: str | Path) -> Pipeline:
+    p = Path(path)
+    if not p.exists() and not p.is_absolute() and (PIPELINES_DIR / p).exists():
+        p = PIPELINES_DIR / p
+    return parse_pipeline(_read(p), p)

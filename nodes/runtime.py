@@ -1,0 +1,280 @@
+"""The node runtime: a Zenoh session, typed publishers and subscribers, one event loop.
+
+Every node is a module `beltgrip.nodes.<type>` with a `Params` struct and a
+`run(ctx, params) -> int` function written as a plain loop over typed events (as dora's
+Python nodes are). The runtime gives it:
+
+- a Zenoh session opened from the pipeline's bus section: explicit endpoints, multicast
+  scouting off (containers, CI, a robot and a workstation on a routed network);
+- typed publishers whose congestion control comes from the topic table;
+- subscriptions whose samples are decoded and validated on Zenoh's thread: a bad sample is
+  counted (`rejected:<topic>`), logged once per topic with what was wrong, and dropped, so
+  a node never sees, or dies of, a bad message;
+- a `NodeStatus` heartbeat with the node's counters;
+- a clean stop on SIGINT/SIGTERM: `events()` ends, the node returns, the session closes.
+
+Topics the table marks `keep="latest"` replace an unhandled older sample of the same
+topic in the event queue (counted as `superseded:<topic>`); all others queue in order.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import json
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from beltgrip.hand import HandConfig
+from beltgrip.schemas import topics
+from beltgrip.schemas.codec import MessageError, decode, encode
+from beltgrip.schemas.messages import Header, Message, NodeStatus
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How a node reaches the bus; see the pipeline file's `[bus]` table."""
+
+    mode: str = "client"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    zenoh_config: dict[str, Any] = field(default_factory=dict)
+
+
+def zenoh_config(bus: BusConfig) -> zenoh.Config:
+    """A Zenoh config with explicit endpoints and multicast scouting off."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(bus.mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if bus.connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(bus.connect)))
+    if bus.listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(bus.listen)))
+    for path, value in bus.zenoh_config.items():
+        conf.insert_json5(path, json.dumps(value))
+    return conf
+
+
+@dataclass
+class Event:
+    """One input of a node: a decoded message of topic `topic` (a name from the table),
+    or `topic == "tick"` and `msg is None` when `events()` timed out with nothing to do."""
+
+    topic: str
+    key: str
+    msg: Message | None
+    received_ns: int = 0
+
+
+class Publisher:
+    """A typed publisher for one topic; `put` encodes and sends."""
+
+    def __init__(self, ctx: NodeContext, topic_name: str, node: str | None = None) -> None:
+        self.topic = topics.topic(topic_name)
+        self.key = topics.key(topic_name, ctx.namespace, node=node)
+        self._ctx = ctx
+        cc = (
+            zenoh.CongestionControl.BLOCK
+            if self.topic.congestion == "block"
+            else zenoh.CongestionControl.DROP
+        )
+        self._pub = ctx.session.declare_publisher(
+            self.key, congestion_control=cc, reliability=zenoh.Reliability.RELIABLE
+        )
+
+    def put(self, msg: Message) -> None:
+        if not isinstance(msg, self.topic.type):
+            raise TypeError(
+                f"{self.key} carries {self.topic.type.__name__}, not {type(msg).__name__}"
+            )
+        self.put_bytes(encode(msg))
+
+    def put_bytes(self, data: bytes) -> None:
+        """Publish already-encoded bytes (the replayer forwards recorded payloads as-is)."""
+        self._pub.put(data)
+        self._ctx.count(f"published:{self.topic.name}")
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class NodeContext:
+    """What a running node gets from the runtime (see the module docstring)."""
+
+    def __init__(
+        self,
+        name: str,
+        session: zenoh.Session,
+        namespace: str = topics.DEFAULT_NAMESPACE,
+        hand: HandConfig | None = None,
+        pipeline_dir: Path | None = None,
+        heartbeat_s: float = 1.0,
+    ) -> None:
+        self.name = name
+        self.session = session
+        self.namespace = namespace
+        self.hand = hand
+        self.pipeline_dir = pipeline_dir or Path.cwd()
+        self.stopping = threading.Event()
+        self.counters: collections.Counter[str] = collections.Counter()
+        self.last_error = ""
+        self._queue: collections.deque[Event] = collections.deque()
+        self._cv = threading.Condition()
+        self._subs: list[Any] = []
+        self._warned: set[str] = set()
+        self._lock = threading.Lock()
+        self._status_seq = 0
+        self._status_pub = Publisher(self, "node.status", node=name)
+        self._heartbeat_s = heartbeat_s
+        self._hb_thread = threading.Thread(target=self._heartbeat, daemon=True)
+        self._hb_thread.start()
+
+    # -- bookkeeping -----------------------------------------------------------------------
+    def count(self, counter: str, n: int = 1) -> None:
+        with self._lock:
+            self.counters[counter] += n
+
+    def log(self, text: str) -> None:
+        print(f"[{self.name}] {text}", file=sys.stderr, flush=True)
+
+    def error(self, text: str) -> None:
+        self.last_error = text
+        self.count("errors")
+        self.log(f"error: {text}")
+
+    def status(self, state: str = "running") -> NodeStatus:
+        with self._lock:
+            counters = dict(self.counters)
+        self._status_seq += 1
+        return NodeStatus(
+            header=Header(seq=self._status_seq, stamp_ns=time.time_ns(), frame_id=self.name),
+            node=self.name,
+            state=state,  # type: ignore[arg-type]
+            counters=counters,
+            last_error=self.last_error,
+        )
+
+    def publish_status(self, state: str = "running") -> None:
+        try:
+            self._status_pub.put(self.status(state))
+        except Exception as exc:  # a closing session must not kill the node
+            self.log(f"status not published: {exc}")
+
+    def _heartbeat(self) -> None:
+        self.publish_status("starting")
+        while not self.stopping.wait(self._heartbeat_s):
+            self.publish_status("running")
+
+    # -- publish / subscribe ---------------------------------------------------------------
+    def publisher(self, topic_name: str) -> Publisher:
+        return Publisher(self, topic_name)
+
+    def subscribe(self, topic_name: str, key_expr: str | None = None) -> None:
+        """Deliver decoded messages of `topic_name` through `events()`."""
+        t = topics.topic(topic_name)
+        ke = key_expr or topics.wildcard(topic_name, self.namespace)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            try:
+                msg = decode(t.type, sample.payload.to_bytes(), where=key)
+            except MessageError as exc:
+                self.count(f"rejected:{t.name}")
+                if t.name not in self._warned:
+                    self._warned.add(t.name)
+                    self.error(f"rejected bad message: {exc} (further rejects only counted)")
+                return
+            self.count(f"received:{t.name}")
+            self._push(Event(t.name, key, msg, time.time_ns()), t.keep == "latest")
+
+        self._subs.append(self.session.declare_subscriber(ke, on_sample))
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[str, bytes, int], None]) -> None:
+        """Raw bytes of every sample on `key_expr`, on Zenoh's thread (for the recorder,
+        which writes what it receives without decoding it)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+
+        self._subs.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def _push(self, ev: Event, latest: bool) -> None:
+        with self._cv:
+            if latest:
+                for i, old in enumerate(self._queue):
+                    if old.topic == ev.topic:
+                        del self._queue[i]
+                        self.count(f"superseded:{ev.topic}")
+                        break
+            self._queue.append(ev)
+            self._cv.notify()
+
+    def events(self, timeout_s: float = 0.1) -> Iterator[Event]:
+        """The node's inputs in arrival order, a `tick` after `timeout_s` of silence; ends
+        when the node is asked to stop."""
+        while not self.stopping.is_set():
+            with self._cv:
+                if not self._queue:
+                    self._cv.wait(timeout_s)
+                ev = self._queue.popleft() if self._queue else None
+            if self.stopping.is_set():
+                return
+            yield ev if ev is not None else Event("tick", "", None, time.time_ns())
+
+    def wake(self) -> None:
+        with self._cv:
+            self._cv.notify_all()
+
+    def close(self) -> None:
+        self.stopping.set()
+        self.wake()
+        self.publish_status("stopping")
+        for s in self._subs:
+            with contextlib.suppress(Exception):
+                s.undeclare()
+        self._subs.clear()
+
+
+def run_node(
+    name: str,
+    node_type: str,
+    run: Callable[[NodeContext, Any], int],
+    params: Any,
+    bus: BusConfig,
+    namespace: str,
+    hand: HandConfig | None,
+    pipeline_dir: Path | None,
+) -> int:
+    """Open the session, run the node until it returns or a signal stops it, close cleanly."""
+    session = zenoh.open(zenoh_config(bus))
+    ctx = NodeContext(name, session, namespace, hand, pipeline_dir)
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        ctx.log(f"{signal.Signals(signum).name}: stopping")
+        ctx.stopping.set()
+        ctx.wake()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    code = 1
+    try:
+        code = int(run(ctx, params) or 0)
+    except Exception as exc:
+        ctx.error(f"{node_type} node failed: {type(exc).__name__}: {exc}")
+        import traceback
+
+        traceback.print_exc()
+        code = 1
+    finally:
+        ctx.close()
+        with contextlib.suppress(Exception):
+            session.close()
+    return code
