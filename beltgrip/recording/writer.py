@@ -1,0 +1,780 @@
+"""Writing the bus to MCAP: raw bytes in, chunked and indexed file out, losses counted.
+
+Two layers:
+
+- `McapWriter` writes one MCAP file from already-encoded messages. It is our own small
+  writer rather than `mcap.writer.Writer` because the recorder needs three things that one
+  does not give: chunks closed by *age* as well as size (so a kill -9 loses at most the
+  open chunk, not an unbounded amount of a slow topic), a choice of zstd level (level 1
+  is the one that keeps up with a 90 fps camera on two cores, see beltgrip/bench/recorder.py),
+  and no extra copies of multi-megabyte images (the mcap writer copies each record through
+  BytesIO twice). The non-message records (schema, channel, indexes, statistics, footer)
+  are serialised with the `mcap` package's own record classes, so the layout is the
+  reference library's. Schema and channel records go *outside* chunks, flushed at once:
+  a crash or a corrupted chunk never takes the definition of a channel with it.
+- `Recorder` sits between the bus and the writer: it accepts `(key, bytes, receive_ns)`
+  from the subscriber thread, queues them (bounded in bytes; when full it *blocks* the
+  caller, which Zenoh's BLOCK congestion turns into back-pressure, instead of dropping),
+  and a writer thread decodes only each message's header (seq, stamp) and writes it. Per
+  topic it counts received, written, dropped and seq gaps, so nothing is lost silently;
+  the counts are readable live (`stats()`) and stored in the file's metadata on close.
+
+File contents (what `beltgrip info` and independent readers see):
+- one channel per concrete key (e.g. `hand0/camera/color`), message encoding `msgpack`,
+  schema encoding `jsonschema` from schemas/codec.json_schema, schema name
+  `Message.schema_name()` (`beltgrip.Image.v1`); keys that are not in the topic table are
+  recorded too, on a channel with no schema;
+- log time = receive time (wall clock, ns), publish time = the message header's stamp_ns,
+  sequence = header.seq (mod 2**32, the field's width);
+- metadata `beltgrip` (written first, so a crashed file still has it): pipeline file path
+  and text, hand configuration text, project version, git revision, namespace, start wall
+  time, options; metadata `beltgrip.stop` (written on close): stop wall time and the
+  per-topic counts as JSON. A file without `beltgrip.stop` did not close cleanly.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import json
+import os
+import struct
+import subprocess
+import threading
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import BinaryIO, Literal
+
+import msgspec
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+from mcap.records import Header as McapHeader
+
+from beltgrip.schemas import topics
+from beltgrip.schemas.codec import json_schema
+from beltgrip.schemas.messages import Header
+
+MAGIC = b"\x89MCAP0\r\n"
+MESSAGE_ENCODING = "msgpack"
+SCHEMA_ENCODING = "jsonschema"
+META_START = "beltgrip"
+META_STOP = "beltgrip.stop"
+FORMAT_VERSION = "1"
+
+Compression = Literal["zstd", "lz4", "none"]
+COMPRESSIONS: tuple[str, ...] = ("zstd", "lz4", "none")
+
+_MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, seq, log, publish
+_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
+
+
+def project_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("beltgrip")
+    except Exception:
+        return "unknown"
+
+
+def git_revision(repo: Path | None = None) -> str:
+    """`git rev-parse HEAD` (+ `-dirty` when tracked files changed), or `unknown`."""
+    from beltgrip.hand import REPO_ROOT
+
+    cwd = repo or REPO_ROOT
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=5
+        )
+        if rev.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=cwd,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def provenance(
+    pipeline_file: Path | None = None, hand_file: Path | None = None, namespace: str = ""
+) -> dict[str, str]:
+    """The `beltgrip` metadata record's configuration part (texts, not just paths, so a
+    recording stays interpretable after the files change)."""
+    from beltgrip.hand import DEFAULT_HAND_FILE
+
+    hand_path = hand_file or DEFAULT_HAND_FILE
+
+    def text(p: Path | None) -> str:
+        if p is None:
+            return ""
+        try:
+            return Path(p).read_text()
+        except OSError as exc:
+            return f"<unreadable: {exc}>"
+
+    return {
+        "format_version": FORMAT_VERSION,
+        "project_version": project_version(),
+        "git_revision": git_revision(),
+        "pipeline_file": str(pipeline_file or ""),
+        "pipeline_toml": text(pipeline_file),
+        "hand_file": str(hand_path),
+        "hand_toml": text(hand_path),
+        "namespace": namespace,
+    }
+
+
+def wall_time_iso(ns: int) -> str:
+    return datetime.fromtimestamp(ns / 1e9, tz=UTC).isoformat()
+
+
+class WriterError(RuntimeError):
+    """The file cannot be written (bad option, disk full, closed writer)."""
+
+
+@dataclass(frozen=True)
+class WriterOptions:
+    """Chunking and compression of one file.
+
+    `chunk_duration_s` bounds what a kill -9 can lose: the open chunk is written out once
+    its oldest message is that old, whatever its size. `chunk_size_bytes` bounds memory
+    and the unit a corrupted byte destroys.
+    """
+
+    compression: Compression = "zstd"
+    compression_level: int = 1
+    compression_threads: int = 0
+    chunk_size_bytes: int = 4 * 1024 * 1024
+    chunk_duration_s: float = 0.5
+    fsync: bool = False
+
+    def __post_init__(self) -> None:
+        if self.compression not in COMPRESSIONS:
+            raise WriterError(
+                f"compression must be one of {', '.join(COMPRESSIONS)}, got {self.compression!r}"
+            )
+        if self.chunk_size_bytes <= 0:
+            raise WriterError(f"chunk_size_bytes must be > 0, got {self.chunk_size_bytes}")
+        if not self.chunk_duration_s > 0:
+            raise WriterError(f"chunk_duration_s must be > 0, got {self.chunk_duration_s}")
+
+
+def _compressor(opts: WriterOptions) -> tuple[str, Callable[[bytes], bytes]]:
+    if opts.compression == "zstd":
+        import zstandard
+
+        c = zstandard.ZstdCompressor(level=opts.compression_level, threads=opts.compression_threads)
+        return "zstd", c.compress
+    if opts.compression == "lz4":
+        import lz4.frame
+
+        level = max(0, opts.compression_level)
+        return "lz4", lambda data: lz4.frame.compress(data, compression_level=level)
+    return "", lambda data: data
+
+
+class McapWriter:
+    """One chunked, indexed MCAP file written from encoded message bytes.
+
+    Not thread-safe: one thread (the recorder's writer thread) calls it.
+    """
+
+    def __init__(self, path: str | Path, options: WriterOptions | None = None) -> None:
+        self.path = Path(path)
+        self.options = options or WriterOptions()
+        self._comp_name, self._compress = _compressor(self.options)
+        try:
+            self._f: BinaryIO = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+        except OSError as exc:
+            raise WriterError(f"{self.path}: cannot create: {exc}") from None
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._channel_counts: collections.Counter[int] = collections.Counter()
+        self._message_count = 0
+        self._start_time = 0
+        self._end_time = 0
+        self._closed = False
+        # the open chunk
+        self._parts: list[bytes] = []
+        self._chunk_bytes = 0
+        self._chunk_index: dict[int, list[tuple[int, int]]] = {}
+        self._chunk_start = 0
+        self._chunk_end = 0
+        self._chunk_opened_at = 0.0
+        self._f.write(MAGIC)
+        self._write_record(McapHeader(profile="", library=f"beltgrip/{project_version()}"))
+        self._f.flush()
+
+    # -- records outside chunks -------------------------------------------------------------
+    def _write_record(self, record: object) -> int:
+        """Serialise an `mcap.records` record straight to the file; returns its offset."""
+        b = RecordBuilder()
+        record.write(b)  # type: ignore[attr-defined]
+        offset = self._f.tell()
+        self._f.write(b.end())
+        return offset
+
+    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        self._check_open()
+        sid = len(self._schemas) + 1
+        schema = Schema(id=sid, name=name, encoding=encoding, data=data)
+        self._schemas[sid] = schema
+        self._write_record(schema)
+        self._f.flush()
+        return sid
+
+    def add_channel(
+        self, topic: str, schema_id: int, message_encoding: str, metadata: dict[str, str]
+    ) -> int:
+        self._check_open()
+        if schema_id and schema_id not in self._schemas:
+            raise WriterError(f"channel {topic!r}: unknown schema id {schema_id}")
+        cid = len(self._channels) + 1
+        channel = Channel(
+            id=cid,
+            topic=topic,
+            message_encoding=message_encoding,
+            schema_id=schema_id,
+            metadata=dict(metadata),
+        )
+        self._channels[cid] = channel
+        self._write_record(channel)
+        self._f.flush()
+        return cid
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record, after the open chunk (so file order stays time order)."""
+        self._check_open()
+        self.flush_chunk()
+        rec = Metadata(name=name, metadata=dict(data))
+        b = RecordBuilder()
+        rec.write(b)
+        raw = b.end()
+        offset = self._f.tell()
+        self._f.write(raw)
+        self._f.flush()
+        self._metadata_indexes.append(MetadataIndex(offset=offset, length=len(raw), name=name))
+
+    # -- messages ---------------------------------------------------------------------------
+    def add_message(
+        self, channel_id: int, log_time: int, publish_time: int, sequence: int, data: bytes
+    ) -> None:
+        self._check_open()
+        if channel_id not in self._channels:
+            raise WriterError(f"unknown channel id {channel_id}")
+        if not self._parts:
+            self._chunk_start = self._chunk_end = log_time
+            self._chunk_opened_at = time.monotonic()
+        self._chunk_index.setdefault(channel_id, []).append((log_time, self._chunk_bytes))
+        head = _MSG_HEAD.pack(
+            Opcode.MESSAGE,
+            22 + len(data),
+            channel_id,
+            sequence & 0xFFFFFFFF,
+            log_time,
+            publish_time,
+        )
+        self._parts.append(head)
+        self._parts.append(data)
+        self._chunk_bytes += len(head) + len(data)
+        self._chunk_start = min(self._chunk_start, log_time)
+        self._chunk_end = max(self._chunk_end, log_time)
+        if self._message_count == 0:
+            self._start_time = log_time
+        self._start_time = min(self._start_time, log_time)
+        self._end_time = max(self._end_time, log_time)
+        self._message_count += 1
+        self._channel_counts[channel_id] += 1
+        if self._chunk_bytes >= self.options.chunk_size_bytes:
+            self.flush_chunk()
+
+    def poll(self) -> None:
+        """Write the open chunk out if it is older than `chunk_duration_s` (call often)."""
+        if self._parts and (
+            time.monotonic() - self._chunk_opened_at >= self.options.chunk_duration_s
+        ):
+            self.flush_chunk()
+
+    def flush_chunk(self) -> None:
+        """Compress and write the open chunk and its message indexes, then flush to the OS
+        (which survives a kill -9; `fsync` also survives a power cut)."""
+        if not self._parts:
+            return
+        records = b"".join(self._parts)
+        self._parts.clear()
+        crc = zlib.crc32(records)
+        compressed = self._compress(records)
+        comp = self._comp_name.encode()
+        body_len = 8 + 8 + 8 + 4 + 4 + len(comp) + 8 + len(compressed)
+        offset = self._f.tell()
+        self._f.write(
+            _CHUNK_HEAD.pack(
+                Opcode.CHUNK, body_len, self._chunk_start, self._chunk_end, len(records), crc
+            )
+            + struct.pack("<I", len(comp))
+            + comp
+            + struct.pack("<Q", len(compressed))
+        )
+        self._f.write(compressed)
+        chunk_length = self._f.tell() - offset
+        index_start = self._f.tell()
+        offsets: dict[int, int] = {}
+        b = bytearray()
+        for cid, entries in self._chunk_index.items():
+            offsets[cid] = index_start + len(b)
+            n = 16 * len(entries)
+            b += struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + n, cid, n)
+            for t, o in entries:
+                b += struct.pack("<QQ", t, o)
+        self._f.write(b)
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=self._chunk_start,
+                message_end_time=self._chunk_end,
+                chunk_start_offset=offset,
+                chunk_length=chunk_length,
+                message_index_offsets=offsets,
+                message_index_length=len(b),
+                compression=self._comp_name,
+                compressed_size=len(compressed),
+                uncompressed_size=len(records),
+            )
+        )
+        self._chunk_index = {}
+        self._chunk_bytes = 0
+        self._f.flush()
+        if self.options.fsync:
+            os.fsync(self._f.fileno())
+
+    @property
+    def bytes_written(self) -> int:
+        """Bytes in the file so far plus the open chunk (uncompressed): the split criterion."""
+        return self._f.tell() + self._chunk_bytes
+
+    @property
+    def message_count(self) -> int:
+        return self._message_count
+
+    @property
+    def first_log_time(self) -> int:
+        return self._start_time
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise WriterError(f"{self.path}: writer is closed")
+
+    # -- end of file ------------------------------------------------------------------------
+    def close(self) -> None:
+        """Write the last chunk, the summary (schemas, channels, statistics, chunk and
+        metadata indexes, summary offsets) and the footer."""
+        if self._closed:
+            return
+        self.flush_chunk()
+        self._write_record(DataEnd(data_section_crc=0))
+        summary_start = self._f.tell()
+        sb = RecordBuilder()
+        groups: list[SummaryOffset] = []
+
+        def group(opcode: Opcode, records: list[object]) -> None:
+            if not records:
+                return
+            start = sb.count
+            for r in records:
+                r.write(sb)  # type: ignore[attr-defined]
+            groups.append(
+                SummaryOffset(
+                    group_opcode=opcode,
+                    group_start=summary_start + start,
+                    group_length=sb.count - start,
+                )
+            )
+
+        group(Opcode.SCHEMA, list(self._schemas.values()))
+        group(Opcode.CHANNEL, list(self._channels.values()))
+        group(
+            Opcode.STATISTICS,
+            [
+                Statistics(
+                    message_count=self._message_count,
+                    schema_count=len(self._schemas),
+                    channel_count=len(self._channels),
+                    attachment_count=0,
+                    metadata_count=len(self._metadata_indexes),
+                    chunk_count=len(self._chunk_indexes),
+                    message_start_time=self._start_time,
+                    message_end_time=self._end_time,
+                    channel_message_counts=dict(self._channel_counts),
+                )
+            ],
+        )
+        group(Opcode.CHUNK_INDEX, list(self._chunk_indexes))
+        group(Opcode.METADATA_INDEX, list(self._metadata_indexes))
+        summary_offset_start = summary_start + sb.count
+        for g in groups:
+            g.write(sb)
+        summary = sb.end()
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(
+            struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start), crc
+        )
+        self._f.write(summary)
+        self._write_record(
+            Footer(
+                summary_start=summary_start,
+                summary_offset_start=summary_offset_start,
+                summary_crc=crc,
+            )
+        )
+        self._f.write(MAGIC)
+        self._f.flush()
+        if self.options.fsync:
+            os.fsync(self._f.fileno())
+        self._f.close()
+        self._closed = True
+
+    def abort(self) -> None:
+        """Close the file handle without a summary (tests of crashed files use it)."""
+        with contextlib.suppress(Exception):
+            self._f.close()
+        self._closed = True
+
+
+# --------------------------------------------------------------------------------------------
+# Recorder
+# --------------------------------------------------------------------------------------------
+
+
+class _Headed(msgspec.Struct):
+    """Just the header of any bus message: msgspec skips the other fields (an image's
+    `data` is one length-prefixed blob, skipped without being read)."""
+
+    header: Header
+
+
+_header_decoder = msgspec.msgpack.Decoder(_Headed)
+
+
+@dataclass
+class TopicStats:
+    """Counts for one channel (concrete key). `lost = received - written + seq_gaps`."""
+
+    topic: str = ""
+    received: int = 0
+    written: int = 0
+    dropped: int = 0
+    seq_gaps: int = 0
+    seq_backwards: int = 0
+    undecodable: int = 0
+    bytes: int = 0
+    first_seq: int = -1
+    last_seq: int = -1
+
+    @property
+    def lost(self) -> int:
+        return self.received - self.written + self.seq_gaps
+
+
+@dataclass(frozen=True)
+class RecorderOptions:
+    """What the recorder writes and how it splits files.
+
+    `queue_bytes` is the most received-but-unwritten data held in memory (256 MiB is about
+    1.4 s of 848x480 colour + depth at 90 fps); when it is full, `on_full="block"` makes
+    the subscriber wait (Zenoh then back-pressures the publishers: nothing is lost, the
+    camera driver sees the delay), `"drop"` drops and counts.
+    """
+
+    writer: WriterOptions = field(default_factory=WriterOptions)
+    split_bytes: int | None = None
+    split_duration_s: float | None = None
+    queue_bytes: int = 256 * 1024 * 1024
+    on_full: Literal["block", "drop"] = "block"
+
+    def __post_init__(self) -> None:
+        if self.split_bytes is not None and self.split_bytes <= 0:
+            raise WriterError(f"split_bytes must be > 0, got {self.split_bytes}")
+        if self.split_duration_s is not None and not self.split_duration_s > 0:
+            raise WriterError(f"split_duration_s must be > 0, got {self.split_duration_s}")
+        if self.on_full not in ("block", "drop"):
+            raise WriterError(f"on_full must be 'block' or 'drop', got {self.on_full!r}")
+
+
+def split_path(path: Path, index: int) -> Path:
+    """File `index` of a split recording: `run.mcap` -> `run_000.mcap`, `run_001.mcap`..."""
+    return path.with_name(f"{path.stem}_{index:03d}{path.suffix or '.mcap'}")
+
+
+@dataclass
+class RecordingSummary:
+    files: list[Path]
+    stats: dict[str, TopicStats]
+    error: str = ""
+    max_queue_bytes: int = 0
+    blocked: int = 0
+
+    def lines(self) -> list[str]:
+        """The table printed when the recorder stops."""
+        out = [f"{'topic':<34} {'received':>9} {'written':>9} {'dropped':>8} {'seq gaps':>9}"]
+        for key in sorted(self.stats):
+            s = self.stats[key]
+            out.append(f"{key:<34} {s.received:>9} {s.written:>9} {s.dropped:>8} {s.seq_gaps:>9}")
+        lost = sum(s.lost for s in self.stats.values())
+        out.append(f"files: {', '.join(str(f) for f in self.files)}")
+        out.append("no losses" if lost == 0 else f"LOST {lost} messages (see table)")
+        if self.blocked:
+            out.append(f"queue full {self.blocked} times: publishers were held back")
+        if self.error:
+            out.append(f"ERROR: {self.error}")
+        return out
+
+
+class Recorder:
+    """Bus -> MCAP with a writer thread; `receive` is safe to call from any thread."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        namespace: str = topics.DEFAULT_NAMESPACE,
+        options: RecorderOptions | None = None,
+        info: dict[str, str] | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.namespace = namespace
+        self.options = options or RecorderOptions()
+        self._info = dict(info or provenance(namespace=namespace))
+        self._start_ns = time.time_ns()
+        self._cv = threading.Condition()
+        self._queue: collections.deque[tuple[str, bytes, int]] = collections.deque()
+        self._queued_bytes = 0
+        self.max_queue_bytes = 0
+        self.blocked = 0
+        self._closing = False
+        self.error = ""
+        self._stats: dict[str, TopicStats] = {}
+        self._files: list[Path] = []
+        self._file_index = 0
+        self._writer: McapWriter | None = None
+        self._schema_ids: dict[str, int] = {}
+        self._channel_ids: dict[str, int] = {}
+        self._file_stats: dict[str, TopicStats] = {}
+        self._open_file()  # fail here, in the caller's thread, if the path is unusable
+        self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
+        self._thread.start()
+
+    # -- producer side ----------------------------------------------------------------------
+    def receive(self, key: str, data: bytes, log_time_ns: int | None = None) -> None:
+        """Take one sample. Blocks (or drops, per `on_full`) when the queue is full."""
+        t = time.time_ns() if log_time_ns is None else log_time_ns
+        with self._cv:
+            st = self._stat(key)
+            st.received += 1
+            if self._closing or self.error:
+                st.dropped += 1
+                return
+            if self._queued_bytes + len(data) > self.options.queue_bytes and self._queue:
+                if self.options.on_full == "drop":
+                    st.dropped += 1
+                    return
+                self.blocked += 1
+                while (
+                    self._queued_bytes + len(data) > self.options.queue_bytes
+                    and self._queue
+                    and not self.error
+                ):
+                    self._cv.wait(0.05)
+            self._queue.append((key, data, t))
+            self._queued_bytes += len(data)
+            self.max_queue_bytes = max(self.max_queue_bytes, self._queued_bytes)
+            self._cv.notify_all()
+
+    def _stat(self, key: str) -> TopicStats:
+        st = self._stats.get(key)
+        if st is None:
+            t = topics.topic_of_key(key, self.namespace)
+            st = self._stats[key] = TopicStats(topic=t.name if t else "")
+        return st
+
+    def stats(self) -> dict[str, TopicStats]:
+        """A snapshot of the per-topic counts (live: for heartbeats and progress lines)."""
+        with self._cv:
+            return {k: TopicStats(**asdict(v)) for k, v in self._stats.items()}
+
+    @property
+    def files(self) -> list[Path]:
+        return list(self._files)
+
+    # -- writer thread ----------------------------------------------------------------------
+    def _open_file(self) -> None:
+        split = self.options.split_bytes or self.options.split_duration_s
+        path = split_path(self.path, self._file_index) if split else self.path
+        self._writer = McapWriter(path, self.options.writer)
+        self._files.append(path)
+        self._schema_ids = {}
+        self._channel_ids = {}
+        self._file_stats = {}
+        meta = dict(self._info)
+        meta.update(
+            start_wall_time=wall_time_iso(self._start_ns),
+            start_wall_time_ns=str(self._start_ns),
+            file_index=str(self._file_index),
+            file_start_wall_time_ns=str(time.time_ns()),
+            options=json.dumps(asdict(self.options)),
+        )
+        self._writer.add_metadata(META_START, meta)
+
+    def _close_file(self, next_file: Path | None) -> None:
+        w = self._writer
+        if w is None:
+            return
+        now = time.time_ns()
+        meta = {
+            "stop_wall_time": wall_time_iso(now),
+            "stop_wall_time_ns": str(now),
+            "counts": json.dumps({k: asdict(v) for k, v in sorted(self._file_stats.items())}),
+            "counts_total": json.dumps({k: asdict(v) for k, v in sorted(self.stats().items())}),
+            "next_file": str(next_file or ""),
+            "error": self.error,
+        }
+        w.add_metadata(META_STOP, meta)
+        w.close()
+        self._writer = None
+
+    def _channel(self, key: str) -> int:
+        cid = self._channel_ids.get(key)
+        if cid is not None:
+            return cid
+        assert self._writer is not None
+        t = topics.topic_of_key(key, self.namespace)
+        schema_id = 0
+        meta = {"beltgrip.namespace": self.namespace, "beltgrip.topic": t.name if t else ""}
+        if t is not None:
+            name = t.type.schema_name()
+            schema_id = self._schema_ids.get(name, 0)
+            if not schema_id:
+                data = json.dumps(json_schema(t.type), sort_keys=True).encode()
+                schema_id = self._writer.add_schema(name, SCHEMA_ENCODING, data)
+                self._schema_ids[name] = schema_id
+            meta["beltgrip.type"] = name
+        cid = self._writer.add_channel(key, schema_id, MESSAGE_ENCODING, meta)
+        self._channel_ids[key] = cid
+        return cid
+
+    def _write_one(self, key: str, data: bytes, log_time: int) -> None:
+        with self._cv:
+            st = self._stats[key]
+        fst = self._file_stats.setdefault(key, TopicStats(topic=st.topic))
+        seq, stamp = 0, log_time
+        try:
+            h = _header_decoder.decode(data).header
+            seq, stamp = h.seq, max(0, h.stamp_ns)
+        except (msgspec.DecodeError, msgspec.ValidationError, ValueError):
+            st.undecodable += 1
+            fst.undecodable += 1
+        else:
+            for s in (st, fst):
+                if s.last_seq >= 0:
+                    if seq > s.last_seq + 1:
+                        s.seq_gaps += seq - s.last_seq - 1
+                    elif seq <= s.last_seq:
+                        s.seq_backwards += 1
+                else:
+                    s.first_seq = seq
+                s.last_seq = seq
+        assert self._writer is not None
+        self._writer.add_message(self._channel(key), log_time, stamp, seq, data)
+        with self._cv:
+            st.written += 1
+            st.bytes += len(data)
+        fst.received += 1
+        fst.written += 1
+        fst.bytes += len(data)
+
+    def _maybe_split(self) -> None:
+        w = self._writer
+        assert w is not None
+        o = self.options
+        due = (o.split_bytes is not None and w.bytes_written >= o.split_bytes) or (
+            o.split_duration_s is not None
+            and w.message_count > 0
+            and time.time_ns() - w.first_log_time >= o.split_duration_s * 1e9
+        )
+        if due:
+            self._file_index += 1
+            nxt = split_path(self.path, self._file_index)
+            self._close_file(nxt)
+            self._open_file()
+
+    def _run(self) -> None:
+        period = min(0.1, self.options.writer.chunk_duration_s / 4)
+        while True:
+            with self._cv:
+                if not self._queue and not self._closing:
+                    self._cv.wait(period)
+                batch = list(self._queue)
+                self._queue.clear()
+                closing = self._closing
+            i = 0
+            try:
+                for i, (key, data, t) in enumerate(batch):
+                    self._write_one(key, data, t)
+                    with self._cv:
+                        self._queued_bytes -= len(data)
+                        self._cv.notify_all()
+                    if i % 8 == 7:
+                        self._maybe_split()
+                assert self._writer is not None
+                self._writer.poll()
+                self._maybe_split()
+            except Exception as exc:  # disk full, I/O error: stop writing, count the rest
+                with self._cv:
+                    self.error = f"{type(exc).__name__}: {exc}"
+                    for key, _data, _t in batch[i:]:
+                        self._stats[key].dropped += 1
+                    self._queue.clear()
+                    self._queued_bytes = 0
+                    self._cv.notify_all()
+                return
+            if closing and not batch:
+                return
+
+    def close(self) -> RecordingSummary:
+        """Drain the queue, write the stop metadata and the summary; returns the counts."""
+        with self._cv:
+            self._closing = True
+            self._cv.notify_all()
+        self._thread.join()
+        try:
+            self._close_file(None)
+        except Exception as exc:
+            self.error = self.error or f"{type(exc).__name__}: {exc}"
+            if self._writer is not None:
+                self._writer.abort()
+        return RecordingSummary(
+            files=list(self._files),
+            stats=self.stats(),
+            error=self.error,
+            max_queue_bytes=self.max_queue_bytes,
+            blocked=self.blocked,
+        )
