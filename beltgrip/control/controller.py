@@ -1,0 +1,435 @@
+"""The per-frame controller: ObjectObservation + HandState -> HandCommand + ControllerState.
+
+Implements the paper's Proposed method (eqs. (1)-(11)), Method A (eq. (12)) and Method B
+(eqs. (13)-(14)) on top of the pure functions in `equations`. No Zenoh, no wall clock:
+the time step is the difference of consecutive observation stamps, so replaying a
+recording reproduces the commands exactly.
+
+Time step. dt(t) = stamp(t) - stamp(t-1) of the observations. "By the next frame" is read
+as "over the next dt, assuming the next frame comes one present period later", so eq. (1)
+budgets, the eq. (7)/(11) displacements and their division into velocities all use the
+present dt. The first frame after construction, `reset()`, a hold or a gap (dt <= 0 or dt
+longer than `observation_timeout_s`) uses `nominal_period_s` and does no eq. (10)
+cancellation, because there is no valid previous frame to compare with.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import msgspec
+import numpy as np
+
+from beltgrip.control import equations as eq
+from beltgrip.control.geometry import Contacts, GeometryError, contacts_and_betas
+from beltgrip.hand import HandConfig
+from beltgrip.schemas.messages import (
+    LR,
+    ControllerState,
+    Goal,
+    HandCommand,
+    HandState,
+    Header,
+    ObjectObservation,
+)
+
+Method = Literal["proposed", "A", "B"]
+
+
+class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
+    """The controller's parameters (`[nodes.<name>.params]` of a pipeline file).
+
+    Gains, goals and delta_w default to the paper's Table 2; X_m and the Method B belt
+    rate to section VI-B.
+    """
+
+    method: Method = "proposed"
+    K_theta: float = 0.3
+    K_f_pos: float = 0.5
+    K_b_pos: float = 0.1
+    X_goal_mm: float = 0.0
+    Y_goal_mm: float = -41.0
+    theta_goal_deg: float = 360.0
+    delta_w_mm: float = 4.7
+    X_m_mm: float = 1.25
+    method_b_belt_mm_s: float = 3.3
+    # Paper VII-A: "fix Delta theta_goal in (2) to a large value" to rotate until stopped.
+    continuous: bool = False
+    continuous_dtheta_goal_deg: float = 360.0
+    direction: Literal["ccw", "cw"] = "ccw"
+    # theta_goal counts from the orientation at the first observation after start,
+    # reset() or a new goal ("start": the paper's "rotate to 1 revolution"), or is compared
+    # with the perception's cumulative theta as is ("absolute").
+    theta_reference: Literal["start", "absolute"] = "start"
+    # The goal counts as reached within this angle. 1 deg: one pixel (distance_mm / fx =
+    # 0.16 mm) seen at a marker ~10 mm from the centroid is ~0.9 deg, the orientation's
+    # resolution; a smaller tolerance would chase noise forever.
+    goal_tolerance_deg: float = 1.0
+    nominal_period_s: float = 1.0 / 43.6  # paper VI-C frame rate; first frame only
+    observation_timeout_s: float = 0.25  # ~10 frames at 43.6 fps
+    # deadline = stamp + this; 0 means the hand's motors.command_timeout_ms.
+    command_validity_s: float = 0.0
+    # Contact tie tolerance (geometry.py); 0 means one pixel at the object plane,
+    # camera.distance_mm / camera.fx.
+    contact_tol_mm: float = 0.0
+    # Below this rotational radius the contact pair is degenerate (a point, a failed
+    # segmentation): hold rather than divide by ~0.
+    min_radius_mm: float = 1.0
+    # Clamp the eq. (5) deflection to the belt's travel (belt_rubber.max_deflection_mm):
+    # pressing further would push the finger's rigid back plate into the object.
+    clamp_deflection: bool = True
+
+    def __post_init__(self) -> None:
+        for name in (
+            "K_theta", "K_f_pos", "K_b_pos", "X_goal_mm", "Y_goal_mm", "theta_goal_deg",
+            "delta_w_mm", "X_m_mm", "method_b_belt_mm_s", "continuous_dtheta_goal_deg",
+            "goal_tolerance_deg", "nominal_period_s", "observation_timeout_s",
+            "command_validity_s", "contact_tol_mm", "min_radius_mm",
+        ):  # fmt: skip
+            v = getattr(self, name)
+            if not math.isfinite(v):
+                raise ValueError(f"controller param {name} must be finite, got {v}")
+        for name in ("K_theta", "K_f_pos", "K_b_pos", "delta_w_mm", "X_m_mm"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"controller param {name} must be >= 0")
+        if self.nominal_period_s <= 0 or self.observation_timeout_s <= 0:
+            raise ValueError("nominal_period_s and observation_timeout_s must be > 0")
+        s = 1 if self.direction == "ccw" else -1
+        if not self.continuous and s * self.theta_goal_deg < 0:
+            raise ValueError(
+                f"theta_goal_deg={self.theta_goal_deg} points against direction="
+                f"{self.direction!r}: use a positive goal for ccw, a negative one for cw"
+            )
+
+
+@dataclass
+class _Prev:
+    """What the last planned frame left for eq. (10)."""
+
+    stamp_ns: int
+    theta_rad: float
+    belt_l_mm: float
+    belt_r_mm: float
+
+
+def _finite_point(p: tuple[float, float]) -> bool:
+    return math.isfinite(p[0]) and math.isfinite(p[1])
+
+
+class Controller:
+    """One hand's controller; `step` once per observation (see the module docstring)."""
+
+    def __init__(self, params: ControllerParams, hand: HandConfig) -> None:
+        self.params = params
+        self.hand = hand
+        self.s = 1 if params.direction == "ccw" else -1
+        cam = hand.camera
+        self.tol_mm = params.contact_tol_mm or cam.distance_mm / cam.fx
+        self.validity_ns = int(
+            round((params.command_validity_s or hand.motors.command_timeout_ms / 1000) * 1e9)
+        )
+        self.X_goal_mm = params.X_goal_mm
+        self.Y_goal_mm = params.Y_goal_mm
+        self.theta_goal_rad = math.radians(params.theta_goal_deg)
+        self.continuous = params.continuous
+        self.reset()
+
+    # -- public API ----------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the previous frame, the orientation reference and a reached goal."""
+        self._prev: _Prev | None = None
+        self._theta0: float | None = None
+        self._goal_reached = False
+
+    def set_goal(self, goal: Goal) -> None:
+        """Take a new goal (X, Y, theta, continuous); theta counts from the orientation at
+        the next observation when `theta_reference` is "start"."""
+        vals = (goal.x_mm, goal.y_mm, goal.theta_rad)
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"goal must be finite, got x={vals[0]} y={vals[1]} theta={vals[2]}")
+        self.X_goal_mm = goal.x_mm
+        self.Y_goal_mm = goal.y_mm
+        self.theta_goal_rad = goal.theta_rad
+        self.continuous = goal.continuous
+        self._theta0 = None
+        self._goal_reached = False
+
+    def hold(self, header: Header, phase: str) -> tuple[HandCommand, ControllerState]:
+        """Belts stopped, fingers holding (zero velocities: never open). Forgets the
+        previous frame so the next step does no eq. (10) cancellation across the gap."""
+        self._prev = None
+        return self._hold(header, phase)
+
+    def step(self, obs: ObjectObservation, state: HandState) -> tuple[HandCommand, ControllerState]:
+        """The command answering `obs` (its header copied), planned with `state` (the
+        latest hand state at or before the frame)."""
+        p = self.params
+        if not obs.found:
+            return self.hold(obs.header, "lost_object")
+        if not (state.finger_pos_mm.finite() and state.belt_pos_mm.finite()):
+            return self.hold(obs.header, "no_hand_state")
+        try:
+            contacts = self._contacts(obs)
+        except GeometryError:
+            return self.hold(obs.header, "lost_object")
+        theta = obs.theta_rad
+        if not math.isfinite(theta) or not _finite_point(obs.centroid_mm):
+            return self.hold(obs.header, "lost_object")
+        R = eq.eq1_radius_mm(contacts.left, contacts.right)
+        if R < p.min_radius_mm:
+            return self.hold(obs.header, "lost_object")
+
+        dt, prev = self._dt_and_prev(obs.header.stamp_ns)
+        if self._theta0 is None:
+            self._theta0 = theta if p.theta_reference == "start" else 0.0
+        theta_rel = theta - self._theta0
+        if self.continuous:
+            dtheta_goal = math.radians(p.continuous_dtheta_goal_deg)
+        else:
+            dtheta_goal = eq.eq2_goal_rotation_rad(self.theta_goal_rad, theta_rel, self.s)
+            if self._goal_reached or dtheta_goal <= math.radians(p.goal_tolerance_deg):
+                self._goal_reached = True
+                self._remember(obs, state)
+                cmd, cs = self._hold(obs.header, "goal_reached")
+                cs.dtheta_goal_rad = self.s * dtheta_goal
+                cs.dt_s = dt
+                return cmd, cs
+
+        if p.method == "B":
+            out = self._plan_b(obs, state, contacts, R, dt)
+        else:
+            out = self._plan_prediction(obs, state, contacts, R, dt, dtheta_goal, prev)
+        self._remember(obs, state)
+        return out
+
+    # -- internals -----------------------------------------------------------------------
+    def _contacts(self, obs: ObjectObservation) -> Contacts:
+        if len(obs.hull_mm) >= 3:
+            return contacts_and_betas(obs.hull_mm, self.s, self.tol_mm)
+        # No hull: fall back on perception's own contacts and betas.
+        pts = (obs.contact_left_mm, obs.contact_right_mm, obs.next_left_mm, obs.next_right_mm)
+        if not all(_finite_point(q) for q in pts):
+            raise GeometryError("non-finite contact points")
+        if not (math.isfinite(obs.beta_left_rad) and math.isfinite(obs.beta_right_rad)):
+            raise GeometryError("non-finite beta")
+        return Contacts(*pts, abs(obs.beta_left_rad), abs(obs.beta_right_rad))
+
+    def _dt_and_prev(self, stamp_ns: int) -> tuple[float, _Prev | None]:
+        prev = self._prev
+        if prev is not None:
+            dt = (stamp_ns - prev.stamp_ns) * 1e-9
+            if 0.0 < dt <= self.params.observation_timeout_s:
+                return dt, prev
+        return self.params.nominal_period_s, None
+
+    def _remember(self, obs: ObjectObservation, state: HandState) -> None:
+        self._prev = _Prev(
+            obs.header.stamp_ns, obs.theta_rad, state.belt_pos_mm.left, state.belt_pos_mm.right
+        )
+
+    def _eq1(self, state: HandState, R: float, psi: float, dt: float) -> tuple[float, float]:
+        """Eq. (1) budgets per actuator, per side, in the direction each must move."""
+        f, b = self.hand.finger, self.hand.belt
+        vf, vb = state.finger_vel_mm_s, state.belt_vel_mm_s
+        # Closing is +X for the left finger, -X for the right one; opening the reverse.
+        close = min(
+            eq.max_displacement_mm(vf.left, f.max_vel_mm_s, f.max_acc_mm_s2, dt),
+            eq.max_displacement_mm(-vf.right, f.max_vel_mm_s, f.max_acc_mm_s2, dt),
+        )
+        open_ = min(
+            eq.max_displacement_mm(-vf.left, f.max_vel_mm_s, f.max_acc_mm_s2, dt),
+            eq.max_displacement_mm(vf.right, f.max_vel_mm_s, f.max_acc_mm_s2, dt),
+        )
+        # A rotation in direction s moves the left belt -s*Y and the right belt +s*Y.
+        belt = min(
+            eq.max_displacement_mm(-self.s * vb.left, b.max_vel_mm_s, b.max_acc_mm_s2, dt),
+            eq.max_displacement_mm(self.s * vb.right, b.max_vel_mm_s, b.max_acc_mm_s2, dt),
+        )
+        return (
+            eq.eq1_finger_max_rotation_rad(R, psi, close, open_),
+            eq.eq1_belt_max_rotation_rad(R, psi, belt),
+        )
+
+    def _plan_prediction(
+        self,
+        obs: ObjectObservation,
+        state: HandState,
+        c: Contacts,
+        R: float,
+        dt: float,
+        dtheta_goal: float,
+        prev: _Prev | None,
+    ) -> tuple[HandCommand, ControllerState]:
+        """Proposed method and Method A: eqs. (1)-(3), (7), then (4)-(5)/(8)-(11) or (12)."""
+        p = self.params
+        s = self.s
+        psi = eq.contact_line_angle_rad(c.left, c.right, s)
+        dth_f, dth_b = self._eq1(state, R, psi, dt)
+        dth_max = eq.eq1_max_rotation_rad(dth_f, dth_b)
+        mag = eq.eq2_desired_rotation_rad(
+            p.K_theta, c.beta_left_rad, c.beta_right_rad, dth_max, dtheta_goal
+        )
+        dtheta_hat = s * mag  # CCW-positive
+
+        c_rot = c.rot_center
+        contour = obs.contour_mm if len(obs.contour_mm) >= 3 else obs.hull_mm
+        pts = np.asarray(contour, dtype=float).reshape(-1, 2)
+        if len(pts) == 0 or not np.all(np.isfinite(pts)):
+            pts = np.array([c.left, c.right], dtype=float)
+        pred = eq.eq3_rotate_points(pts, c_rot, dtheta_hat)
+        pcl, pcr = eq.eq3_predicted_contacts(pred)
+        cpos = eq.eq3_rotate_point(obs.centroid_mm, c_rot, dtheta_hat)
+
+        w_o = abs(c.right[0] - c.left[0])
+        if p.method == "proposed":
+            phi = eq.eq4_phi_rad(w_o, R)
+            deflect = eq.eq5_deflection_mm(p.delta_w_mm, phi)
+        else:
+            phi = eq.eq4_phi_rad(w_o, R)  # reported only; Method A deflects by X_m
+            deflect = p.X_m_mm
+        deflect = self._clamp_deflection(deflect)
+        f_pos = state.finger_pos_mm
+        df = eq.eq7_finger_displacement_mm(
+            p.K_f_pos, self.X_goal_mm, cpos[0], pcl[0], pcr[0], f_pos.left, f_pos.right, deflect
+        )
+
+        if prev is not None:
+            dtheta_obs = obs.theta_rad - prev.theta_rad
+            dX_l = state.belt_pos_mm.left - prev.belt_l_mm
+            dX_r = state.belt_pos_mm.right - prev.belt_r_mm
+            dtheta_b = eq.eq9_belt_rotation_rad(dX_l, dX_r, R)
+        else:  # no valid previous frame: nothing to cancel
+            dtheta_obs = dtheta_b = 0.0
+        if p.method == "proposed":
+            tb = eq.eq10_belt_rotation_to_produce_rad(dtheta_hat, dtheta_obs, dtheta_b)
+            tb_l = tb_r = tb
+        else:
+            tb_l, tb_r = eq.eq12_method_a_belt_rotation_rad(dtheta_hat)
+        db = eq.eq11_belt_displacement_mm(p.K_b_pos, self.Y_goal_mm, cpos[1], R, tb_l, tb_r)
+
+        cmd, fdisp, bdisp = self._command(obs.header, state, df, db, dt)
+        cs = ControllerState(
+            header=obs.header,
+            method=p.method,
+            phase="rotating",
+            dt_s=dt,
+            R_mm=R,
+            dtheta_f_max_rad=dth_f,
+            dtheta_b_max_rad=dth_b,
+            dtheta_max_rad=dth_max,
+            dtheta_goal_rad=s * dtheta_goal,
+            dtheta_hat_rad=dtheta_hat,
+            phi_rad=phi,
+            delta_deflect_mm=deflect,
+            dtheta_obs_rad=dtheta_obs,
+            dtheta_b_rad=dtheta_b,
+            dtheta_hat_b_left_rad=tb_l,
+            dtheta_hat_b_right_rad=tb_r,
+            predicted_contour_mm=[(float(x), float(y)) for x, y in pred],
+            predicted_contact_left_mm=pcl,
+            predicted_contact_right_mm=pcr,
+            predicted_centroid_mm=cpos,
+            finger_disp_mm=fdisp,
+            belt_disp_mm=bdisp,
+        )
+        return cmd, cs
+
+    def _plan_b(
+        self, obs: ObjectObservation, state: HandState, c: Contacts, R: float, dt: float
+    ) -> tuple[HandCommand, ControllerState]:
+        """Method B: eqs. (13)-(14), present contacts and centroid, fixed belt rate."""
+        p = self.params
+        f_pos = state.finger_pos_mm
+        cx, cy = obs.centroid_mm
+        df = eq.eq13_method_b_finger_displacement_mm(
+            p.K_f_pos, self.X_goal_mm, cx, c.left[0], c.right[0], f_pos.left, f_pos.right,
+            self._clamp_deflection(p.X_m_mm),
+        )  # fmt: skip
+        db = eq.eq14_method_b_belt_displacement_mm(
+            p.K_b_pos, self.Y_goal_mm, cy, p.method_b_belt_mm_s, dt, self.s
+        )
+        cmd, fdisp, bdisp = self._command(obs.header, state, df, db, dt)
+        cs = ControllerState(
+            header=obs.header,
+            method=p.method,
+            phase="rotating",
+            dt_s=dt,
+            R_mm=R,
+            delta_deflect_mm=self._clamp_deflection(p.X_m_mm),
+            finger_disp_mm=fdisp,
+            belt_disp_mm=bdisp,
+        )
+        return cmd, cs
+
+    def _clamp_deflection(self, d: float) -> float:
+        if self.params.clamp_deflection:
+            return min(d, self.hand.belt_rubber.max_deflection_mm)
+        return d
+
+    def _command(
+        self,
+        header: Header,
+        state: HandState,
+        df: tuple[float, float],
+        db: tuple[float, float],
+        dt: float,
+    ) -> tuple[HandCommand, LR, LR]:
+        """Displacements -> velocities (/ dt), clamped to the hand's limits.
+
+        Fingers: the target positions are kept inside the travel (each finger within
+        +-max_width/2 of the hand centre; CHOICE: the hand file gives the width range
+        only, and the fingers are mounted symmetrically) and the width inside
+        [min_width, max_width]; then each velocity is clamped to +-max_vel on its own
+        (each finger follows its own contact). Belts: both velocities are scaled by the
+        same factor when one exceeds max_vel, so the rotation/translation mix survives.
+        Anything non-finite becomes a hold (zero) rather than a bad command.
+        """
+        g, f, b = self.hand.geometry, self.hand.finger, self.hand.belt
+        fl, fr = state.finger_pos_mm.left, state.finger_pos_mm.right
+        half = g.max_width_mm / 2
+        tl = min(max(fl + df[0], -half), half)
+        tr = min(max(fr + df[1], -half), half)
+        width = tr - tl
+        if width < g.min_width_mm:  # close symmetrically about the midpoint
+            mid = 0.5 * (tl + tr)
+            tl, tr = mid - g.min_width_mm / 2, mid + g.min_width_mm / 2
+        elif width > g.max_width_mm:
+            mid = 0.5 * (tl + tr)
+            tl, tr = mid - g.max_width_mm / 2, mid + g.max_width_mm / 2
+        vfl = _clamp((tl - fl) / dt, f.max_vel_mm_s)
+        vfr = _clamp((tr - fr) / dt, f.max_vel_mm_s)
+        vbl, vbr = db[0] / dt, db[1] / dt
+        peak = max(abs(vbl), abs(vbr))
+        if math.isfinite(peak) and peak > b.max_vel_mm_s:
+            k = b.max_vel_mm_s / peak
+            vbl, vbr = vbl * k, vbr * k
+        if not all(math.isfinite(v) for v in (vfl, vfr, vbl, vbr)):
+            vfl = vfr = vbl = vbr = 0.0
+        cmd = HandCommand(
+            header=header,
+            finger_vel_mm_s=LR(vfl, vfr),
+            belt_vel_mm_s=LR(vbl, vbr),
+            deadline_ns=header.stamp_ns + self.validity_ns,
+            method=self.params.method,
+            phase="rotating",
+        )
+        return cmd, LR(vfl * dt, vfr * dt), LR(vbl * dt, vbr * dt)
+
+    def _hold(self, header: Header, phase: str) -> tuple[HandCommand, ControllerState]:
+        cmd = HandCommand(
+            header=header,
+            finger_vel_mm_s=LR(0.0, 0.0),
+            belt_vel_mm_s=LR(0.0, 0.0),
+            deadline_ns=header.stamp_ns + self.validity_ns,
+            method=self.params.method,
+            phase=phase,
+        )
+        return cmd, ControllerState(header=header, method=self.params.method, phase=phase)
+
+
+def _clamp(v: float, limit: float) -> float:
+    if not math.isfinite(v):
+        return v
+    return min(max(v, -limit), limit)
