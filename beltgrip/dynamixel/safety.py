@@ -1,0 +1,136 @@
+"""The bridge's safety rules, as pure functions of the command, the state and the hand file.
+
+Enforced whatever the commands say:
+- a command is rejected (and counted) if any value is non-finite or its deadline is not a
+  positive integer; a rejected command never reaches the motors;
+- a command is in force only until its `deadline_ns` and for at most `command_timeout_ms`
+  (hand file) after it arrived; outside that window the bridge *holds*: belts stop,
+  fingers stop where they are without opening (the object is not dropped);
+- velocities are clamped to the hand file's finger and belt maxima;
+- each finger's goal is kept inside its stroke: the left finger's X in
+  [-max_width/2, -min_width/2], the right finger's in [min_width/2, max_width/2], so the
+  width right - left stays in [min_width, max_width] (0-60 mm) whatever the command;
+- the finger force is bounded by the motor current (units.finger_current_limit_ma), set at
+  start-up as Current Limit and Goal Current of the current-based position mode.
+
+Interpretation: the hand file gives the width range, not each finger's stroke. Splitting
+it symmetrically about X = 0 (the hand frame's origin is midway between the finger bases)
+is the reading that keeps both fingers on their own side of the centre line; the lead is
+asked to put the per-finger stroke in hand.toml if the mechanism allows more.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from beltgrip.hand import HandConfig
+from beltgrip.schemas.messages import HandCommand
+
+
+def command_problem(cmd: object) -> str | None:
+    """Why a command must be rejected, or None if it is well-formed.
+
+    HandCommand already refuses non-finite velocities when built or decoded; this check
+    is repeated here because in-process callers (tests, the offline evaluation) can hand
+    the bridge any object, and a mutated Struct is not re-validated.
+    """
+    if not isinstance(cmd, HandCommand):
+        return f"not a HandCommand: {type(cmd).__name__}"
+    for name, pair in (
+        ("finger_vel_mm_s", cmd.finger_vel_mm_s),
+        ("belt_vel_mm_s", cmd.belt_vel_mm_s),
+    ):
+        for side in ("left", "right"):
+            v = getattr(pair, side)
+            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+                return f"{name}.{side} is not a finite number: {v!r}"
+    if not isinstance(cmd.deadline_ns, int) or cmd.deadline_ns <= 0:
+        return f"deadline_ns must be a positive integer, got {cmd.deadline_ns!r}"
+    return None
+
+
+def command_in_force(
+    deadline_ns: int, received_ns: int, now_ns: int, timeout_ns: int, check_deadline: bool = True
+) -> bool:
+    """Whether a command received at `received_ns` still applies at `now_ns`.
+
+    It applies until the earlier of its own deadline and `timeout_ns` after it arrived
+    (the issue's "past its deadline or absent for more than 100 ms"). `check_deadline`
+    False ignores the deadline, for set-ups whose stamps are not on the bridge's clock
+    (a simulator's clock); the arrival timeout always applies.
+    """
+    if now_ns - received_ns > timeout_ns:
+        return False
+    return not (check_deadline and now_ns > deadline_ns)
+
+
+def clamp(v: float, lo: float, hi: float) -> float:
+    return lo if v < lo else hi if v > hi else v
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The bounds the bridge enforces, from the hand file."""
+
+    finger_vel_mm_s: float
+    belt_vel_mm_s: float
+    finger_acc_mm_s2: float
+    left_stroke_mm: tuple[float, float]
+    right_stroke_mm: tuple[float, float]
+
+    @staticmethod
+    def from_hand(hand: HandConfig) -> Limits:
+        g = hand.geometry
+        half_max, half_min = g.max_width_mm / 2.0, g.min_width_mm / 2.0
+        return Limits(
+            finger_vel_mm_s=hand.finger.max_vel_mm_s,
+            belt_vel_mm_s=hand.belt.max_vel_mm_s,
+            finger_acc_mm_s2=hand.finger.max_acc_mm_s2,
+            left_stroke_mm=(-half_max, -half_min),
+            right_stroke_mm=(half_min, half_max),
+        )
+
+    def stroke(self, side: str) -> tuple[float, float]:
+        return self.left_stroke_mm if side == "left" else self.right_stroke_mm
+
+
+def clamp_velocities(
+    finger: tuple[float, float], belt: tuple[float, float], lim: Limits
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Finger and belt velocities (left, right) clamped to the hand file's maxima."""
+    fv, bv = lim.finger_vel_mm_s, lim.belt_vel_mm_s
+    return (
+        (clamp(finger[0], -fv, fv), clamp(finger[1], -fv, fv)),
+        (clamp(belt[0], -bv, bv), clamp(belt[1], -bv, bv)),
+    )
+
+
+def finger_goal_mm(
+    side: str, present_mm: float, vel_mm_s: float, horizon_s: float, lim: Limits
+) -> float:
+    """Goal position that makes a position-controlled finger move at `vel_mm_s`.
+
+    The goal is placed `horizon_s` ahead of the present position (the bridge uses the
+    command timeout), and the motor's Profile Velocity is set to |vel|: the finger moves
+    at the commanded speed while commands keep coming, and if they stop (bridge crashed,
+    bus cut) it stops by itself within one horizon of travel. Clamped to the stroke.
+    """
+    lo, hi = lim.stroke(side)
+    return clamp(present_mm + vel_mm_s * horizon_s, lo, hi)
+
+
+def finger_hold_mm(side: str, present_mm: float, present_vel_mm_s: float, lim: Limits) -> float:
+    """Where to hold a finger when commands lapse: its stopping point, never more open.
+
+    A finger moving at v with deceleration a stops v^2 / (2a) further on; a goal behind
+    that point would make the motor overshoot and come back. So the hold goal is the
+    stopping point when that is in the closing direction, and the present position when
+    the finger was opening (it must not open further to stop). Closing is +X for the left
+    finger and -X for the right one.
+    """
+    a = lim.finger_acc_mm_s2
+    stop = present_mm + math.copysign(present_vel_mm_s**2 / (2.0 * a), present_vel_mm_s)
+    goal = max(present_mm, stop) if side == "left" else min(present_mm, stop)
+    lo, hi = lim.stroke(side)
+    return clamp(goal, lo, hi)
