@@ -100,7 +100,10 @@ class TopicFilter:
         self.exclude = [p for p in exclude if p]
 
     def __call__(self, ch: ChannelInfo) -> bool:
-        names = [ch.topic] + ([ch.topic_name] if ch.topic_name else [])
+        return self.matches(ch.topic, ch.topic_name)
+
+    def matches(self, key: str, topic_name: str = "") -> bool:
+        names = [key] + ([topic_name] if topic_name else [])
 
         def hit(pats: list[str]) -> bool:
             return any(fnmatch.fnmatchcase(n, p) for p in pats for n in names)

@@ -174,7 +174,7 @@ class InfoReport:
         for p in self.problems:
             lines.append(f"problem:   {p}")
         if self.damaged:
-            lines.append(f"hint:      `beltgrip recover {self.path} OUT.mcap` keeps the readable part")
+            lines.append(f"hint:      `beltgrip recover {self.path} OUT.mcap` keeps what is read")
         return "\n".join(lines)
 
 

@@ -476,6 +476,12 @@ class _Headed(msgspec.Struct):
 _header_decoder = msgspec.msgpack.Decoder(_Headed)
 
 
+def read_header(data: bytes | memoryview) -> Header:
+    """The header of any encoded bus message without decoding the rest; raises
+    msgspec.DecodeError / ValidationError / ValueError on bytes that are not one."""
+    return _header_decoder.decode(data).header
+
+
 @dataclass
 class TopicStats:
     """Counts for one channel (concrete key). `lost = received - written + seq_gaps`."""
