@@ -108,10 +108,14 @@ def eq1_finger_max_rotation_rad(
     a = abs(psi_rad)
     cos_a = math.cos(a)
     if psi_rad >= 0.0:
+        if dfc == 0.0:
+            return 0.0
         arg = cos_a - dfc / R_mm
         if arg <= 0.0:
             return NOT_LIMITING_RAD
         return max(math.acos(min(arg, 1.0)) - a, 0.0)
+    if dfo == 0.0:
+        return 0.0
     arg_open = cos_a + dfo / R_mm
     if arg_open < 1.0:
         return max(a - math.acos(arg_open), 0.0)
@@ -131,9 +135,9 @@ def eq1_belt_max_rotation_rad(R_mm: float, psi_rad: float, db_mm: float) -> floa
     line: not limiting. `db_mm` is the smaller of the two belts' reachable displacements in
     the direction each must move (left -Y and right +Y for CCW); negative counts as zero.
     """
-    if R_mm <= R_EPS_MM:
+    if R_mm <= R_EPS_MM or db_mm <= 0.0:
         return 0.0
-    arg = math.sin(psi_rad) + max(db_mm, 0.0) / R_mm
+    arg = math.sin(psi_rad) + db_mm / R_mm
     if arg >= 1.0:
         return NOT_LIMITING_RAD
     return max(math.asin(arg) - psi_rad, 0.0)

@@ -1,0 +1,305 @@
+"""The Controller: phases, methods, signs, symmetry, clamps, time step from stamps."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from beltgrip.control import equations as eq
+from beltgrip.control.controller import Controller, ControllerParams
+from beltgrip.hand import load_hand
+from beltgrip.schemas.codec import decode, encode
+from beltgrip.schemas.messages import (
+    LR,
+    ControllerState,
+    Goal,
+    HandCommand,
+    HandState,
+    Header,
+    ObjectObservation,
+)
+
+HAND = load_hand()
+PERIOD_NS = 23_000_000
+
+
+def rect(a: float, w: float = 30.0, h: float = 20.0, c=(0.0, -41.0)) -> list[tuple[float, float]]:
+    pts = np.array([[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2]])
+    return [tuple(p) for p in eq.eq3_rotate_points(pts, (0.0, 0.0), a) + c]
+
+
+def observation(seq: int, poly, theta: float, stamp_ns: int | None = None) -> ObjectObservation:
+    arr = np.asarray(poly)
+    c = tuple(arr.mean(axis=0))
+    return ObjectObservation(
+        header=Header(seq=seq, stamp_ns=seq * PERIOD_NS if stamp_ns is None else stamp_ns),
+        found=True,
+        contour_mm=[tuple(p) for p in arr],
+        hull_mm=[tuple(p) for p in arr],
+        centroid_mm=(float(c[0]), float(c[1])),
+        theta_rad=theta,
+    )
+
+
+def hand_state(
+    seq: int = 0,
+    f: tuple[float, float] = (-15.0, 15.0),
+    fv: tuple[float, float] = (0.0, 0.0),
+    b: tuple[float, float] = (0.0, 0.0),
+    bv: tuple[float, float] = (0.0, 0.0),
+) -> HandState:
+    return HandState(
+        header=Header(seq=seq, stamp_ns=seq * PERIOD_NS),
+        finger_pos_mm=LR(*f),
+        finger_vel_mm_s=LR(*fv),
+        belt_pos_mm=LR(*b),
+        belt_vel_mm_s=LR(*bv),
+        current_ma=[0.0] * 4,
+        hw_error=[0] * 4,
+        torque_enabled=True,
+    )
+
+
+def mirror_poly(poly):
+    return [(-x, y) for x, y in poly]
+
+
+def mirror_state(s: HandState) -> HandState:
+    """x -> -x swaps the fingers and negates their X; belts swap sides, Y unchanged."""
+    fp, fv, bp, bv = s.finger_pos_mm, s.finger_vel_mm_s, s.belt_pos_mm, s.belt_vel_mm_s
+    return hand_state(
+        s.header.seq,
+        (-fp.right, -fp.left),
+        (-fv.right, -fv.left),
+        (bp.right, bp.left),
+        (bv.right, bv.left),
+    )
+
+
+def test_params_come_from_a_pipeline_table_and_bad_ones_are_named() -> None:
+    p = msgspec.convert({"method": "A", "K_theta": 0.2, "continuous": True}, ControllerParams)
+    assert (p.method, p.K_theta, p.K_f_pos, p.delta_w_mm) == ("A", 0.2, 0.5, 4.7)
+    with pytest.raises(msgspec.ValidationError, match="K_thetta"):
+        msgspec.convert({"K_thetta": 0.2}, ControllerParams)
+    with pytest.raises(msgspec.ValidationError, match="method"):
+        msgspec.convert({"method": "C"}, ControllerParams)
+    with pytest.raises(ValueError, match="theta_goal_deg"):
+        ControllerParams(direction="cw")  # +360 deg against a clockwise rotation
+    with pytest.raises(ValueError, match="K_b_pos"):
+        ControllerParams(K_b_pos=math.nan)
+
+
+def test_command_answers_the_frame_and_round_trips() -> None:
+    c = Controller(ControllerParams(), HAND)
+    obs = observation(7, rect(0.3), 0.0, stamp_ns=1_000_000_000)
+    cmd, cs = c.step(obs, hand_state())
+    assert cmd.header == obs.header and cs.header == obs.header
+    assert cmd.deadline_ns == obs.header.stamp_ns + int(HAND.motors.command_timeout_ms * 1e6)
+    assert (cmd.method, cmd.phase, cs.phase) == ("proposed", "rotating", "rotating")
+    assert decode(HandCommand, encode(cmd)) == cmd
+    assert decode(ControllerState, encode(cs)) == cs
+
+
+@pytest.mark.parametrize("method", ["proposed", "A", "B"])
+def test_ccw_turns_the_left_belt_down_and_the_right_belt_up(method: str) -> None:
+    # centroid on the Y goal: no translation term, only the rotation
+    c = Controller(ControllerParams(method=method), HAND)
+    cmd, cs = c.step(observation(0, rect(0.3), 0.0), hand_state(bv=(-20.0, 20.0)))
+    assert cmd.belt_vel_mm_s.left < 0 < cmd.belt_vel_mm_s.right
+    assert cmd.belt_vel_mm_s.left == pytest.approx(-cmd.belt_vel_mm_s.right)
+    if method != "B":
+        assert cs.dtheta_hat_rad > 0
+        # the contour turns CCW: predicted = present rotated by dtheta_hat about c_rot
+        want = eq.eq3_rotate_points(np.array(rect(0.3)), (0, -41), cs.dtheta_hat_rad)
+        assert np.array(cs.predicted_contour_mm) == pytest.approx(want)
+    cw = Controller(ControllerParams(method=method, direction="cw", theta_goal_deg=-360), HAND)
+    cmd2, cs2 = cw.step(observation(0, rect(-0.3), 0.0), hand_state(bv=(20.0, -20.0)))
+    assert cmd2.belt_vel_mm_s.left > 0 > cmd2.belt_vel_mm_s.right
+    if method != "B":
+        assert cs2.dtheta_hat_rad == pytest.approx(-cs.dtheta_hat_rad)
+
+
+@pytest.mark.parametrize("method", ["proposed", "A", "B"])
+def test_mirroring_the_scene_mirrors_the_commands(method: str) -> None:
+    polys = [rect(0.4, c=(1.0, -43.0)), rect(0.43, c=(1.2, -42.8))]
+    states = [
+        hand_state(0, (-16.0, 13.0), (1.0, -2.0), (0.0, 0.0), (-10.0, 12.0)),
+        hand_state(1, (-15.5, 12.6), (2.0, -3.0), (-0.3, 0.25), (-11.0, 13.0)),
+    ]
+    thetas = [0.4, 0.45]
+    ccw = Controller(ControllerParams(method=method), HAND)
+    cw = Controller(ControllerParams(method=method, direction="cw", theta_goal_deg=-360), HAND)
+    for k in range(2):
+        a, sa = ccw.step(observation(k, polys[k], thetas[k]), states[k])
+        b, sb = cw.step(observation(k, mirror_poly(polys[k]), -thetas[k]), mirror_state(states[k]))
+        assert b.finger_vel_mm_s.left == pytest.approx(-a.finger_vel_mm_s.right)
+        assert b.finger_vel_mm_s.right == pytest.approx(-a.finger_vel_mm_s.left)
+        assert b.belt_vel_mm_s.left == pytest.approx(a.belt_vel_mm_s.right)
+        assert b.belt_vel_mm_s.right == pytest.approx(a.belt_vel_mm_s.left)
+        assert sb.dtheta_hat_rad == pytest.approx(-sa.dtheta_hat_rad)
+        assert sb.delta_deflect_mm == pytest.approx(sa.delta_deflect_mm)
+
+
+def test_lost_object_holds_and_resumes_without_stale_cancellation() -> None:
+    c = Controller(ControllerParams(), HAND)
+    c.step(observation(0, rect(0.3), 0.0), hand_state(0))
+    lost = ObjectObservation(header=Header(seq=1, stamp_ns=PERIOD_NS), found=False, reason="x")
+    cmd, cs = c.step(lost, hand_state(1, b=(-1.0, 1.0)))
+    assert cmd.header == lost.header and (cmd.phase, cs.phase) == ("lost_object", "lost_object")
+    assert (cmd.finger_vel_mm_s, cmd.belt_vel_mm_s) == (LR(0.0, 0.0), LR(0.0, 0.0))
+    # back: no previous frame to compare with, so nothing is cancelled and dt is nominal
+    cmd, cs = c.step(observation(2, rect(0.5), 0.2), hand_state(2, b=(-2.0, 2.0)))
+    assert cs.phase == "rotating"
+    assert (cs.dtheta_obs_rad, cs.dtheta_b_rad) == (0.0, 0.0)
+    assert cs.dt_s == pytest.approx(ControllerParams().nominal_period_s)
+
+
+def test_degenerate_radius_holds() -> None:
+    c = Controller(ControllerParams(), HAND)
+    tiny = rect(0.3, w=0.5, h=0.4)  # R ~ 0.3 mm < min_radius_mm
+    cmd, cs = c.step(observation(0, tiny, 0.0), hand_state())
+    assert cs.phase == "lost_object" and cmd.belt_vel_mm_s == LR(0.0, 0.0)
+    # no hull and no contacts: perception's zero defaults give R = 0
+    bare = ObjectObservation(header=Header(seq=1, stamp_ns=PERIOD_NS), found=True)
+    cmd, cs = c.step(bare, hand_state())
+    assert cs.phase == "lost_object" and cmd.finger_vel_mm_s == LR(0.0, 0.0)
+
+
+def test_cancellation_uses_observed_minus_belt_rotation() -> None:
+    c = Controller(ControllerParams(), HAND)
+    s0 = hand_state(0, bv=(-30.0, 30.0))
+    c.step(observation(0, rect(0.3), 0.0), s0)
+    # belts moved 0.2 mm each way (R = 9.01 mm -> 0.0222 rad), the object turned 0.05 rad
+    s1 = hand_state(1, b=(-0.2, 0.2), bv=(-30.0, 30.0))
+    cmd, cs = c.step(observation(1, rect(0.35), 0.05), s1)
+    assert cs.dt_s == pytest.approx(PERIOD_NS * 1e-9)
+    assert cs.dtheta_obs_rad == pytest.approx(0.05)
+    assert cs.dtheta_b_rad == pytest.approx(0.2 / cs.R_mm)
+    want = cs.dtheta_hat_rad - (0.05 - 0.2 / cs.R_mm)
+    assert cs.dtheta_hat_b_left_rad == pytest.approx(want)
+    # Method A ignores the difference (eq. 12)
+    a = Controller(ControllerParams(method="A"), HAND)
+    a.step(observation(0, rect(0.3), 0.0), s0)
+    _, csa = a.step(observation(1, rect(0.35), 0.05), s1)
+    assert csa.dtheta_hat_b_left_rad == csa.dtheta_hat_b_right_rad == csa.dtheta_hat_rad
+    assert csa.delta_deflect_mm == 1.25
+
+
+def test_proposed_deflection_follows_phi() -> None:
+    c = Controller(ControllerParams(clamp_deflection=False), HAND)
+    _, cs = c.step(observation(0, rect(0.3), 0.0), hand_state())
+    assert cs.delta_deflect_mm == pytest.approx(4.7 * math.sin(cs.phi_rad))
+    clamped = Controller(ControllerParams(), HAND)
+    _, cs2 = clamped.step(observation(0, rect(0.9), 0.0), hand_state())
+    assert cs2.delta_deflect_mm <= HAND.belt_rubber.max_deflection_mm
+
+
+def test_method_b_turns_belts_at_the_fixed_rate() -> None:
+    c = Controller(ControllerParams(method="B"), HAND)
+    cmd, cs = c.step(observation(0, rect(0.3), 0.0), hand_state())
+    assert cmd.belt_vel_mm_s == LR(pytest.approx(-3.3), pytest.approx(3.3))
+    # translation toward Y_goal: object 2 mm low -> both belts + 0.1 * 2 mm per frame
+    cmd, _ = c.step(observation(1, rect(0.3, c=(0.0, -43.0)), 0.0), hand_state(1))
+    dt = PERIOD_NS * 1e-9
+    assert cmd.belt_vel_mm_s.left == pytest.approx(-3.3 + 0.2 / dt)
+
+
+def test_goal_reached_holds_until_a_new_goal() -> None:
+    c = Controller(ControllerParams(theta_goal_deg=90.0), HAND)
+    c.step(observation(0, rect(0.0), 1.0), hand_state(0))  # reference: theta 1.0
+    cmd, cs = c.step(observation(1, rect(0.3), 1.0 + math.radians(89.5)), hand_state(1))
+    assert cs.phase == "goal_reached" and cmd.belt_vel_mm_s == LR(0.0, 0.0)
+    assert cmd.finger_vel_mm_s == LR(0.0, 0.0)
+    # latched: a later frame still holds even if the angle drifts back
+    _, cs = c.step(observation(2, rect(0.3), 1.0 + math.radians(80)), hand_state(2))
+    assert cs.phase == "goal_reached"
+    c.set_goal(Goal(header=Header(seq=0, stamp_ns=0), x_mm=0, y_mm=-41, theta_rad=math.pi))
+    _, cs = c.step(observation(3, rect(0.3), 2.0), hand_state(3))
+    assert cs.phase == "rotating"
+    assert cs.dtheta_goal_rad == pytest.approx(math.pi)  # counted from theta 2.0
+    with pytest.raises(ValueError, match="finite"):
+        c.set_goal(Goal(header=Header(seq=0, stamp_ns=0), x_mm=math.inf, y_mm=0, theta_rad=0))
+
+
+def test_continuous_mode_never_reaches_a_goal() -> None:
+    c = Controller(ControllerParams(continuous=True), HAND)
+    for k, th in enumerate([0.0, 10.0, 40.0]):
+        _, cs = c.step(observation(k, rect(0.3), th), hand_state(k))
+        assert cs.phase == "rotating"
+        assert cs.dtheta_goal_rad == pytest.approx(2 * math.pi)
+
+
+def test_time_step_comes_from_stamps() -> None:
+    def run(period_ns: int) -> list[HandCommand]:
+        c = Controller(ControllerParams(), HAND)
+        out = []
+        for k, a in enumerate([0.3, 0.31, 0.32]):
+            cmd, _ = c.step(observation(k, rect(a), a - 0.3, stamp_ns=k * period_ns), hand_state(k))
+            out.append(cmd)
+        return out
+
+    a1, a2 = run(PERIOD_NS), run(PERIOD_NS)
+    assert a1 == a2  # a replay reproduces the commands exactly
+    slow = run(2 * PERIOD_NS)
+    # same scene, twice the period: eq. (14)-style rates and budgets change with dt
+    assert slow[2].belt_vel_mm_s != a1[2].belt_vel_mm_s
+    # a non-increasing stamp is a gap, not a negative dt
+    c = Controller(ControllerParams(), HAND)
+    c.step(observation(0, rect(0.3), 0.0, stamp_ns=10 * PERIOD_NS), hand_state(0))
+    _, cs = c.step(observation(1, rect(0.3), 0.0, stamp_ns=10 * PERIOD_NS), hand_state(1))
+    assert cs.dt_s == pytest.approx(ControllerParams().nominal_period_s)
+
+
+def test_beta_zero_from_perception_stops_the_rotation() -> None:
+    # without a hull the controller uses perception's contacts and betas as given
+    obs = ObjectObservation(
+        header=Header(seq=0, stamp_ns=0),
+        found=True,
+        centroid_mm=(0.0, -41.0),
+        contact_left_mm=(-15.0, -41.0),
+        contact_right_mm=(15.0, -41.0),
+        next_left_mm=(-15.0, -30.0),
+        next_right_mm=(15.0, -50.0),
+        beta_left_rad=0.0,
+        beta_right_rad=0.7,
+    )
+    _, cs = Controller(ControllerParams(), HAND).step(obs, hand_state())
+    assert cs.phase == "rotating" and cs.dtheta_hat_rad == 0.0
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    a=st.floats(-3.2, 3.2),
+    w=st.floats(2.0, 58.0),
+    h=st.floats(2.0, 40.0),
+    cx=st.floats(-20.0, 20.0),
+    cy=st.floats(-70.0, -10.0),
+    fl=st.floats(-40.0, 0.0),
+    fr=st.floats(0.0, 40.0),
+    fv=st.floats(-10.0, 10.0),
+    bv=st.floats(-80.0, 80.0),
+    th=st.floats(-20.0, 20.0),
+    period_ns=st.integers(1, 10**9),
+    method=st.sampled_from(["proposed", "A", "B"]),
+)
+def test_commands_are_finite_and_inside_the_limits(
+    a, w, h, cx, cy, fl, fr, fv, bv, th, period_ns, method
+) -> None:
+    c = Controller(ControllerParams(method=method, observation_timeout_s=2.0), HAND)
+    for k in range(2):
+        obs = observation(k, rect(a + 0.05 * k, w, h, (cx, cy)), th + k, stamp_ns=k * period_ns)
+        cmd, cs = c.step(obs, hand_state(k, (fl, fr), (fv, -fv), (k * bv, -k * bv), (bv, -bv)))
+        for v in (*msgspec.structs.astuple(cmd.finger_vel_mm_s),):
+            assert math.isfinite(v) and abs(v) <= HAND.finger.max_vel_mm_s + 1e-9
+        for v in (*msgspec.structs.astuple(cmd.belt_vel_mm_s),):
+            assert math.isfinite(v) and abs(v) <= HAND.belt.max_vel_mm_s + 1e-9
+        encode(cs)  # every intermediate encodes (finite numbers)
+        assert all(
+            math.isfinite(x)
+            for x in (cs.dt_s, cs.R_mm, cs.dtheta_max_rad, cs.dtheta_hat_rad, cs.phi_rad)
+        )
