@@ -1,0 +1,104 @@
+"""Capture node: a RealSense D405 (or a recording of one) onto camera.color/depth/info.
+
+Publishes, per exposure, colour (bgr8), depth aligned to colour (z16, when `depth`) and
+the colour stream's CameraInfo, all three with one header: seq from the device frame
+counter, stamp_ns the exposure on the bus clock (beltgrip.capture.timing). Counters in
+NodeStatus: frames, frame_gaps, frames_missing, dropped_queue_full, color_without_depth,
+depth_unmatched, clock_resets, stamps_clamped, seq_restarts, disconnects, reconnects.
+
+No camera, or a mode it does not offer, at start: a clear error and exit code 2. A camera
+that disappears while streaming: reported (last_error) and reopened every `retry_s` until
+it is back or the node is stopped. A recording (`bag`): played through the same code;
+the node exits 0 at its end.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from beltgrip.capture.realsense import (
+    CameraDisconnected,
+    CaptureError,
+    RealSenseCapture,
+    StreamState,
+    open_capture,
+)
+from beltgrip.capture.settings import CaptureSettings
+from beltgrip.capture.timing import ClockMapper
+from beltgrip.hand import load_hand
+from beltgrip.nodes.runtime import NodeContext
+
+STOP_RANK = 0  # a source: stops first
+
+
+class Params(CaptureSettings, forbid_unknown_fields=True):
+    """See beltgrip.capture.settings.CaptureSettings (same fields)."""
+
+
+def run(ctx: NodeContext, params: Params) -> int:
+    hand = ctx.hand or load_hand()
+    pubs = {
+        "color": ctx.publisher("camera.color"),
+        "depth": ctx.publisher("camera.depth"),
+        "info": ctx.publisher("camera.info"),
+    }
+    state = StreamState(clock=ClockMapper(params.clock_window_s))
+
+    def opened() -> RealSenseCapture:
+        return open_capture(
+            params, hand, base_dir=ctx.pipeline_dir, state=state, count=ctx.count, log=ctx.log
+        )
+
+    try:
+        cap = opened()
+    except CaptureError as exc:
+        ctx.error(str(exc))
+        return 2
+    try:
+        while not ctx.stopping.is_set():
+            try:
+                frame = cap.read(timeout_s=0.1)
+            except CameraDisconnected as exc:
+                ctx.count("disconnects")
+                ctx.error(f"{exc}; retrying every {params.retry_s:g} s")
+                cap.stop()
+                cap = _reopen(ctx, params, state, opened)
+                if cap is None:
+                    return 0
+                continue
+            if frame is None:
+                if cap.finished:
+                    ctx.log(f"end of recording: {cap.counters.get('frames', 0)} frames")
+                    return 0
+                continue
+            # colour last: a consumer that waits for colour finds depth and info there
+            pubs["info"].put(frame.info)
+            if frame.depth is not None:
+                pubs["depth"].put(frame.depth)
+            pubs["color"].put(frame.color)
+    finally:
+        if cap is not None:
+            cap.stop()
+    return 0
+
+
+def _reopen(
+    ctx: NodeContext,
+    params: Params,
+    state: StreamState,
+    opened: Callable[[], RealSenseCapture],
+) -> RealSenseCapture | None:
+    """Reopen the camera until it is back (None if the node is stopped first)."""
+    state.restart()
+    while not ctx.stopping.wait(params.retry_s):
+        try:
+            cap = opened()
+        except CaptureError as exc:
+            ctx.count("reopen_failures")
+            ctx.last_error = f"camera not back yet: {exc}"
+            continue
+        ctx.count("reconnects")
+        ctx.log("camera reconnected")
+        ctx.last_error = ""
+        return cap
+    return None
