@@ -1,0 +1,105 @@
+"""Present contacts p_cl, p_cr, rotation centre c_rot and next contacts p_nl, p_nr
+(paper V-B, Fig. 8(c)), in the hand frame.
+
+Everything here takes the convex hull in hand millimetres, counter-clockwise with Y up
+(`hull.ccw_in_hand`), because the belts run along hand Y: "leftmost" means least hand X,
+which is the image's leftmost only for a camera square to the hand.
+
+Rotation geometry. Under a counter-clockwise rotation (theta growing) the left contact
+slides down the left belt (velocity omega z x (-R x) = -omega R y) and the hull vertex
+*above* it is the one that swings onto the belt next; on the right the contact slides up
+and the vertex *below* comes next. In the hull's CCW order that is, on both sides, the
+previous vertex (index - 1); clockwise rotation mirrors everything (index + 1). We call
+the side the next contact comes from "ahead" and the other "behind".
+
+Interpretation where the paper is silent (ties): when two hull vertices are within
+`tie_mm` of the extreme X, an edge lies (almost) flat on the belt and the belt touches
+both. The paper's "leftmost vertex" is then decided by image noise. We take the vertex
+*behind* (the one the rotation is leaving): then the next contact is the tied vertex and
+beta is ~0 up to the switch, i.e. the controller slows through the switch, which is the
+purpose of beta (paper V-B); once the new vertex is clearly extreme, it becomes the
+present contact and beta jumps to the next edge's angle.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+Side = Literal["left", "right"]
+Direction = Literal["ccw", "cw"]
+
+
+def _ahead_sign(side: Side, direction: Direction) -> float:
+    """+1 when the next contact comes from +Y of the present one, -1 from -Y."""
+    s = 1.0 if side == "left" else -1.0
+    return s if direction == "ccw" else -s
+
+
+def present_contact_index(
+    hull_mm: np.ndarray, side: Side, direction: Direction = "ccw", tie_mm: float = 0.0
+) -> int:
+    """Index in the hull of p_cl (side="left": least X) or p_cr ("right": greatest X).
+
+    Vertices within `tie_mm` of the extreme X are tied; of those, the one furthest behind
+    in the rotation is chosen (module docstring)."""
+    x = hull_mm[:, 0] if side == "right" else -hull_mm[:, 0]
+    tied = np.flatnonzero(x >= x.max() - tie_mm)
+    if tied.size == 1:
+        return int(tied[0])
+    behind = -_ahead_sign(side, direction) * hull_mm[tied, 1]
+    return int(tied[np.argmax(behind)])
+
+
+def next_contact_index(n_hull: int, i_contact: int, direction: Direction = "ccw") -> int:
+    """Index of p_n: the hull neighbour of the present contact in the direction of
+    rotation (index - 1 for counter-clockwise on both sides, + 1 for clockwise)."""
+    if n_hull < 2:
+        raise ValueError("a hull needs at least 2 vertices to have a next contact")
+    step = -1 if direction == "ccw" else 1
+    return (i_contact + step) % n_hull
+
+
+def rotation_center(p_cl: np.ndarray, p_cr: np.ndarray) -> np.ndarray:
+    """c_rot(t): the midpoint of the two present contacts (paper V-B)."""
+    return 0.5 * (np.asarray(p_cl, dtype=np.float64) + np.asarray(p_cr, dtype=np.float64))
+
+
+def turning_angle(hull: np.ndarray, i: int) -> float:
+    """Exterior (turning) angle of the polygon `hull` at vertex i, rad in [0, pi]."""
+    a, b, c = hull[i - 1], hull[i], hull[(i + 1) % len(hull)]
+    u, v = b - a, c - b
+    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+    if nu == 0 or nv == 0:
+        return 0.0
+    return float(np.arccos(np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0)))
+
+
+def refine_contact(
+    hull_mm: np.ndarray,
+    i_contact: int,
+    contour_mm: np.ndarray,
+    side: Side,
+    tie_mm: float,
+    corner_turn_rad: float,
+) -> np.ndarray:
+    """Where the outline really touches the belt, given the hull's contact vertex.
+
+    The Douglas-Peucker vertex is a corner of the approximation. On a polygonal object it
+    is the touching corner itself (the paper's answer, kept). On a curved outline (circle,
+    ellipse, pear) the point that touches lies between two vertices, up to half a chord
+    away along the belt. The two cases differ in the hull's turning angle at the vertex:
+    a real corner of the samples turns by >= 60 deg (hexagon), a Douglas-Peucker vertex of
+    a curve of radius r by about 2 sqrt(2 epsilon / r) (~20-25 deg for the samples). Below
+    `corner_turn_rad` the contact is the mean of the touching set (contour points within
+    `tie_mm` of the extreme X), which is symmetric about the tangent point. Our
+    refinement, not the paper's: it makes R(t) and the predicted contacts of a round
+    object follow its real contact.
+    """
+    vertex = hull_mm[i_contact].astype(np.float64)
+    if turning_angle(hull_mm, i_contact) >= corner_turn_rad:
+        return vertex
+    x = contour_mm[:, 0] if side == "right" else -contour_mm[:, 0]
+    touching = contour_mm[x >= x.max() - tie_mm]
+    return touching.mean(axis=0).astype(np.float64)

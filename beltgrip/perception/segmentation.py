@@ -1,0 +1,169 @@
+"""Segmentation (paper V-B step 1): the object's region and its outer contour.
+
+Two ways to find the object's pixels:
+
+- `hsv_mask`: the paper's way, colour information given per object (HSV ranges in the
+  pipeline file). OpenCV's HSV: H in [0, 180), S and V in [0, 256).
+- `auto_mask`: no per-object colour (beyond the paper). The background of the hand
+  workspace (dark backdrop, black belts) is learned from the frame itself: the pixels on
+  the border ring of the search window are background by construction (the window is the
+  workspace between and around the belts, or the last object's box plus a margin), and a
+  pixel is object where its chroma (max - min of B, G, R) or brightness (max of B, G, R)
+  stands out of the ring's distribution (above its 99th percentile plus a margin).
+  This is a background *colour* model, not a per-pixel one, so belts that move with the
+  fingers do not show up as foreground. It works for any object that is
+  more colourful or brighter than the hand's backdrop, which is what the 32 samples are.
+
+`object_contour` then keeps the object's outer contour: the biggest external blob,
+refusing frames where that choice would be a guess (nothing big enough, or two blobs of
+similar size).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import msgspec
+import numpy as np
+
+
+class HsvRange(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """An inclusive OpenCV HSV box; hue wraps, so red needs two ranges (or lo.h > hi.h)."""
+
+    lo: tuple[int, int, int]
+    hi: tuple[int, int, int]
+
+    def __post_init__(self) -> None:
+        for name, v in (("lo", self.lo), ("hi", self.hi)):
+            if not (0 <= v[0] <= 179 and 0 <= v[1] <= 255 and 0 <= v[2] <= 255):
+                raise ValueError(f"HSV {name}={v} out of range (H 0..179, S and V 0..255)")
+
+
+def hsv_mask(hsv: np.ndarray, ranges: list[HsvRange]) -> np.ndarray:
+    """uint8 mask (255 = inside) of HSV pixels inside any of `ranges`; a range with
+    lo.h > hi.h wraps around hue 180 (red)."""
+    mask = np.zeros(hsv.shape[:2], np.uint8)
+    for r in ranges:
+        if r.lo[0] <= r.hi[0]:
+            mask |= cv2.inRange(hsv, r.lo, r.hi)
+        else:
+            mask |= cv2.inRange(hsv, r.lo, (179, r.hi[1], r.hi[2]))
+            mask |= cv2.inRange(hsv, (0, r.lo[1], r.lo[2]), r.hi)
+    return mask
+
+
+def _ring(a: np.ndarray, w: int) -> np.ndarray:
+    """The values on the border ring of width `w` of a 2-D array."""
+    return np.concatenate(
+        (a[:w].ravel(), a[-w:].ravel(), a[w:-w, :w].ravel(), a[w:-w, -w:].ravel())
+    )
+
+
+@dataclass(frozen=True)
+class AutoThresholds:
+    """What `auto_mask` decided from the background ring (kept for diagnostics)."""
+
+    chroma: float
+    value: float
+
+
+def auto_thresholds(
+    chroma: np.ndarray, value: np.ndarray, ring_px: int, quantile: float, margin: float
+) -> AutoThresholds:
+    """Background statistics from the window's border ring -> foreground thresholds.
+
+    Threshold = the ring's `quantile` + `margin`. A high quantile, not the median: the ring
+    mixes several background colours (black belt, grey backdrop), and everything the
+    background can look like must stay below the threshold. The ring is background by
+    construction; if the object pokes into it, the threshold rises above the object and
+    the frame is refused or re-done on the whole workspace, never answered with a cut
+    outline (the pipeline's border test).
+    """
+    out = []
+    for a in (chroma, value):
+        ring = _ring(a, ring_px)
+        out.append(float(np.quantile(ring, quantile)) + margin)
+    return AutoThresholds(*out)
+
+
+def auto_mask(
+    bgr: np.ndarray,
+    hsv: np.ndarray | None = None,
+    ring_px: int = 2,
+    quantile: float = 0.99,
+    margin: float = 30.0,
+) -> tuple[np.ndarray, AutoThresholds]:
+    """Object mask without per-object colour (see the module docstring).
+
+    chroma = max(B,G,R) - min(B,G,R) = S * V / 255 and value = V, from the HSV image when
+    given (already computed for the marker), else from `bgr`. Chroma rather than
+    saturation: on near-black pixels noise gives a high saturation but a small chroma.
+    """
+    if bgr.shape[0] <= 2 * ring_px or bgr.shape[1] <= 2 * ring_px:
+        raise ValueError(f"window {bgr.shape[1]}x{bgr.shape[0]} too small for the border ring")
+    if hsv is None:
+        hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    _, s, v = cv2.split(hsv)
+    chroma = cv2.multiply(s, v, scale=1.0 / 255.0)
+    th = auto_thresholds(chroma, v, ring_px, quantile, margin)
+    _, m1 = cv2.threshold(chroma, th.chroma, 255, cv2.THRESH_BINARY)
+    _, m2 = cv2.threshold(v, th.value, 255, cv2.THRESH_BINARY)
+    return cv2.bitwise_or(m1, m2), th
+
+
+@dataclass(frozen=True)
+class Blob:
+    """The chosen outer contour (N, 2) int32 pixels of the window, and why it was chosen."""
+
+    contour: np.ndarray
+    area_px: float
+    n_blobs: int  # blobs of at least the minimum area
+    touches_border: bool
+
+
+class SegmentationError(ValueError):
+    """No object contour can be chosen; the message is the observation's `reason`."""
+
+
+def object_contour(mask: np.ndarray, min_area_px: float, ambiguity_ratio: float) -> Blob:
+    """The object's outer contour: the largest external blob of `mask`.
+
+    Blobs under `min_area_px` (noise specks) are ignored. If the second largest blob is
+    at least `ambiguity_ratio` times the largest, which one is the object is a guess, so
+    the frame is refused (SegmentationError) rather than answered wrongly.
+    """
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        raise SegmentationError("no object pixels in the region of interest")
+    areas = np.array([cv2.contourArea(c) for c in contours])
+    big = np.flatnonzero(areas >= min_area_px)
+    if big.size == 0:
+        raise SegmentationError(
+            f"no blob of at least {min_area_px:.0f} px (largest {areas.max():.0f} px)"
+        )
+    order = big[np.argsort(areas[big])[::-1]]
+    if order.size > 1 and areas[order[1]] >= ambiguity_ratio * areas[order[0]]:
+        raise SegmentationError(
+            f"{order.size} blobs of similar size ({areas[order[0]]:.0f} and "
+            f"{areas[order[1]]:.0f} px): which one is the object is ambiguous"
+        )
+    c = contours[order[0]].reshape(-1, 2)
+    h, w = mask.shape
+    x, y, bw, bh = cv2.boundingRect(c)
+    touches = x <= 0 or y <= 0 or x + bw >= w or y + bh >= h
+    return Blob(c, float(areas[order[0]]), int(order.size), touches)
+
+
+def blob_centroid(mask: np.ndarray, min_area_px: float) -> tuple[float, float] | None:
+    """Centroid of the largest external blob of `mask` (moments of its outline), if it has
+    at least `min_area_px`; None otherwise."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    best, best_m = 0.0, None
+    for c in contours:
+        m = cv2.moments(c)
+        if m["m00"] > best:
+            best, best_m = m["m00"], m
+    if best_m is None or best < min_area_px:
+        return None
+    return best_m["m10"] / best_m["m00"], best_m["m01"] / best_m["m00"]
