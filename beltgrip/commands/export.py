@@ -1,0 +1,63 @@
+"""Export a recording for viewers: Foxglove-readable MCAP, or the camera as mp4 video.
+
+--format foxglove: a copy with JSON message encoding (Foxglove does not decode msgpack);
+  images (camera colour, depth as a colour map, perception overlay) become
+  foxglove.CompressedImage JPEGs, so the Image panel shows them.
+--format mp4: the recorded overlay (perception.overlay) as video, or, when the recording
+  has none, the colour camera with the recorded observation (contour, hull, contacts,
+  centroid) drawn on it; frame rate from the recorded stamps unless --fps.
+
+Exit status: 0 written, 1 unreadable input or nothing to export.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from beltgrip.recording.reader import RecordingError, TopicFilter
+from beltgrip.recording.tools import export_foxglove, export_mp4
+from beltgrip.recording.writer import WriterError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("input", metavar="IN", help="recording")
+    parser.add_argument("output", metavar="OUT", help="file to write (.mcap or .mp4)")
+    parser.add_argument("--format", choices=["foxglove", "mp4"], required=True)
+    parser.add_argument(
+        "--include",
+        action="append",
+        default=[],
+        metavar="GLOB",
+        help="foxglove: export only matching topics (repeatable)",
+    )
+    parser.add_argument(
+        "--exclude",
+        action="append",
+        default=[],
+        metavar="GLOB",
+        help="foxglove: skip matching topics (repeatable)",
+    )
+    parser.add_argument("--jpeg-quality", type=int, default=90)
+    parser.add_argument("--fps", type=float, default=None, help="mp4 frame rate")
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        if args.format == "foxglove":
+            counts = export_foxglove(
+                args.input,
+                args.output,
+                TopicFilter(args.include, args.exclude),
+                jpeg_quality=args.jpeg_quality,
+            )
+            for k, n in sorted(counts.items()):
+                print(f"{k:<32} {n:>8}")
+            print(f"wrote {args.output}")
+        else:
+            n = export_mp4(args.input, args.output, fps=args.fps)
+            print(f"wrote {n} frames to {args.output}")
+    except (RecordingError, WriterError) as exc:
+        print(f"beltgrip export: {exc}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,39 @@
+"""Show what a recording holds: topics, types, counts, rates, duration, gaps, losses.
+
+Reads the whole file (a streamed pass, so truncated and damaged files work too): counts,
+rates and seq gaps are measured from the messages themselves; the recorder's own
+received/written counts come from the file's metadata. Damage (truncation, unreadable
+chunks) is listed with byte offsets.
+
+Exit status: 0 for a complete file with no losses, 1 when the file is unreadable (empty,
+not MCAP), 3 when it is damaged or records losses (what is readable is still shown).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from beltgrip.recording.reader import RecordingError
+from beltgrip.recording.tools import info
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("files", nargs="+", metavar="FILE", help="MCAP recording(s)")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def main(args: argparse.Namespace) -> int:
+    worst = 0
+    for path in args.files:
+        try:
+            rep = info(path)
+        except RecordingError as exc:
+            print(f"beltgrip info: {exc}", file=sys.stderr)
+            worst = max(worst, 1) if worst != 3 else 3
+            continue
+        print(json.dumps(rep.to_dict(), indent=2) if args.json else rep.text())
+        if rep.damaged or rep.losses:
+            worst = 3
+    return worst

@@ -1,0 +1,116 @@
+"""Publish a recording back onto the bus, for the pipeline to process offline.
+
+Modes: at the recorded pace times --rate (default), --fast (as fast as the bus takes),
+or --lockstep (after each trigger message, a colour frame by default, wait until the
+pipeline has answered its seq on the answer topic, control.command by default). Only the
+--topic selection is replayed; the rest of the pipeline runs live. Recorded node
+heartbeats are left out unless --topic selects them.
+
+Keys on a terminal: space pause/resume, s one message while paused, q quit.
+
+Examples:
+  beltgrip replay run.mcap --connect tcp/127.0.0.1:7447
+  beltgrip replay run.mcap --pipeline pipelines/sim.toml --lockstep \
+      --topic 'camera.*' --topic hand.state
+  beltgrip replay run.mcap --connect tcp/127.0.0.1:7447 --rate 0.5 --start-offset 3 \
+      --duration 5 --loop --remap hand1
+
+Exit status: 0 done, 2 unreadable or damaged file (use `beltgrip recover`) or bad options.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from beltgrip.hand import ConfigError
+from beltgrip.recording.cli_common import add_bus_arguments, bus_from_args
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="recording to replay")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--fast", action="store_true", help="as fast as possible")
+    mode.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="wait for the pipeline's answer to each trigger message",
+    )
+    parser.add_argument("--rate", type=float, default=1.0, help="pace multiplier (default 1)")
+    parser.add_argument(
+        "--topic",
+        "--topics",
+        dest="include",
+        action="append",
+        default=[],
+        metavar="GLOB",
+        help="replay only matching topics/keys (repeatable)",
+    )
+    parser.add_argument(
+        "--exclude",
+        action="append",
+        default=None,
+        metavar="GLOB",
+        help="do not replay matching topics (default: node.status)",
+    )
+    parser.add_argument(
+        "--start-offset", type=float, default=0.0, metavar="S", help="skip the first S seconds"
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="replay only S seconds (0: to the end)",
+    )
+    parser.add_argument("--loop", action="store_true", help="start again at the end")
+    parser.add_argument(
+        "--remap",
+        default="",
+        metavar="NAMESPACE",
+        help="publish into this namespace instead of the recorded one",
+    )
+    parser.add_argument("--trigger", default="camera.color", help="lock-step trigger topic")
+    parser.add_argument("--answer", default="control.command", help="lock-step answer topic")
+    parser.add_argument("--answer-timeout", type=float, default=2.0, metavar="S")
+    parser.add_argument(
+        "--allow-damaged", action="store_true", help="replay the readable part of a damaged file"
+    )
+    add_bus_arguments(parser)
+
+
+def main(args: argparse.Namespace) -> int:
+    from beltgrip.nodes import replayer
+    from beltgrip.nodes.runtime import run_node
+
+    try:
+        choice = bus_from_args(args)
+    except ConfigError as exc:
+        print(f"beltgrip replay: {exc}", file=sys.stderr)
+        return 2
+    params = replayer.Params(
+        file=str(Path(args.file).absolute()),
+        mode="fast" if args.fast else "lockstep" if args.lockstep else "pace",
+        rate=args.rate,
+        include=args.include,
+        exclude=["node.status"] if args.exclude is None else args.exclude,
+        start_offset_s=args.start_offset,
+        duration_s=args.duration,
+        loop=args.loop,
+        remap=args.remap,
+        trigger=args.trigger,
+        answer=args.answer,
+        answer_timeout_s=args.answer_timeout,
+        allow_damaged=args.allow_damaged,
+    )
+    return run_node(
+        "replayer",
+        "replayer",
+        replayer.run,
+        params,
+        choice.bus,
+        choice.namespace,
+        choice.hand,
+        choice.pipeline_dir,
+    )

@@ -1,0 +1,67 @@
+"""Bus options shared by `beltgrip record` and `beltgrip replay`."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+from beltgrip.hand import HandConfig, load_hand
+from beltgrip.nodes.runtime import BusConfig
+from beltgrip.schemas import topics
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("bus")
+    g.add_argument(
+        "--pipeline",
+        metavar="FILE",
+        help="take the bus, namespace and hand from this pipeline file",
+    )
+    g.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        action="append",
+        default=[],
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    g.add_argument(
+        "--mode", choices=["client", "peer"], default="client", help="Zenoh mode (client)"
+    )
+    g.add_argument(
+        "--namespace",
+        default=None,
+        help=f"topic namespace (default: the pipeline's, else {topics.DEFAULT_NAMESPACE})",
+    )
+
+
+@dataclass
+class BusChoice:
+    bus: BusConfig
+    namespace: str
+    hand: HandConfig | None
+    pipeline_dir: Path
+    pipeline_file: Path | None
+
+
+def bus_from_args(args: argparse.Namespace) -> BusChoice:
+    """Raises beltgrip.hand.ConfigError for a bad pipeline file."""
+    if args.pipeline:
+        from beltgrip.pipeline import load_pipeline
+
+        p = load_pipeline(args.pipeline)
+        b = p.spec.bus
+        extra = dict(b.zenoh)
+        if b.mode == "client":
+            extra.setdefault("connect/timeout_ms", b.connect_timeout_ms)
+        connect = tuple(args.connect) or tuple(b.connect)
+        bus = BusConfig(mode=b.mode, connect=connect, zenoh_config=extra)
+        ns = args.namespace if args.namespace is not None else p.spec.namespace
+        return BusChoice(bus, ns, p.hand(), p.dir, p.path)
+    bus = BusConfig(
+        mode=args.mode,
+        connect=tuple(args.connect),
+        zenoh_config={"connect/timeout_ms": 10000} if args.mode == "client" else {},
+    )
+    ns = args.namespace if args.namespace is not None else topics.DEFAULT_NAMESPACE
+    return BusChoice(bus, ns, load_hand(), Path.cwd(), None)
