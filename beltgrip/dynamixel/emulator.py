@@ -113,15 +113,14 @@ class Motor:
         items = ct.items_in(address, len(data))
         if not items or address + len(data) > ct.TABLE_SIZE:
             return p.ERR_ACCESS
+        torque_on = self.get("torque_enable") == 1
+        for it in items:
+            if it.access == "R" or (it.area == "EEPROM" and torque_on):
+                return p.ERR_ACCESS
         if items[0].address < address or items[-1].end > address + len(data):
             return p.ERR_DATA_LENGTH  # an item partly covered
-        torque_on = self.get("torque_enable") == 1
         values = {}
         for it in items:
-            if it.access == "R":
-                return p.ERR_ACCESS
-            if it.area == "EEPROM" and torque_on:
-                return p.ERR_ACCESS
             off = it.address - address
             v = p.from_le(data[off : off + it.size], it.signed)
             if not it.minimum <= v <= it.maximum:

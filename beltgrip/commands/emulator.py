@@ -1,0 +1,95 @@
+"""Emulate the hand's four XL330-M288-T motors (Dynamixel Protocol 2.0) on a pseudo-terminal.
+
+Prints the pty's device path (and makes --link point at it), then answers the real
+dynamixel_sdk as the motors would until Ctrl-C. Point the motor bridge at it with the
+node's `port` parameter, or any Dynamixel tool that accepts a device path.
+
+Faults can be injected from the start: --absent ID, --drop ID:N (next N replies lost),
+--corrupt ID:N (next N replies with a bad CRC), --delay ID:MS, --hw-error ID:BITS
+(Hardware Error Status bits, e.g. 32 = overload).
+
+Exit status: 0 after Ctrl-C / SIGTERM, 2 for bad arguments or hand file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+
+from beltgrip.dynamixel import units
+from beltgrip.dynamixel.emulator import Emulator
+from beltgrip.hand import ConfigError, load_hand
+
+
+def _pair(text: str) -> tuple[int, float]:
+    try:
+        a, b = text.split(":")
+        return int(a), float(b)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected ID:VALUE, got {text!r}") from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--hand", help="hand file (default pipelines/hand.toml): motor IDs")
+    parser.add_argument("--link", help="also make this path a symlink to the pty")
+    parser.add_argument(
+        "--finger-start-mm",
+        nargs=2,
+        type=float,
+        default=(-20.0, 20.0),
+        metavar=("LEFT", "RIGHT"),
+        help="start X of the left and right finger in mm (default -20 20)",
+    )
+    parser.add_argument("--absent", type=int, action="append", default=[], metavar="ID",
+                        help="a motor that never answers (repeatable)")  # fmt: skip
+    for flag, what in (
+        ("--drop", "lose the next N replies of motor ID"),
+        ("--corrupt", "send the next N replies of motor ID with a bad CRC"),
+        ("--delay", "delay every reply of motor ID by MS milliseconds"),
+        ("--hw-error", "set Hardware Error Status of motor ID to BITS (32 = overload)"),
+    ):
+        parser.add_argument(flag, type=_pair, action="append", default=[],
+                            metavar="ID:N", help=f"{what} (repeatable)")  # fmt: skip
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        hand = load_hand(args.hand)
+    except ConfigError as exc:
+        print(f"beltgrip emulator: {exc}", file=sys.stderr)
+        return 2
+    js = units.joints(hand)
+    ids = [j.dxl_id for j in js.values()]
+    left, right = args.finger_start_mm
+    positions = {
+        js["finger_left"].dxl_id: js["finger_left"].mm_to_pulses(left),
+        js["finger_right"].dxl_id: js["finger_right"].mm_to_pulses(right),
+    }
+    emu = Emulator(ids, positions=positions, link=args.link)
+    try:
+        for i in args.absent:
+            emu.faults[i].absent = True
+        for i, n in args.drop:
+            emu.faults[i].drop_next = int(n)
+        for i, n in args.corrupt:
+            emu.faults[i].corrupt_next = int(n)
+        for i, ms in args.delay:
+            emu.faults[i].delay_s = ms / 1000.0
+        for i, bits in args.hw_error:
+            emu.set_hardware_error(i, int(bits))
+    except KeyError as exc:
+        print(f"beltgrip emulator: no motor with ID {exc} (IDs: {ids})", file=sys.stderr)
+        emu.close()
+        return 2
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    emu.start()
+    print(emu.port + (f" (linked from {args.link})" if args.link else ""), flush=True)
+    while not done.wait(0.5):
+        pass
+    emu.close()
+    print(f"served {emu.stats.packets} packets, {emu.stats.replies} replies", file=sys.stderr)
+    return 0

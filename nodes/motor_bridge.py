@@ -1,0 +1,138 @@
+"""The motor bridge node: control.command -> four XL330-M288-T -> hand.state.
+
+A thin loop around `beltgrip.dynamixel.bridge.MotorBridge` (all logic, safety included,
+lives there): it cycles the bus at `rate_hz` (one sync read, one bulk write), publishes
+each HandState read, hands every command to the bridge (which rejects and counts bad
+ones), and reports faults by motor through ctx.error and the NodeStatus counters.
+
+Timing figures go into the NodeStatus counters as integer gauges (the runtime has no
+gauge or rate API yet): `read_us`, `write_us` (last cycle), `cycle_hz_x100` (cycles per
+second over the last second, times 100).
+
+`emulate = true` runs an emulated bus (beltgrip.dynamixel.emulator) on a pty inside the
+node and drives it through the real SDK: a pipeline without hardware, and the node test.
+"""
+
+from __future__ import annotations
+
+import time
+
+import msgspec
+
+from beltgrip.dynamixel import units
+from beltgrip.dynamixel.bridge import MotorBridge, StartupError
+from beltgrip.dynamixel.bus import BusError, SdkBus
+from beltgrip.nodes.runtime import NodeContext
+from beltgrip.schemas.messages import HandCommand
+
+STOP_RANK = 1  # stops with the controller: belts stop and fingers hold before the bus goes
+
+
+class Params(msgspec.Struct, forbid_unknown_fields=True):
+    port: str = ""  # "" = the hand file's motors.port
+    baud: int = 0  # 0 = the hand file's motors.baud
+    rate_hz: float = 100.0  # bus cycles per second
+    tries: int = 3  # attempts per bus operation before a fault is reported
+    rx_timeout_ms: float = 0.0  # 0 = the SDK's (~34 ms); lower only with a 1 ms latency timer
+    # False when command stamps are not on this machine's wall clock (a simulator's clock):
+    # then only the arrival timeout (hand file command_timeout_ms) applies.
+    check_deadline: bool = True
+    emulate: bool = False  # run an emulated bus on a pty inside the node
+    emulate_finger_start_mm: list[float] = [-20.0, 20.0]  # emulated fingers' start X
+
+
+def _set_gauge(ctx: NodeContext, name: str, value: int) -> None:
+    ctx.counters[name] = value  # one dict store: atomic under the GIL
+
+
+def run(ctx: NodeContext, params: Params) -> int:
+    if ctx.hand is None:
+        ctx.error("the motor bridge needs the hand configuration (pipeline `hand`)")
+        return 2
+    if params.rate_hz <= 0:
+        ctx.error(f"rate_hz must be > 0, got {params.rate_hz}")
+        return 2
+    hand = ctx.hand
+    emu = None
+    port = params.port or hand.motors.port
+    if params.emulate:
+        from beltgrip.dynamixel.emulator import Emulator
+
+        js = units.joints(hand)
+        start = dict(zip(("finger_left", "finger_right"), params.emulate_finger_start_mm))
+        emu = Emulator(
+            [j.dxl_id for j in js.values()],
+            positions={js[r].dxl_id: js[r].mm_to_pulses(mm) for r, mm in start.items()},
+        ).start()
+        port = emu.port
+        ctx.log(f"emulated bus on {port}")
+    try:
+        bus = SdkBus(
+            port,
+            params.baud or hand.motors.baud,
+            tries=params.tries,
+            rx_timeout_ms=params.rx_timeout_ms or None,
+        )
+    except BusError as exc:
+        ctx.error(str(exc))
+        if emu:
+            emu.close()
+        return 2
+    bridge = MotorBridge(bus, hand, check_deadline=params.check_deadline)
+    try:
+        return _loop(ctx, params, bridge)
+    except StartupError as exc:
+        ctx.error(f"start-up failed: {exc}")
+        return 2
+    finally:
+        faults = bridge.stop() if bridge.torque else {}
+        for where, text in faults.items():
+            ctx.error(f"shutdown: {where}: {text}")
+        bus.close()
+        if emu:
+            emu.close()
+
+
+def _loop(ctx: NodeContext, params: Params, bridge: MotorBridge) -> int:
+    first = bridge.start()
+    pub = ctx.publisher("hand.state")
+    pub.put(first)
+    ctx.subscribe("control.command")
+    ctx.log(f"4 motors up, cycling at {params.rate_hz} Hz")
+    period = 1.0 / params.rate_hz
+    next_t = time.monotonic()
+    window_t, window_n = next_t, 0
+    last_faults: dict[str, str] = {}
+    last_rejection = ""
+    for ev in ctx.events(timeout_s=period / 2):
+        if isinstance(ev.msg, HandCommand):
+            problem = bridge.submit(ev.msg)
+            if problem:
+                ctx.count("commands_rejected")
+                if problem != last_rejection:
+                    ctx.error(f"command seq {ev.msg.header.seq} rejected: {problem}")
+                    last_rejection = problem
+        now = time.monotonic()
+        if now < next_t:
+            continue
+        next_t = max(next_t + period, now)
+        report = bridge.cycle()
+        ctx.count("cycles")
+        _set_gauge(ctx, "read_us", int(report.read_s * 1e6))
+        _set_gauge(ctx, "write_us", int(report.write_s * 1e6))
+        window_n += 1
+        if now - window_t >= 1.0:
+            _set_gauge(ctx, "cycle_hz_x100", int(100 * window_n / (now - window_t)))
+            window_t, window_n = now, 0
+        if report.state is not None:
+            pub.put(report.state)
+        if report.holding:
+            ctx.count("cycles_holding")
+        for role, fault in report.faults.items():
+            ctx.count(f"fault:{role}")
+            if last_faults.get(role) != fault:
+                ctx.error(f"{role}: {fault}")
+        for role in set(last_faults) - set(report.faults):
+            ctx.log(f"{role}: recovered")
+        last_faults = report.faults
+    return 0
