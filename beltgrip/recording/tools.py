@@ -97,11 +97,14 @@ class InfoReport:
 
     @property
     def losses(self) -> int:
-        """Messages the recorder knows it did not write plus seq gaps seen in the file."""
-        lost = sum(c.seq_gaps for c in self.channels.values())
-        for c in self.recorder_counts.values():
-            lost += max(0, c.get("received", 0) - c.get("written", 0))
-        return lost
+        """The recorder's own count (received - written + upstream seq gaps) when the file
+        has it; else (a crashed recorder) the seq gaps seen in the file's messages."""
+        if self.recorder_counts:
+            return sum(
+                max(0, c.get("received", 0) - c.get("written", 0)) + c.get("seq_gaps", 0)
+                for c in self.recorder_counts.values()
+            )
+        return sum(c.seq_gaps for c in self.channels.values())
 
     @property
     def damaged(self) -> bool:

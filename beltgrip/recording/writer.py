@@ -584,7 +584,7 @@ class Recorder:
         self._writer: McapWriter | None = None
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
-        self._file_stats: dict[str, TopicStats] = {}
+        self._file_counts: dict[str, int] = {}
         self._open_file()  # fail here, in the caller's thread, if the path is unusable
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
@@ -593,9 +593,25 @@ class Recorder:
     def receive(self, key: str, data: bytes, log_time_ns: int | None = None) -> None:
         """Take one sample. Blocks (or drops, per `on_full`) when the queue is full."""
         t = time.time_ns() if log_time_ns is None else log_time_ns
+        # the header is decoded here, before any drop, so seq gaps measure what was lost
+        # *upstream* (on the bus) and never double-count the recorder's own drops
+        try:
+            seq: int | None = read_header(data).seq
+        except (msgspec.DecodeError, msgspec.ValidationError, ValueError):
+            seq = None
         with self._cv:
             st = self._stat(key)
             st.received += 1
+            if seq is None:
+                st.undecodable += 1
+            elif st.last_seq >= 0:
+                if seq > st.last_seq + 1:
+                    st.seq_gaps += seq - st.last_seq - 1
+                elif seq <= st.last_seq:
+                    st.seq_backwards += 1
+                st.last_seq = seq
+            else:
+                st.first_seq = st.last_seq = seq
             if self._closing or self.error:
                 st.dropped += 1
                 return
@@ -639,7 +655,7 @@ class Recorder:
         self._files.append(path)
         self._schema_ids = {}
         self._channel_ids = {}
-        self._file_stats = {}
+        self._file_counts = {}
         meta = dict(self._info)
         meta.update(
             start_wall_time=wall_time_iso(self._start_ns),
@@ -658,8 +674,8 @@ class Recorder:
         meta = {
             "stop_wall_time": wall_time_iso(now),
             "stop_wall_time_ns": str(now),
-            "counts": json.dumps({k: asdict(v) for k, v in sorted(self._file_stats.items())}),
-            "counts_total": json.dumps({k: asdict(v) for k, v in sorted(self.stats().items())}),
+            "counts": json.dumps({k: asdict(v) for k, v in sorted(self.stats().items())}),
+            "file_messages": json.dumps(dict(sorted(self._file_counts.items()))),
             "next_file": str(next_file or ""),
             "error": self.error,
         }
@@ -688,34 +704,19 @@ class Recorder:
         return cid
 
     def _write_one(self, key: str, data: bytes, log_time: int) -> None:
-        with self._cv:
-            st = self._stats[key]
-        fst = self._file_stats.setdefault(key, TopicStats(topic=st.topic))
         seq, stamp = 0, log_time
         try:
-            h = _header_decoder.decode(data).header
+            h = read_header(data)
             seq, stamp = h.seq, max(0, h.stamp_ns)
         except (msgspec.DecodeError, msgspec.ValidationError, ValueError):
-            st.undecodable += 1
-            fst.undecodable += 1
-        else:
-            for s in (st, fst):
-                if s.last_seq >= 0:
-                    if seq > s.last_seq + 1:
-                        s.seq_gaps += seq - s.last_seq - 1
-                    elif seq <= s.last_seq:
-                        s.seq_backwards += 1
-                else:
-                    s.first_seq = seq
-                s.last_seq = seq
+            pass  # counted as undecodable on receipt; written as received
         assert self._writer is not None
         self._writer.add_message(self._channel(key), log_time, stamp, seq, data)
         with self._cv:
+            st = self._stats[key]
             st.written += 1
             st.bytes += len(data)
-        fst.received += 1
-        fst.written += 1
-        fst.bytes += len(data)
+        self._file_counts[key] = self._file_counts.get(key, 0) + 1
 
     def _maybe_split(self) -> None:
         w = self._writer
