@@ -59,7 +59,12 @@ def run(ctx: NodeContext, params: Params) -> int:
         from beltgrip.dynamixel.emulator import Emulator
 
         js = units.joints(hand)
-        start = dict(zip(("finger_left", "finger_right"), params.emulate_finger_start_mm))
+        if len(params.emulate_finger_start_mm) != 2:
+            ctx.error("emulate_finger_start_mm needs two values (left, right)")
+            return 2
+        start = dict(
+            zip(("finger_left", "finger_right"), params.emulate_finger_start_mm, strict=True)
+        )
         emu = Emulator(
             [j.dxl_id for j in js.values()],
             positions={js[r].dxl_id: js[r].mm_to_pulses(mm) for r, mm in start.items()},
