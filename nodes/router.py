@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import msgspec
 
+from beltgrip.launch import ROUTER_RANK
 from beltgrip.nodes.runtime import BusConfig, NodeContext
 
-STOP_RANK = 9  # the last to stop: every other node flushes through it first
+STOP_RANK = ROUTER_RANK  # the last to stop: every other node flushes through it first
 
 
 class Params(msgspec.Struct, forbid_unknown_fields=True):
-    listen: list[str] = ["tcp/127.0.0.1:7447"]
+    listen: list[str] = msgspec.field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
     # Extra Zenoh settings for the router only (TLS keys, access control).
     zenoh: dict[str, object] = {}
 

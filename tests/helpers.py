@@ -1,0 +1,79 @@
+"""Shared test plumbing: unique loopback ports, throw-away pipelines, client sessions.
+
+Every test that touches Zenoh builds its own pipeline on a port no other test uses and
+talks to it over loopback only; every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from beltgrip.hand import DEFAULT_HAND_FILE
+from beltgrip.nodes.runtime import BusConfig, zenoh_config
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+def write_pipeline(
+    folder: Path, nodes: dict[str, dict[str, Any]], port: int | None = None, **top: Any
+) -> tuple[Path, int]:
+    """A JSON pipeline in `folder` with a router on a fresh loopback port plus `nodes`."""
+    port = port or free_port()
+    doc = {
+        "hand": str(DEFAULT_HAND_FILE),
+        "bus": {"connect": [endpoint(port)]},
+        "nodes": {
+            "router": {"type": "router", "params": {"listen": [endpoint(port)]}},
+            **nodes,
+        },
+        **top,
+    }
+    path = folder / "pipeline.json"
+    path.write_text(json.dumps(doc, indent=2))
+    return path, port
+
+
+def launch(pipeline: Path, *args: str) -> subprocess.Popen[str]:
+    """`beltgrip launch` as a child process (stdout and stderr merged, text)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "beltgrip.cli", "launch", str(pipeline), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def client_session(port: int) -> zenoh.Session:
+    bus = BusConfig(
+        mode="client", connect=(endpoint(port),), zenoh_config={"connect/timeout_ms": 10000}
+    )
+    return zenoh.open(zenoh_config(bus))
+
+
+def wait_until(pred: Callable[[], bool], timeout_s: float, step_s: float = 0.02) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step_s)
+    return pred()

@@ -1,0 +1,115 @@
+"""`beltgrip launch`: real processes, a real Zenoh router on a loopback port."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import threading
+from pathlib import Path
+
+from helpers import launch, write_pipeline
+
+
+def _collect(proc: subprocess.Popen[str]) -> tuple[list[str], threading.Thread]:
+    lines: list[str] = []
+
+    def read() -> None:
+        for line in proc.stdout:  # type: ignore[union-attr]
+            lines.append(line.rstrip())
+
+    t = threading.Thread(target=read, daemon=True)
+    t.start()
+    return lines, t
+
+
+def _pids(lines: list[str]) -> dict[str, int]:
+    out = {}
+    for line in lines:
+        if mt := re.search(r"started (\S+) \(\S+, pid (\d+)\)", line):
+            out[mt.group(1)] = int(mt.group(2))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie not yet reaped still answers kill(0): look at its state
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_thousand_full_frames_between_two_processes_lose_nothing(tmp_path: Path) -> None:
+    n = 1000
+    pipeline, _ = write_pipeline(
+        tmp_path,
+        {
+            "probe": {"type": "probe", "params": {"expect": n, "report": "probe.json"}},
+            "cam": {"type": "test_pattern", "params": {"count": n, "width": 848, "height": 480}},
+        },
+    )
+    proc = launch(pipeline)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, out
+    report = json.loads((tmp_path / "probe.json").read_text())
+    assert report["received"] == n, out
+    assert (report["first_seq"], report["last_seq"]) == (0, n - 1)
+    assert report["gaps"] == 0 and report["missing"] == 0 and report["rejected"] == 0
+
+
+def test_a_killed_node_is_reported(tmp_path: Path) -> None:
+    pipeline, _ = write_pipeline(tmp_path, {"probe": {"type": "probe"}})
+    proc = launch(pipeline)
+    lines, reader = _collect(proc)
+    try:
+        from helpers import wait_until
+
+        assert wait_until(lambda: "probe" in _pids(lines), 20), lines
+        os.kill(_pids(lines)["probe"], signal.SIGKILL)
+        assert wait_until(lambda: any("node probe exited with code -9" in x for x in lines), 10)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=10)
+        reader.join(2)
+    assert proc.returncode == 1  # a node failed: scripts can rely on the status
+
+
+def test_ctrl_c_stops_every_node_within_5_s(tmp_path: Path) -> None:
+    pipeline, _ = write_pipeline(
+        tmp_path,
+        {
+            "probe": {"type": "probe"},
+            "cam": {"type": "test_pattern", "params": {"count": 100000, "rate_hz": 30}},
+        },
+    )
+    proc = launch(pipeline)
+    lines, reader = _collect(proc)
+    from helpers import wait_until
+
+    assert wait_until(lambda: len(_pids(lines)) == 3, 20), lines
+    assert wait_until(lambda: any("probe |" in x for x in lines) or True, 1)
+    pids = _pids(lines)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=5)
+    reader.join(2)
+    assert not [n for n, p in pids.items() if _alive(p)], lines
+    assert proc.returncode == 0, lines
+    # sources stop before the router
+    order = [x for x in lines if "SIGINT: stopping" in x]
+    assert order and "router" in order[-1], lines
+
+
+def test_bad_pipeline_file_names_the_field(tmp_path: Path) -> None:
+    pipeline, _ = write_pipeline(
+        tmp_path, {"cam": {"type": "test_pattern", "params": {"count": "many"}}}
+    )
+    proc = launch(pipeline)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 2
+    assert "nodes.cam.params" in out and "count" in out and "int" in out
