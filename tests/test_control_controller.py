@@ -30,7 +30,7 @@ PERIOD_NS = 23_000_000
 
 def rect(a: float, w: float = 30.0, h: float = 20.0, c=(0.0, -41.0)) -> list[tuple[float, float]]:
     pts = np.array([[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2]])
-    return [tuple(p) for p in eq.eq3_rotate_points(pts, (0.0, 0.0), a) + c]
+    return [(float(x), float(y)) for x, y in eq.eq3_rotate_points(pts, (0.0, 0.0), a) + c]
 
 
 def observation(seq: int, poly, theta: float, stamp_ns: int | None = None) -> ObjectObservation:
@@ -39,8 +39,8 @@ def observation(seq: int, poly, theta: float, stamp_ns: int | None = None) -> Ob
     return ObjectObservation(
         header=Header(seq=seq, stamp_ns=seq * PERIOD_NS if stamp_ns is None else stamp_ns),
         found=True,
-        contour_mm=[tuple(p) for p in arr],
-        hull_mm=[tuple(p) for p in arr],
+        contour_mm=[(float(x), float(y)) for x, y in arr],
+        hull_mm=[(float(x), float(y)) for x, y in arr],
         centroid_mm=(float(c[0]), float(c[1])),
         theta_rad=theta,
     )

@@ -1,0 +1,97 @@
+"""The controller node over Zenoh gives the same commands as the Controller in-process."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from pathlib import Path
+
+from helpers import client_session, launch, wait_until, write_pipeline
+from test_control_controller import hand_state, observation, rect
+
+from beltgrip.control.controller import Controller, ControllerParams
+from beltgrip.hand import load_hand
+from beltgrip.schemas import topics
+from beltgrip.schemas.codec import decode, encode
+from beltgrip.schemas.messages import ControllerState, HandCommand
+
+
+def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
+    params = {"method": "proposed", "observation_timeout_s": 0.3, "tick_s": 0.05}
+    pipeline, port = write_pipeline(tmp_path, {"ctrl": {"type": "controller", "params": params}})
+    proc = launch(pipeline)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    reader.start()
+    cmds: list[HandCommand] = []
+    states: list[ControllerState] = []
+    lock = threading.Lock()
+
+    def on_cmd(sample) -> None:
+        with lock:
+            cmds.append(decode(HandCommand, sample.payload.to_bytes()))
+
+    def on_state(sample) -> None:
+        with lock:
+            states.append(decode(ControllerState, sample.payload.to_bytes()))
+
+    session = client_session(port)
+    try:
+        subs = [
+            session.declare_subscriber(topics.key("control.command"), on_cmd),
+            session.declare_subscriber(topics.key("control.state"), on_state),
+        ]
+        pub_state = session.declare_publisher(topics.key("hand.state"))
+        pub_obs = session.declare_publisher(topics.key("perception.object"))
+        # The node is in its loop (subscribed) once its watchdog holds arrive.
+        assert wait_until(lambda: any(c.phase == "no_observation" for c in cmds), 30), lines
+        with lock:
+            cmds.clear()
+            states.clear()
+
+        frames = [
+            (hand_state(k, b=(-0.1 * k, 0.1 * k), bv=(-5.0, 5.0)),
+             observation(k, rect(0.3 + 0.012 * k), 0.012 * k))
+            for k in range(8)
+        ]  # fmt: skip
+        pub_obs.put(b"\x00not a message")  # counted and dropped by the runtime
+        # A new publisher's first samples can race its declaration through the router:
+        # send the first hand state early (hand.state keeps only the latest anyway).
+        pub_state.put(encode(frames[0][0]))
+        time.sleep(0.5)
+        for k, (hs, obs) in enumerate(frames):
+            pub_state.put(encode(hs))
+            # Zenoh orders samples per key, not across keys: in lock-step the frame's
+            # hand state leads its observation by perception's processing time; stand in
+            # for it so that "pair with the latest hand state" pairs the same frame.
+            time.sleep(0.03)
+            pub_obs.put(encode(obs))
+            assert wait_until(
+                lambda k=k: (
+                    sum(c.header.seq == k and c.phase != "no_observation" for c in cmds) == 1
+                ),
+                10,
+            ), lines
+        ref = Controller(
+            ControllerParams(method="proposed", observation_timeout_s=0.3), load_hand()
+        )
+        want = [ref.step(obs, hs) for hs, obs in frames]
+        with lock:
+            got_c = [c for c in cmds if c.phase != "no_observation"]
+            got_s = [s for s in states if s.phase != "no_observation"]
+        assert got_c == [w[0] for w in want]
+        assert got_s == [w[1] for w in want]
+        # silence: the watchdog holds (belts stopped, fingers held)
+        assert wait_until(lambda: any(c.phase == "no_observation" for c in cmds), 5)
+        hold = next(c for c in cmds if c.phase == "no_observation")
+        assert (hold.finger_vel_mm_s.left, hold.belt_vel_mm_s.right) == (0.0, 0.0)
+        for s in subs:
+            s.undeclare()
+    finally:
+        session.close()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+        reader.join(2)
+    assert proc.returncode == 0, lines
+    assert any("rejected bad message" in x for x in lines), lines
