@@ -41,7 +41,7 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     mode: Literal["pace", "fast", "lockstep"] = "pace"
     rate: float = 1.0
     include: list[str] = []
-    exclude: list[str] = ["node.status"]
+    exclude: list[str] = msgspec.field(default_factory=lambda: ["node.status"])
     start_offset_s: float = 0.0
     duration_s: float = 0.0
     loop: bool = False

@@ -83,7 +83,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from beltgrip.nodes import replayer
     from beltgrip.nodes.runtime import run_node
+    from beltgrip.recording.reader import RecordingError, open_recording
 
+    try:  # check the file before touching the bus: a bad file is a quick, clear error
+        open_recording(args.file, allow_damaged=args.allow_damaged).close()
+    except RecordingError as exc:
+        print(f"beltgrip replay: {exc}", file=sys.stderr)
+        return 2
     try:
         choice = bus_from_args(args)
     except ConfigError as exc:
