@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Set everything up on a fresh Debian machine (Python >= 3.11), then run one thing:
+#   ./setup.sh demo [ARGS]   the simulated pipeline rotating an object (beltgrip demo ARGS)
+#   ./setup.sh test [ARGS]   the test suite (pytest ARGS)
+#   ./setup.sh lint          ruff check and format check
+#   ./setup.sh env           only set up; then use .venv/bin/beltgrip
+# Idempotent: a second run reuses .venv and reinstalls only when pyproject.toml changed.
+set -euo pipefail
+cd "$(dirname "$0")"
+verb=${1:-env}; shift || true
+
+need_apt=()
+# pyrealsense2 loads the system's libusb-1.0 at import time (capture node only).
+ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || need_apt+=(libusb-1.0-0)
+PY=${PYTHON:-python3}
+"$PY" -c 'import sys; assert sys.version_info >= (3, 11)' 2>/dev/null || {
+  echo "setup.sh: needs Python >= 3.11 as '$PY' (set PYTHON=...)" >&2; exit 1; }
+"$PY" -c 'import venv, ensurepip' 2>/dev/null || need_apt+=(python3-venv)
+if ((${#need_apt[@]})); then
+  if [[ $(id -u) == 0 ]]; then SUDO=""; elif command -v sudo >/dev/null; then SUDO=sudo; else
+    echo "setup.sh: please install ${need_apt[*]} (apt-get) and rerun" >&2; exit 1; fi
+  echo "setup.sh: installing system packages: ${need_apt[*]}"
+  $SUDO apt-get install -y -q "${need_apt[@]}" >/dev/null 2>&1 || {
+    $SUDO apt-get update -q >/dev/null && $SUDO apt-get install -y -q "${need_apt[@]}" >/dev/null; }
+fi
+
+if [[ ! -x .venv/bin/python ]]; then
+  echo "setup.sh: creating .venv"
+  "$PY" -m venv .venv
+fi
+stamp=.venv/.beltgrip-installed
+if [[ ! -f $stamp || pyproject.toml -nt $stamp ]]; then
+  echo "setup.sh: installing beltgrip and its dependencies into .venv (a few minutes the first time)"
+  .venv/bin/python -m pip install -q --upgrade pip
+  .venv/bin/python -m pip install -q -e '.[test]'
+  touch "$stamp"
+fi
+
+case "$verb" in
+  demo) exec .venv/bin/beltgrip demo "$@" ;;
+  test) exec .venv/bin/python -m pytest "$@" ;;
+  lint) .venv/bin/ruff check . && exec .venv/bin/ruff format --check . ;;
+  env) echo "setup.sh: ready; run .venv/bin/beltgrip --help" ;;
+  *) echo "setup.sh: unknown verb '$verb' (demo, test, lint, env)" >&2; exit 2 ;;
+esac
