@@ -341,14 +341,14 @@ def make_object(
         clean.pop()
     if len(clean) < 3:
         raise ObjectError(f"object {name!r}: outline needs at least 3 distinct points")
-    area = polygon_area(clean)
-    if abs(area) < 1.0:
-        raise ObjectError(f"object {name!r}: outline area {abs(area):.3g} mm^2 is (near) zero")
     hit = self_intersection(clean)
     if hit is not None:
         raise ObjectError(
             f"object {name!r}: outline is self-intersecting (edges {hit[0]} and {hit[1]} meet)"
         )
+    area = polygon_area(clean)
+    if abs(area) < 1.0:
+        raise ObjectError(f"object {name!r}: outline area {abs(area):.3g} mm^2 is (near) zero")
     if area < 0:
         clean.reverse()
     cx, cy = polygon_centroid(clean)

@@ -1,0 +1,170 @@
+"""The simulator as a node: publishes the camera, the hand state and the ground truth,
+applies the controller's commands (beltgrip.sim.simulator does all the work).
+
+Publishes `camera.info` (at start and every `info_every` frames), `hand.state`,
+`camera.color`, `camera.depth` (if `sim.depth`), `sim.truth`; subscribes
+`control.command`.
+
+Clocks
+- `lockstep` (deterministic): publish frame k (hand.state before camera.color), wait for
+  the command whose header.seq == k (or `command_timeout_s`, then the frame is answered by
+  None: belts stop, fingers hold), step one control period. A dropped frame (image
+  realism) publishes no image, so nothing will answer it: the last command applies, if
+  its deadline allows. Frame 0 is republished every `handshake_s` until the pipeline
+  answers it (at most `first_command_timeout_s`), so nodes that connect late miss nothing.
+- `realtime`: frame k is published at wall time start + k T and the latest command
+  received by then applies (if its deadline, in the stamps' time base, has not passed):
+  pipeline latency then matters as on the robot.
+
+Exits 0 after publishing the final truth when the trial ends (if `exit_on_end`).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+import msgspec
+
+from beltgrip.nodes.runtime import NodeContext
+from beltgrip.schemas.messages import HandCommand
+from beltgrip.sim.objects import find_object
+from beltgrip.sim.simulator import SimParams, Simulator
+
+
+class Params(msgspec.Struct, forbid_unknown_fields=True):
+    object: str = "square"  # a sample name (objects.md) or a name in `shapes_file`
+    size: Literal["large", "small"] = "large"
+    shapes_file: str = ""  # custom objects (JSON), relative to the pipeline's folder
+    seed: int = 0
+    clock: Literal["lockstep", "realtime"] = "lockstep"
+    command_timeout_s: float = 1.0  # lockstep: wait this long for the answer to frame k
+    first_command_timeout_s: float = 30.0  # lockstep: for frame 0 (pipeline start-up)
+    handshake_s: float = 0.5  # lockstep: republish frame 0 this often until answered
+    start_delay_s: float = 0.0  # realtime: wait before frame 0
+    info_every: int = 100  # republish camera.info every N frames (0: only at start)
+    exit_on_end: bool = True
+    sim: SimParams = SimParams()
+
+
+class _Frames:
+    """Publishes one frame's messages in the fixed order."""
+
+    def __init__(self, ctx: NodeContext, sim: Simulator, params: Params) -> None:
+        self.ctx, self.sim, self.params = ctx, sim, params
+        self.info = ctx.publisher("camera.info")
+        self.state = ctx.publisher("hand.state")
+        self.color = ctx.publisher("camera.color")
+        self.depth = ctx.publisher("camera.depth") if sim.params.depth else None
+        self.truth = ctx.publisher("sim.truth")
+
+    def publish(self) -> bool:
+        """Publish the current frame; False when its image was dropped."""
+        sim, n = self.sim, self.params.info_every
+        if sim.seq == 0 or (n > 0 and sim.seq % n == 0):
+            self.info.put(sim.camera_info())
+        self.state.put(sim.hand_state())
+        dropped = sim.frame_dropped()
+        if dropped:
+            self.ctx.count("frames_dropped")
+        else:
+            color, depth = sim.render()
+            self.color.put(color)
+            if self.depth is not None and depth is not None:
+                self.depth.put(depth)
+        self.truth.put(sim.truth())
+        return not dropped
+
+
+def run(ctx: NodeContext, params: Params) -> int:
+    if ctx.hand is None:
+        ctx.error("the sim node needs the hand configuration")
+        return 2
+    shapes = str(ctx.pipeline_dir / params.shapes_file) if params.shapes_file else None
+    obj = find_object(params.object, params.size, shapes)
+    sim = Simulator(ctx.hand, obj, params.sim, params.seed)
+    ctx.subscribe("control.command")
+    frames = _Frames(ctx, sim, params)
+    ctx.log(
+        f"{obj.name}/{obj.size} seed {params.seed}, {params.clock} clock, "
+        f"period {sim.params.control_period_s * 1000:.2f} ms"
+    )
+    if params.clock == "lockstep":
+        return _lockstep(ctx, sim, frames, params)
+    return _realtime(ctx, sim, frames, params)
+
+
+def _ended(ctx: NodeContext, sim: Simulator, params: Params) -> bool:
+    if sim.status != "running" and params.exit_on_end:
+        tr = sim.truth()
+        ctx.log(f"trial ended: {tr.status} at {tr.sim_time_s:.2f} s ({tr.detail})")
+        return True
+    return False
+
+
+def _lockstep(ctx: NodeContext, sim: Simulator, frames: _Frames, params: Params) -> int:
+    events = ctx.events(timeout_s=0.005)
+    last: HandCommand | None = None
+    while not ctx.stopping.is_set():
+        shown = frames.publish()
+        if _ended(ctx, sim, params):
+            return 0
+        k = sim.seq
+        cmd: HandCommand | None = None
+        if shown:
+            first = k == 0
+            limit = params.first_command_timeout_s if first else params.command_timeout_s
+            t0 = time.monotonic()
+            t_pub = t0
+            for ev in events:
+                now = time.monotonic()
+                if ev.topic == "control.command":
+                    msg = ev.msg
+                    assert isinstance(msg, HandCommand)
+                    if msg.header.seq == k:
+                        cmd = msg
+                        break
+                    ctx.count("commands_stale")
+                if now - t0 >= limit:
+                    ctx.count("command_timeouts")
+                    break
+                if first and params.handshake_s > 0 and now - t_pub >= params.handshake_s:
+                    frames.publish()
+                    t_pub = now
+            else:
+                return 0  # stopping
+        else:
+            cmd = last
+        if cmd is not None:
+            last = cmd
+        sim.step(cmd)
+    return 0
+
+
+def _realtime(ctx: NodeContext, sim: Simulator, frames: _Frames, params: Params) -> int:
+    if params.start_delay_s > 0:
+        time.sleep(params.start_delay_s)
+    period = sim.params.control_period_s
+    events = ctx.events(timeout_s=0.001)
+    latest: HandCommand | None = None
+    t0 = time.monotonic()
+    frames.publish()
+    if _ended(ctx, sim, params):
+        return 0
+    for ev in events:
+        if ev.topic == "control.command":
+            msg = ev.msg
+            assert isinstance(msg, HandCommand)
+            if latest is None or msg.header.seq >= latest.header.seq:
+                latest = msg
+        due = t0 + (sim.seq + 1) * period
+        now = time.monotonic()
+        if now < due:
+            continue
+        if now - due > period:
+            ctx.count("late_frames")
+        sim.step(latest)  # past its deadline (stamp time base) it counts as None
+        frames.publish()
+        if _ended(ctx, sim, params):
+            return 0
+    return 0

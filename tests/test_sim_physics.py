@@ -1,0 +1,157 @@
+"""Physics of the simulated belt gripper, asserted with tolerances (issue 3, "done means")."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from beltgrip.hand import load_hand
+from beltgrip.schemas.messages import LR, HandCommand, Header
+from beltgrip.sim.objects import sample
+from beltgrip.sim.simulator import SimParams, Simulator
+
+HAND = load_hand()
+
+
+def cmd(sim: Simulator, finger: tuple[float, float], belt: tuple[float, float]) -> HandCommand:
+    return HandCommand(
+        Header(sim.seq, sim.stamp_ns), LR(*finger), LR(*belt), sim.stamp_ns + 1_000_000_000
+    )
+
+
+def run(sim: Simulator, seconds: float, finger=(0.0, 0.0), belt=(0.0, 0.0)) -> None:
+    for _ in range(round(seconds / sim.params.control_period_s)):
+        if sim.status != "running":
+            return
+        sim.step(cmd(sim, finger, belt))
+
+
+@pytest.mark.parametrize(("size", "v"), [("large", 10.0), ("small", 6.0)])
+def test_circle_turns_at_v_over_r(size: str, v: float) -> None:
+    """Belts at -v / +v (left / right): omega = v / r, counter-clockwise, within 5 %."""
+    obj = sample("circle", size)
+    r = max(math.hypot(*p) for p in obj.outline_mm)
+    sim = Simulator(HAND, obj, SimParams(), seed=0)
+    run(sim, 0.5, belt=(-v, v))  # past the belts' acceleration ramp
+    th0, t0 = sim.truth().theta_rad, sim.sim_time_s
+    run(sim, 4.0, belt=(-v, v))
+    tr = sim.truth()
+    omega = (tr.theta_rad - th0) / (tr.sim_time_s - t0)
+    assert tr.status in ("running", "success")
+    assert omega == pytest.approx(v / r, rel=0.05)
+    # it turned in place: the centroid stayed between the belts
+    assert abs(tr.x_mm) < 1.0 and abs(tr.y_mm - HAND.geometry.belt_mid_y_mm) < 1.0
+
+
+def test_square_held_with_belts_stopped_and_falls_when_opened() -> None:
+    sim = Simulator(HAND, sample("square"), SimParams(stall_s=60.0), seed=0)
+    x0, y0, th0 = sim.object_pose_mm()
+    fl, fr = sim.finger_pos_mm()
+    assert fr - fl < 30.0  # squeezed: narrower than the square
+    assert sim.grasp_force_n()[0] > 0.5 and sim.grasp_force_n()[1] < -0.5
+    run(sim, 10.0)
+    x, y, th = sim.object_pose_mm()
+    assert sim.status == "running"
+    assert math.hypot(x - x0, y - y0) < 0.5
+    assert abs(th - th0) < math.radians(0.5)
+    # open both fingers (left toward -X, right toward +X): it falls
+    run(sim, 2.0, finger=(-3.0, 3.0))
+    tr = sim.truth()
+    assert tr.status == "drop", tr.detail
+    assert tr.y_mm < y0 - 10
+
+
+def test_fingers_that_cannot_follow_the_width_drop_or_jam_a_rectangle() -> None:
+    """Section III-A1: rotating a rectangle needs the width to change; held fingers
+    cannot follow, so the rectangle falls out or jams (stall)."""
+    sim = Simulator(HAND, sample("rectangle"), SimParams(stall_s=5.0), seed=0)
+    run(sim, 30.0, belt=(-10.0, 10.0))
+    tr = sim.truth()
+    assert tr.status in ("drop", "stall"), (tr.status, tr.detail)
+    assert tr.theta_rad - sample("rectangle").marker_angle_rad < math.radians(180)
+
+
+def test_grasp_force_turns_a_polygon_squeezed_at_an_angle() -> None:
+    """Section III-A2: a square pinched at its corners (phi != 0) with belts stopped turns
+    toward the flat orientation by the grasp force alone; at phi = 0 it does not."""
+    tilted = Simulator(HAND, sample("square"), SimParams(init_angle_deg=15.0), seed=0)
+    th0 = tilted.object_pose_mm()[2]
+    run(tilted, 1.0)
+    assert tilted.object_pose_mm()[2] - th0 < -math.radians(2.0)
+    flat = Simulator(HAND, sample("square"), SimParams(init_angle_deg=0.0), seed=0)
+    run(flat, 1.0)
+    assert abs(flat.object_pose_mm()[2]) < math.radians(0.2)
+
+
+def test_belt_compliance_deflects_more_with_a_deeper_squeeze() -> None:
+    soft = Simulator(HAND, sample("square"), SimParams(init_squeeze_mm=0.5), seed=0)
+    hard = Simulator(HAND, sample("square"), SimParams(init_squeeze_mm=1.5), seed=0)
+    d_soft, d_hard = soft.belt_deflection_mm()[0].max(), hard.belt_deflection_mm()[0].max()
+    assert 0.1 < d_soft < d_hard <= HAND.belt_rubber.max_deflection_mm + 1e-6
+    assert hard.grasp_force_n()[0] > 1.5 * soft.grasp_force_n()[0]
+
+
+def test_finger_velocity_and_acceleration_limits() -> None:
+    sim = Simulator(HAND, sample("circle", "small"), SimParams(), seed=0)
+    f = HAND.finger
+    fl0 = sim.finger_pos_mm()[0]
+    sim.step(cmd(sim, (-100.0, 0.0), (0.0, 0.0)))  # opening the left finger, far too fast
+    v1 = sim.hand_state().finger_vel_mm_s.left
+    assert -f.max_acc_mm_s2 * sim.params.control_period_s * 1.5 < v1 < 0
+    run(sim, 0.5, finger=(-100.0, 0.0))
+    hs = sim.hand_state()
+    assert hs.finger_vel_mm_s.left == pytest.approx(-f.max_vel_mm_s, rel=0.05)
+    assert hs.finger_pos_mm.left < fl0
+    assert hs.belt_vel_mm_s.left == 0.0
+
+
+def test_same_seed_same_inputs_bit_identical() -> None:
+    p = SimParams(noise_sigma=3.0, init_jitter_deg=2.0, init_jitter_mm=0.5, drop_prob=0.2)
+
+    def trajectory(seed: int) -> tuple[np.ndarray, list[bytes], list[bool]]:
+        sim = Simulator(HAND, sample("hexagon"), p, seed=seed)
+        qs, imgs, drops = [], [], []
+        for k in range(60):
+            sim.step(cmd(sim, (0.3, -0.3), (-8.0, 8.0 if k % 7 else 4.0)))
+            qs.append(sim.data.qpos.copy())
+            drops.append(sim.frame_dropped())
+            if k % 20 == 0:
+                imgs.append(sim.render()[0].data)
+        return np.array(qs), imgs, drops
+
+    a, b, c = trajectory(3), trajectory(3), trajectory(4)
+    assert a[0].tobytes() == b[0].tobytes()
+    assert a[1] == b[1] and a[2] == b[2]
+    assert a[0].tobytes() != c[0].tobytes()  # the jitter follows the seed
+    assert a[1] != c[1]
+
+
+def test_trial_status_success_stall_timeout() -> None:
+    sim = Simulator(HAND, sample("circle"), SimParams(goal_deg=20.0), seed=0)
+    run(sim, 5.0, belt=(-10.0, 10.0))
+    tr = sim.truth()
+    assert tr.status == "success" and tr.contact_left and tr.contact_right
+    assert 20 <= math.degrees(tr.theta_rad - sim._theta0) < 25
+    ended_at = tr.header.seq
+    sim.step(None)
+    assert sim.truth().status == "success" and ended_at + 1 == sim.seq  # latched
+    held = Simulator(HAND, sample("square"), SimParams(stall_s=1.0), seed=0)
+    run(held, 2.0)
+    assert held.status == "stall" and 1.0 <= held.sim_time_s < 1.1
+    slow = Simulator(HAND, sample("circle"), SimParams(timeout_s=0.5), seed=0)
+    run(slow, 1.0, belt=(-2.0, 2.0))
+    assert slow.status == "timeout" and slow.sim_time_s == pytest.approx(0.5, abs=0.03)
+    # clockwise goal: belts the other way
+    cw = Simulator(HAND, sample("circle"), SimParams(goal_deg=-10.0), seed=0)
+    run(cw, 3.0, belt=(10.0, -10.0))
+    assert cw.status == "success"
+
+
+def test_expired_command_stops_the_belts() -> None:
+    sim = Simulator(HAND, sample("circle"), SimParams(), seed=0)
+    old = HandCommand(Header(0, 0), LR(0, 0), LR(-10, 10), deadline_ns=0)
+    for _ in range(20):
+        sim.step(old)
+    assert sim.hand_state().belt_vel_mm_s.right == 0.0
