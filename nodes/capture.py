@@ -49,6 +49,8 @@ def run(ctx: NodeContext, params: Params) -> int:
             params, hand, base_dir=ctx.pipeline_dir, state=state, count=ctx.count, log=ctx.log
         )
 
+    if params.start_delay_s and ctx.stopping.wait(params.start_delay_s):
+        return 0
     try:
         cap = opened()
     except CaptureError as exc:

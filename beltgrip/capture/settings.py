@@ -47,6 +47,7 @@ class CaptureSettings(msgspec.Struct, forbid_unknown_fields=True):
     frame_timeout_s: float = 1.0  # no frame for this long: check the camera is still there
     retry_s: float = 1.0  # after a disconnect, try to reopen the camera this often
     clock_window_s: float = 5.0  # window of the device-to-host offset estimate (timing.py)
+    start_delay_s: float = 0.0  # wait before streaming (lets subscribers' declarations land)
 
     def __post_init__(self) -> None:
         for name in ("width", "height", "fps"):
@@ -60,6 +61,8 @@ class CaptureSettings(msgspec.Struct, forbid_unknown_fields=True):
             raise ValueError(f"white_balance_k must be > 0, got {self.white_balance_k}")
         if self.queue_frames < 1:
             raise ValueError(f"queue_frames must be >= 1, got {self.queue_frames}")
+        if self.start_delay_s < 0:
+            raise ValueError(f"start_delay_s must be >= 0, got {self.start_delay_s}")
         for name in ("frame_timeout_s", "retry_s", "clock_window_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
