@@ -86,9 +86,11 @@ def schedule(f: McapFile, opts: ReplayOptions) -> Iterator[ReplayItem]:
     while True:
         n = 0
         t_lo = t_hi = None
-        for m in f.messages(keep):
-            if first is None:
+        for m in f.messages():
+            if first is None:  # offsets count from the recording's start, not the topic's
                 first = m.log_time
+            if not keep(m.channel):
+                continue
             t = (m.log_time - first) / 1e9
             if t < opts.start_offset_s:
                 continue

@@ -1,0 +1,140 @@
+"""The replay schedule and player, with a fake clock (no Zenoh)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from recording_data import session
+
+from beltgrip.recording.reader import open_recording
+from beltgrip.recording.replay import (
+    Player,
+    PlayerControl,
+    ReplayError,
+    ReplayOptions,
+    remap_key,
+    schedule,
+)
+from beltgrip.recording.writer import Recorder
+
+
+@pytest.fixture
+def rec(tmp_path: Path):
+    msgs = session(20)  # frames every 10 ms: state at +0, image +1 ms, command +5 ms
+    path = tmp_path / "s.mcap"
+    r = Recorder(path)
+    for m in msgs:
+        r.receive(*m)
+    r.close()
+    f = open_recording(path)
+    yield f, msgs
+    f.close()
+
+
+def test_pace_follows_log_time_divided_by_rate(rec) -> None:
+    f, msgs = rec
+    items = list(schedule(f, ReplayOptions(rate=2.0)))
+    assert [i.data for i in items] == [d for _, d, _ in msgs]
+    t0 = msgs[0][2]
+    assert [i.due_s for i in items] == pytest.approx([(t - t0) / 1e9 / 2 for _, _, t in msgs])
+
+
+def test_filters_offset_duration_and_remap(rec) -> None:
+    f, msgs = rec
+    opts = ReplayOptions(
+        include=("camera.*",), start_offset_s=0.05, duration_s=0.05, target_namespace="hand7"
+    )
+    items = list(schedule(f, opts))
+    assert {i.key for i in items} == {"hand7/camera/color"}
+    assert [i.sequence for i in items] == [5, 6, 7, 8, 9]
+    assert items[0].due_s == pytest.approx(0.001)  # relative to the offset
+    assert remap_key("hand0/nodes/x/status", "hand0", "hand1") == "hand1/nodes/x/status"
+    assert remap_key("other/key", "hand0", "hand1") == "other/key"
+
+
+def test_loop_repeats_after_one_period(rec) -> None:
+    f, msgs = rec
+    opts = ReplayOptions(include=("hand.state",), loop=True)
+    it = schedule(f, opts)
+    items = [next(it) for _ in range(40)]
+    assert [i.loop_index for i in items] == [0] * 20 + [1] * 20
+    assert items[20].due_s == pytest.approx(0.2)  # 20 frames of 10 ms
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def sleep(self, d: float) -> None:
+        self.t += d
+
+
+def test_player_publishes_on_time(rec) -> None:
+    f, _ = rec
+    clock = FakeClock()
+    sent: list[tuple[float, int]] = []
+    opts = ReplayOptions(include=("hand.state",))
+    p = Player(
+        schedule(f, opts),
+        opts,
+        lambda i: sent.append((clock.t - 100.0, i.sequence)),
+        clock=clock,
+        sleep=clock.sleep,
+    )
+    stats = p.run()
+    assert stats.published == 20
+    assert [s for _, s in sent] == list(range(20))
+    assert [t for t, _ in sent] == pytest.approx([0.01 * i for i in range(20)], abs=1e-6)
+
+
+def test_lockstep_waits_for_each_answer(rec) -> None:
+    f, _ = rec
+    opts = ReplayOptions(mode="lockstep", include=("camera.color", "hand.state"))
+    log: list[str] = []
+
+    def wait_answer(seq: int, timeout: float) -> bool:
+        log.append(f"wait {seq}")
+        return seq != 3  # frame 3 is never answered: a counted timeout
+
+    p = Player(
+        schedule(f, opts), opts, lambda i: log.append(f"{i.topic} {i.sequence}"), wait_answer
+    )
+    stats = p.run()
+    assert log[:6] == [
+        "hand.state 0",
+        "camera.color 0",
+        "wait 0",
+        "hand.state 1",
+        "camera.color 1",
+        "wait 1",
+    ]
+    assert stats.triggers == 20 and stats.answered == 19 and stats.answer_timeouts == 1
+
+
+def test_pause_and_single_step(rec) -> None:
+    f, _ = rec
+    ctl = PlayerControl()
+    ctl.toggle()  # paused from the start
+    sent: list[int] = []
+    opts = ReplayOptions(mode="fast", include=("hand.state",))
+
+    def publish(i) -> None:
+        sent.append(i.sequence)
+        if len(sent) == 3:
+            ctl.toggle()  # resume after three steps
+
+    for _ in range(3):
+        ctl.step()
+    Player(schedule(f, opts), opts, publish, control=ctl).run()
+    assert sent == list(range(20))
+
+
+def test_bad_options_are_named() -> None:
+    with pytest.raises(ReplayError, match="rate"):
+        ReplayOptions(rate=0)
+    with pytest.raises(KeyError, match="unknown topic"):
+        ReplayOptions(mode="lockstep", answer="no.such")
