@@ -298,7 +298,8 @@ class MotorBridge:
             pos_mm = j.pulses_to_mm(self.present[role][0])
             if active:
                 goal = safety.finger_goal_mm(side, pos_mm, fv[k], self.horizon_s, self.lim)
-                speed = j.speed_to_profile_units(fv[k])
+                # ceil() of the clamped speed can land one unit above Velocity Limit
+                speed = min(j.speed_to_profile_units(fv[k]), self._velocity_limit_units(role))
             else:
                 if role not in self.hold_goal_mm:
                     vel = j.vel_units_to_mm_s(self.present[role][1])

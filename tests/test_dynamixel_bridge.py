@@ -1,0 +1,276 @@
+"""The motor bridge through the real dynamixel_sdk against the pty emulator, and its pure
+safety rules. The bridge's clock is passed explicitly (now_ns), so watchdog timing is
+exact and no test depends on how fast the machine is."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import msgspec
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from beltgrip.dynamixel import control_table as ct
+from beltgrip.dynamixel import safety, units
+from beltgrip.dynamixel.bridge import FINGER_MODE, MotorBridge, StartupError
+from beltgrip.dynamixel.bus import SdkBus, with_retries
+from beltgrip.dynamixel.emulator import Emulator
+from beltgrip.hand import load_hand
+from beltgrip.schemas.messages import LR, HandCommand, Header
+
+HAND = load_hand()
+J = units.joints(HAND)
+IDS = {r: j.dxl_id for r, j in J.items()}
+MS = 1_000_000
+T0 = 1_000_000_000_000
+
+
+def start_positions(left_mm: float = -20.0, right_mm: float = 20.0) -> dict[int, float]:
+    return {
+        IDS["finger_left"]: J["finger_left"].mm_to_pulses(left_mm),
+        IDS["finger_right"]: J["finger_right"].mm_to_pulses(right_mm),
+    }
+
+
+@pytest.fixture
+def emu() -> Iterator[Emulator]:
+    e = Emulator(IDS.values(), positions=start_positions()).start()
+    yield e
+    e.close()
+
+
+@pytest.fixture
+def bridge(emu: Emulator) -> Iterator[MotorBridge]:
+    bus = SdkBus(emu.port, HAND.motors.baud, tries=3, rx_timeout_ms=5)
+    b = MotorBridge(bus, HAND, clock=lambda: T0)
+    b.start()
+    _SYNC.append(bus)
+    yield b
+    _SYNC.clear()
+    bus.close()
+
+
+def cmd(fl=0.0, fr=0.0, bl=0.0, br=0.0, stamp=T0, deadline=T0 + 100 * MS) -> HandCommand:
+    return HandCommand(
+        header=Header(seq=1, stamp_ns=stamp),
+        finger_vel_mm_s=LR(fl, fr),
+        belt_vel_mm_s=LR(bl, br),
+        deadline_ns=deadline,
+    )
+
+
+_SYNC: list[SdkBus] = []
+
+
+def reg(emu: Emulator, role: str, name: str) -> int:
+    """A register of an emulated motor, after the emulator has handled every packet sent
+    so far (sync and bulk writes get no reply: a ping round trip orders them)."""
+    if _SYNC:
+        _SYNC[-1].ping(IDS["finger_left"])
+    return emu.motors[IDS[role]].get(name)
+
+
+# -- conversions and pure safety -----------------------------------------------------------
+def test_unit_conversions_follow_the_hand_file() -> None:
+    fl, br = J["finger_left"], J["belt_right"]
+    assert fl.pulses_to_mm(4096) == pytest.approx(-30.0 + HAND.finger.lead_mm)
+    assert J["finger_right"].pulses_to_mm(4096) == pytest.approx(30.0 - HAND.finger.lead_mm)
+    assert fl.mm_to_pulses(fl.pulses_to_mm(12345)) == 12345
+    # 445 units x 0.229 rpm x 4 mm / 60 = the hand file's 6.8 mm/s finger maximum
+    assert fl.vel_units_to_mm_s(445) == pytest.approx(HAND.finger.max_vel_mm_s, rel=0.01)
+    assert br.vel_units_to_mm_s(445) == pytest.approx(-HAND.belt.max_vel_mm_s, rel=0.01)
+    assert br.mm_s_to_vel_units(-10.0) == round(10.0 / br.mm_s_per_unit())
+    assert fl.mm_s2_to_acc_units(HAND.finger.max_acc_mm_s2) == 168  # hand.toml's comment
+    assert J["belt_left"].mm_s2_to_acc_units(HAND.belt.max_acc_mm_s2) == 45
+    assert units.to_signed(0xFFFFFFFF, 4) == -1 and units.to_unsigned(-1, 2) == 0xFFFF
+
+
+@given(st.floats(allow_nan=True, allow_infinity=True))
+def test_non_finite_commands_are_rejected(v: float) -> None:
+    c = cmd()
+    # a Struct changed after construction is not re-validated: the bridge checks again
+    msgspec.structs.force_setattr(c, "belt_vel_mm_s", LR(v, 0.0))
+    problem = safety.command_problem(c)
+    assert (problem is None) == math.isfinite(v)
+
+
+def test_command_window_is_deadline_and_arrival_timeout() -> None:
+    assert safety.command_in_force(T0 + 50 * MS, T0, T0 + 50 * MS, 100 * MS)
+    assert not safety.command_in_force(T0 + 50 * MS, T0, T0 + 51 * MS, 100 * MS)
+    assert not safety.command_in_force(T0 + 500 * MS, T0, T0 + 101 * MS, 100 * MS)
+    assert safety.command_in_force(T0, T0, T0 + 90 * MS, 100 * MS, check_deadline=False)
+
+
+@given(st.floats(-40, 40), st.floats(-100, 100))
+def test_finger_goals_stay_in_the_stroke_and_hold_never_opens(pos: float, vel: float) -> None:
+    lim = safety.Limits.from_hand(HAND)
+    for side, closing in (("left", 1.0), ("right", -1.0)):
+        lo, hi = lim.stroke(side)
+        goal = safety.finger_goal_mm(side, pos, vel, 0.1, lim)
+        assert lo <= goal <= hi
+        hold = safety.finger_hold_mm(side, pos, vel, lim)
+        assert lo <= hold <= hi
+        if lo <= pos <= hi:
+            assert (hold - pos) * closing >= 0  # never toward open
+
+
+def test_retry_helper_retries_only_what_failed_and_not_permanent_faults() -> None:
+    calls = []
+
+    def attempt(pending: set[int]) -> dict[int, str]:
+        calls.append(sorted(pending))
+        return {i: ("!range" if i == 3 else "timeout") for i in pending if i in (2, 3)}
+
+    assert with_retries([1, 2, 3], attempt, tries=3) == {2: "timeout", 3: "range"}
+    assert calls == [[1, 2, 3], [2], [2]]
+
+
+# -- start-up ------------------------------------------------------------------------------
+def test_startup_configures_every_motor(emu: Emulator, bridge: MotorBridge) -> None:
+    for role in IDS:
+        assert reg(emu, role, "return_delay_time") == 0
+        assert reg(emu, role, "torque_enable") == 1
+        assert reg(emu, role, "profile_acceleration") == J[role].mm_s2_to_acc_units(
+            HAND.finger.max_acc_mm_s2 if role.startswith("finger") else HAND.belt.max_acc_mm_s2
+        )
+    for role in ("finger_left", "finger_right"):
+        assert reg(emu, role, "operating_mode") == FINGER_MODE
+        current = math.floor(units.finger_current_limit_ma(HAND))  # never above the force cap
+        assert reg(emu, role, "current_limit") == reg(emu, role, "goal_current") == current
+    for role in ("belt_left", "belt_right"):
+        assert reg(emu, role, "operating_mode") == ct.MODE_VELOCITY
+        assert reg(emu, role, "goal_velocity") == 0
+
+
+def test_missing_or_wrong_motor_is_named(emu: Emulator) -> None:
+    bus = SdkBus(emu.port, HAND.motors.baud, tries=2, rx_timeout_ms=5)
+    emu.faults[IDS["belt_left"]].absent = True
+    with pytest.raises(StartupError, match=rf"belt_left motor \(ID {IDS['belt_left']}\)"):
+        MotorBridge(bus, HAND).start()
+    emu.faults[IDS["belt_left"]].absent = False
+    emu.motors[IDS["finger_right"]].set("model_number", 1190)  # an XL330-M077
+    with pytest.raises(StartupError, match=r"finger_right .* model 1190, expected 1200"):
+        MotorBridge(bus, HAND).start()
+    bus.close()
+
+
+# -- cycles --------------------------------------------------------------------------------
+def test_one_cycle_reads_state_and_writes_goals(emu: Emulator, bridge: MotorBridge) -> None:
+    rep = bridge.cycle(T0)
+    assert rep.faults == {} and rep.holding
+    s = rep.state
+    assert s.finger_pos_mm == LR(-20.0, 20.0) and s.belt_pos_mm == LR(0.0, 0.0)
+    assert s.torque_enabled and s.hw_error == [0, 0, 0, 0]
+    assert bridge.submit(cmd(fl=2.0, fr=-2.0, bl=-10.0, br=10.0), T0) is None
+    rep = bridge.cycle(T0 + 10 * MS)
+    assert not rep.holding
+    # belts: +Y surface speed; direction -1 on the right motor flips the sign on the wire
+    assert reg(emu, "belt_left", "goal_velocity") == J["belt_left"].mm_s_to_vel_units(-10.0) < 0
+    assert reg(emu, "belt_right", "goal_velocity") == J["belt_right"].mm_s_to_vel_units(10.0) < 0
+    # fingers: goal one command-timeout ahead, Profile Velocity = |v|
+    left_goal = J["finger_left"].pulses_to_mm(reg(emu, "finger_left", "goal_position"))
+    assert left_goal == pytest.approx(-20.0 + 2.0 * 0.1, abs=0.01)
+    assert reg(emu, "finger_left", "profile_velocity") == J["finger_left"].speed_to_profile_units(
+        2.0
+    )
+    right_goal = J["finger_right"].pulses_to_mm(reg(emu, "finger_right", "goal_position"))
+    assert right_goal == pytest.approx(20.0 - 0.2, abs=0.01)
+
+
+def test_out_of_range_commands_never_reach_the_motors(emu: Emulator, bridge: MotorBridge) -> None:
+    bridge.submit(cmd(fl=-1e6, fr=1e6, bl=1e6, br=-1e6, deadline=T0 + 10**12), T0)
+    bridge.cycle(T0)
+    vlim = reg(emu, "belt_left", "velocity_limit")
+    assert abs(reg(emu, "belt_left", "goal_velocity")) <= vlim
+    assert abs(reg(emu, "belt_right", "goal_velocity")) <= vlim
+    assert reg(emu, "finger_left", "profile_velocity") <= reg(emu, "finger_left", "velocity_limit")
+    # opening past the stroke: the goal is clamped to the open stop, width <= 60 mm
+    lg = J["finger_left"].pulses_to_mm(reg(emu, "finger_left", "goal_position"))
+    rg = J["finger_right"].pulses_to_mm(reg(emu, "finger_right", "goal_position"))
+    assert lg >= -HAND.geometry.max_width_mm / 2 - 1e-9
+    assert rg - lg <= HAND.geometry.max_width_mm + 1e-9
+    bad = cmd(bl=5.0)
+    msgspec.structs.force_setattr(bad, "belt_vel_mm_s", LR(5.0, math.nan))
+    before = emu.stats.by_instruction.get(0x93, 0)
+    assert "finite" in bridge.submit(bad, T0)
+    assert bridge.counters["commands_rejected"] == 1
+    assert bridge.cmd.belt_vel_mm_s.right != bad.belt_vel_mm_s.right  # old command kept
+    bridge.cycle(T0 + 1 * MS)
+    reg(emu, "belt_left", "goal_velocity")
+    assert emu.stats.by_instruction.get(0x93, 0) == before + 1  # one bulk write, finite goals
+    assert "not a HandCommand" in bridge.submit({"belt_vel_mm_s": [1, 2]}, T0)
+    with pytest.raises(msgspec.ValidationError):
+        msgspec.convert({**msgspec.to_builtins(cmd()), "deadline_ns": "x"}, HandCommand)
+
+
+def test_watchdog_stops_belts_and_holds_fingers(emu: Emulator, bridge: MotorBridge) -> None:
+    bridge.submit(cmd(fl=3.0, fr=-3.0, bl=20.0, br=20.0, deadline=T0 + 10**12), T0)
+    assert not bridge.cycle(T0 + 99 * MS).holding  # within 100 ms of the last command
+    assert reg(emu, "belt_left", "goal_velocity") != 0
+    rep = bridge.cycle(T0 + 101 * MS)  # absent for more than 100 ms
+    assert rep.holding and bridge.counters["watchdog_holds"] == 1
+    assert reg(emu, "belt_left", "goal_velocity") == reg(emu, "belt_right", "goal_velocity") == 0
+    left = J["finger_left"].pulses_to_mm(reg(emu, "finger_left", "goal_position"))
+    right = J["finger_right"].pulses_to_mm(reg(emu, "finger_right", "goal_position"))
+    assert left >= -20.0 and right <= 20.0  # held where they are or closing: never open
+    # a command past its own deadline is not obeyed either
+    bridge.submit(cmd(bl=20.0, deadline=T0 + 130 * MS), T0 + 120 * MS)
+    assert not bridge.cycle(T0 + 125 * MS).holding
+    assert bridge.cycle(T0 + 131 * MS).holding
+    assert reg(emu, "belt_left", "goal_velocity") == 0
+
+
+# -- faults --------------------------------------------------------------------------------
+def test_a_lost_reply_is_retried_and_the_cycle_succeeds(emu: Emulator, bridge: MotorBridge) -> None:
+    emu.faults[IDS["finger_right"]].drop_next = 1
+    emu.faults[IDS["belt_left"]].corrupt_next = 1
+    rep = bridge.cycle(T0)
+    assert rep.faults == {} and rep.state is not None
+    assert emu.stats.dropped == 1
+
+
+def test_an_absent_motor_is_reported_by_name(emu: Emulator, bridge: MotorBridge) -> None:
+    emu.faults[IDS["belt_right"]].absent = True
+    rep = bridge.cycle(T0)
+    assert rep.state is None  # a state with a stale motor in it would mislead the controller
+    assert list(rep.faults) == ["belt_right"] and "no status packet" in rep.faults["belt_right"]
+    assert bridge.counters["fault:belt_right"] == 1
+    # the other motors were still read and written
+    assert "belt_left" in bridge.fresh and reg(emu, "belt_left", "goal_velocity") == 0
+    emu.faults[IDS["belt_right"]].absent = False
+    assert bridge.cycle(T0 + MS).faults == {}
+
+
+def test_persistent_corruption_and_late_replies_are_faults(
+    emu: Emulator, bridge: MotorBridge
+) -> None:
+    emu.faults[IDS["finger_left"]].corrupt_next = 10
+    rep = bridge.cycle(T0)
+    assert rep.faults["finger_left"] == "corrupt status packet (CRC)"
+    emu.faults[IDS["finger_left"]].corrupt_next = 0
+    emu.faults[IDS["belt_left"]].delay_s = 0.02  # later than the 5 ms read timeout
+    rep = bridge.cycle(T0 + MS)
+    assert "no status packet" in rep.faults["belt_left"]
+    emu.faults[IDS["belt_left"]].delay_s = 0.0
+    bridge.bus.port.clearPort()
+    assert bridge.cycle(T0 + 100 * MS).faults == {}
+
+
+def test_overload_is_reported_and_torque_shown_off(emu: Emulator, bridge: MotorBridge) -> None:
+    emu.set_hardware_error(IDS["finger_left"], ct.HW_OVERLOAD)
+    rep = bridge.cycle(T0)
+    assert rep.faults == {"finger_left": "hardware error: overload"}
+    assert bridge.hw_error["finger_left"] == ct.HW_OVERLOAD
+
+
+def test_shutdown_stops_belts_holds_fingers_and_keeps_torque(
+    emu: Emulator, bridge: MotorBridge
+) -> None:
+    bridge.submit(cmd(bl=20.0, br=-20.0, deadline=T0 + 10**12), T0)
+    bridge.cycle(T0)
+    assert bridge.stop() == {}
+    assert reg(emu, "belt_left", "goal_velocity") == reg(emu, "belt_right", "goal_velocity") == 0
+    assert HAND.motors.shutdown_torque == "hold"
+    assert all(reg(emu, r, "torque_enable") == 1 for r in IDS)
