@@ -485,7 +485,7 @@ class RealSenseCapture:
             stamp = dev + self._rebase_ns
         elif domain == rs.timestamp_domain.hardware_clock:
             m = self.state.clock.map(t_ms, arrival_ns)
-            if m.reset:
+            if m.reset and self._last_stamp is not None:  # not the first frame
                 self.count("clock_resets")
             if m.clamped:
                 self.count("stamps_clamped")
