@@ -80,8 +80,9 @@ class SyntheticD405:
             )
         s, o = self.sensor, rs.option
         s.add_read_only_option(o.depth_units, depth_units_m)
-        # D405 ranges (rs-enumerate-devices -o): exposure 1..200000 us, gain 16..248,
-        # white balance 2800..6500 K in steps of 10
+        # D4xx-like ranges, NOT checked against a D405 (no camera here): exposure 1..200000
+        # us, gain 16..248, white balance 2800..6500 K in steps of 10. The capture code reads
+        # the real device's ranges, so only these tests depend on them.
         s.add_option(o.enable_auto_exposure, _range(rs, 0, 1, 1, 1), True)
         s.add_option(o.exposure, _range(rs, 1, 200000, 1, 33000), True)
         s.add_option(o.gain, _range(rs, 16, 248, 1, 16), True)
