@@ -1,0 +1,128 @@
+"""Does the recorder keep up with the camera? 848x480 bgr8 colour + z16 depth at 90 fps.
+
+Feeds `Recorder.receive` from a producer thread at the camera's rate (hand.toml [camera])
+for `--seconds`, as the Zenoh subscriber thread would, then reports input MB/s, file
+MB/s, losses (received - written), the largest queue and whether the producer was ever
+held back. Two image contents bracket reality: `noisy` (a scene plus +-3 levels of sensor
+noise: compresses like a real sensor, the hard case) and `flat` (a clean render, as from
+the simulator). A last run is unpaced, to show the headroom.
+
+    python -m beltgrip.bench.recorder [--seconds 5] [--compression zstd]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from beltgrip.hand import load_hand
+from beltgrip.recording.writer import Recorder, RecorderOptions, WriterOptions
+from beltgrip.schemas import topics
+from beltgrip.schemas.codec import encode
+from beltgrip.schemas.messages import Header, Image
+
+
+def frames(kind: str, w: int, h: int, n: int = 8) -> list[tuple[Image, Image]]:
+    rng = np.random.default_rng(0)
+    out = []
+    for i in range(n):
+        img = np.full((h, w, 3), 110, np.uint8)
+        img[h // 4 : 3 * h // 4, w // 3 + 4 * i : 2 * w // 3 + 4 * i] = (30, 200, 40)
+        depth = np.full((h, w), 700, np.uint16)
+        depth[h // 4 : 3 * h // 4, w // 3 : 2 * w // 3] = 650
+        if kind == "noisy":
+            img = (img + rng.integers(-3, 4, img.shape)).clip(0, 255).astype(np.uint8)
+            depth = (depth + rng.integers(-5, 6, depth.shape)).astype(np.uint16)
+        out.append(
+            (
+                Image(Header(i, 0), w, h, "bgr8", w * 3, img.tobytes()),
+                Image(Header(i, 0), w, h, "z16", w * 2, depth.astype("<u2").tobytes()),
+            )
+        )
+    return out
+
+
+def run(kind: str, seconds: float, fps: float, compression: str, paced: bool) -> dict:
+    cam = load_hand().camera
+    pool = frames(kind, cam.width, cam.height)
+    kc, kd = topics.key("camera.color"), topics.key("camera.depth")
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "bench.mcap"
+        rec = Recorder(path, options=RecorderOptions(writer=WriterOptions(compression=compression)))
+        n = int(seconds * fps)
+        late = 0
+        cpu0 = os.times()
+        t0 = time.monotonic()
+
+        def produce() -> None:
+            nonlocal late
+            for seq in range(n):
+                due = t0 + seq / fps
+                if paced:
+                    dt = due - time.monotonic()
+                    if dt > 0:
+                        time.sleep(dt)
+                    elif dt < -1.0 / fps:
+                        late += 1
+                c, dep = pool[seq % len(pool)]
+                stamp = time.time_ns()
+                c.header = Header(seq, stamp)
+                dep.header = Header(seq, stamp)
+                rec.receive(kc, encode(c))
+                rec.receive(kd, encode(dep))
+
+        th = threading.Thread(target=produce)
+        th.start()
+        th.join()
+        t_produced = time.monotonic() - t0
+        summary = rec.close()
+        t_total = time.monotonic() - t0
+        cpu1 = os.times()
+        size = sum(f.stat().st_size for f in summary.files)
+    st = summary.stats
+    bytes_in = sum(s.bytes for s in st.values())
+    return {
+        "images": kind,
+        "compression": compression,
+        "paced_fps": fps if paced else None,
+        "frames": n,
+        "seconds_to_produce": round(t_produced, 3),
+        "seconds_incl_close": round(t_total, 3),
+        "achieved_fps": round(n / t_total, 1),
+        "input_MB_s": round(bytes_in / t_total / 1e6, 1),
+        "file_MB_s": round(size / t_total / 1e6, 1),
+        "compression_ratio": round(bytes_in / size, 2),
+        "received": sum(s.received for s in st.values()),
+        "written": sum(s.written for s in st.values()),
+        "lost": sum(s.lost for s in st.values()),
+        "producer_late_frames": late,
+        "producer_blocked": summary.blocked,
+        "max_queue_MB": round(summary.max_queue_bytes / 1e6, 1),
+        "cpu_s": round((cpu1.user - cpu0.user) + (cpu1.system - cpu0.system), 2),
+        "error": summary.error,
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
+    a = ap.parse_args(argv)
+    fps = float(load_hand().camera.fps)
+    results = [
+        run("noisy", a.seconds, fps, a.compression, paced=True),
+        run("flat", a.seconds, fps, a.compression, paced=True),
+        run("noisy", a.seconds, fps, a.compression, paced=False),
+    ]
+    print(json.dumps({"cpu_count": os.cpu_count(), "runs": results}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
