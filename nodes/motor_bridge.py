@@ -38,7 +38,7 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     # then only the arrival timeout (hand file command_timeout_ms) applies.
     check_deadline: bool = True
     emulate: bool = False  # run an emulated bus on a pty inside the node
-    emulate_finger_start_mm: list[float] = [-20.0, 20.0]  # emulated fingers' start X
+    emulate_finger_start_mm: tuple[float, float] = (-20.0, 20.0)  # emulated fingers' start X
 
 
 def _set_gauge(ctx: NodeContext, name: str, value: int) -> None:
@@ -59,9 +59,6 @@ def run(ctx: NodeContext, params: Params) -> int:
         from beltgrip.dynamixel.emulator import Emulator
 
         js = units.joints(hand)
-        if len(params.emulate_finger_start_mm) != 2:
-            ctx.error("emulate_finger_start_mm needs two values (left, right)")
-            return 2
         start = dict(
             zip(("finger_left", "finger_right"), params.emulate_finger_start_mm, strict=True)
         )

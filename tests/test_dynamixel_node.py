@@ -1,0 +1,123 @@
+"""The motor_bridge node over Zenoh (emulated bus inside the node) gives the same states as
+MotorBridge in-process under the same command stream, rejects bad commands, and holds
+when the commands stop."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from pathlib import Path
+
+from helpers import client_session, launch, wait_until, write_pipeline
+
+from beltgrip.dynamixel import units
+from beltgrip.dynamixel.bridge import MotorBridge
+from beltgrip.dynamixel.bus import SdkBus
+from beltgrip.dynamixel.emulator import Emulator
+from beltgrip.hand import load_hand
+from beltgrip.schemas import topics
+from beltgrip.schemas.codec import decode, encode
+from beltgrip.schemas.messages import LR, HandCommand, HandState, Header, NodeStatus
+
+HAND = load_hand()
+STREAM_S = 0.6  # long enough for the fingers to reach their clamped top speed (0.17 s)
+
+
+def command(seq: int, deadline_ns: int | None = None) -> HandCommand:
+    now = time.time_ns()
+    return HandCommand(
+        header=Header(seq=seq, stamp_ns=now),
+        finger_vel_mm_s=LR(100.0, -100.0),  # closing, far above the 6.8 mm/s limit
+        belt_vel_mm_s=LR(-5.0, 5.0),
+        deadline_ns=now + 10**9 if deadline_ns is None else deadline_ns,
+    )
+
+
+def in_process() -> tuple[HandState, HandState, HandState]:
+    js = units.joints(HAND)
+    start = {js["finger_left"].dxl_id: js["finger_left"].mm_to_pulses(-20.0),
+             js["finger_right"].dxl_id: js["finger_right"].mm_to_pulses(20.0)}  # fmt: skip
+    with Emulator([j.dxl_id for j in js.values()], positions=start) as emu:
+        bus = SdkBus(emu.port, HAND.motors.baud, rx_timeout_ms=5)
+        bridge = MotorBridge(bus, HAND)
+        first = bridge.start()
+        t0 = time.monotonic()
+        seq = 0
+        state = first
+        while time.monotonic() - t0 < STREAM_S:
+            seq += 1
+            bridge.submit(command(seq))
+            state = bridge.cycle().state or state
+            time.sleep(0.01)
+        streaming = state
+        while time.monotonic() - t0 < STREAM_S + 0.5:
+            state = bridge.cycle().state or state
+            time.sleep(0.01)
+        bus.close()
+    return first, streaming, state
+
+
+def test_node_matches_in_process(tmp_path: Path) -> None:
+    params = {"emulate": True, "rate_hz": 100.0, "rx_timeout_ms": 5.0}
+    pipeline, port = write_pipeline(
+        tmp_path, {"motors": {"type": "motor_bridge", "params": params}}
+    )
+    proc = launch(pipeline)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+    states: list[HandState] = []
+    status: list[NodeStatus] = []
+    session = client_session(port)
+    try:
+        subs = [
+            session.declare_subscriber(
+                topics.key("hand.state"),
+                lambda s: states.append(decode(HandState, s.payload.to_bytes())),
+            ),
+            session.declare_subscriber(
+                topics.key("node.status", node="motors"),
+                lambda s: status.append(decode(NodeStatus, s.payload.to_bytes())),
+            ),
+        ]
+        pub = session.declare_publisher(topics.key("control.command"))
+        assert wait_until(lambda: len(states) > 5, 30), lines
+        first = states[0]
+        pub.put(b"\x01 not a command")  # the runtime counts and drops it
+        pub.put(encode(command(0, deadline_ns=0)))  # well-formed but no deadline: rejected
+        t0 = time.monotonic()
+        seq = 0
+        while time.monotonic() - t0 < STREAM_S:
+            seq += 1
+            pub.put(encode(command(seq)))
+            time.sleep(0.01)
+        streaming = states[-1]
+        time.sleep(0.5)
+        held = states[-1]
+        assert wait_until(
+            lambda: (
+                status
+                and status[-1].counters.get("commands_rejected", 0) == 1
+                and status[-1].counters.get("rejected:control.command", 0) == 1
+            ),
+            5,
+        ), (status[-1:], lines)
+        for s in subs:
+            s.undeclare()
+    finally:
+        session.close()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+    ref_first, ref_streaming, ref_held = in_process()
+    # Start-up state: same positions, torque on, no errors.
+    assert first.finger_pos_mm == ref_first.finger_pos_mm == LR(-20.0, 20.0)
+    assert first.torque_enabled and ref_first.torque_enabled
+    # Under the stream: the clamped finger speed (an exact count of 0.229 rpm units) and
+    # the commanded belt speed, identical on both paths.
+    assert streaming.finger_vel_mm_s == ref_streaming.finger_vel_mm_s
+    assert streaming.finger_vel_mm_s.left > 6.0 and streaming.finger_vel_mm_s.right < -6.0
+    assert streaming.belt_vel_mm_s == ref_streaming.belt_vel_mm_s
+    # After the commands stop: belts stopped and fingers held on both paths.
+    for s in (held, ref_held):
+        assert s.belt_vel_mm_s == LR(0.0, 0.0) and s.finger_vel_mm_s == LR(0.0, 0.0)
+    assert proc.returncode == 0, lines
