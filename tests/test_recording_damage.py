@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
-from recording_data import session
+from test_recording_data import session
 
 from beltgrip.cli import main as cli
 from beltgrip.recording.reader import McapFile, RecordingError, open_recording
@@ -128,7 +128,7 @@ import sys, time
 from beltgrip.recording.writer import Recorder, RecorderOptions, WriterOptions
 from beltgrip.schemas import topics
 sys.path.insert(0, sys.argv[2])
-from recording_data import image
+from test_recording_data import image
 rec = Recorder(sys.argv[1], options=RecorderOptions(writer=WriterOptions(chunk_duration_s=0.5)))
 seq = 0
 while True:

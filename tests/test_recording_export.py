@@ -9,7 +9,7 @@ from pathlib import Path
 import cv2
 import mcap.reader
 import numpy as np
-from recording_data import session
+from test_recording_data import session
 
 from beltgrip.cli import main as cli
 from beltgrip.recording.writer import Recorder

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from recording_data import session
+from test_recording_data import session
 
 from beltgrip.recording.reader import open_recording
 from beltgrip.recording.replay import (

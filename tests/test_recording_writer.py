@@ -10,7 +10,7 @@ import msgpack
 import pytest
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from recording_data import hand_state, image, session
+from test_recording_data import hand_state, image, session
 
 from beltgrip.recording.writer import (
     Recorder,

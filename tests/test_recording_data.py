@@ -1,4 +1,4 @@
-"""Messages for the recording tests (small, deterministic)."""
+"""Messages for the recording tests (small, deterministic); no tests of its own."""
 
 from __future__ import annotations
 
