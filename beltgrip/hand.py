@@ -36,6 +36,12 @@ class Geometry(_S):
     def belt_mid_y_mm(self) -> float:
         return self.belt_top_y_mm - self.belt_length_mm / 2
 
+    @property
+    def face_z_mm(self) -> float:
+        """Z of the object's visible face: hand Z = 0 is the belts' mid-plane, where the
+        object's 20 mm thickness is centred."""
+        return self.object_thickness_mm / 2
+
 
 class BeltRubber(_S):
     youngs_modulus_mpa: float
