@@ -44,7 +44,7 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     start_delay_s: float = 0.0  # realtime: wait before frame 0
     info_every: int = 100  # republish camera.info every N frames (0: only at start)
     exit_on_end: bool = True
-    sim: SimParams = SimParams()
+    sim: SimParams = msgspec.field(default_factory=SimParams)
 
 
 class _Frames:
