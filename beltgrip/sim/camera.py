@@ -210,7 +210,7 @@ class Camera:
         The camera sits on the optical axis (X 0, Y axis_y) at Z = object face + distance,
         looking along -Z: camera x = hand X, camera y = hand -Y, camera z = hand -Z.
         """
-        z_cam = self.hand.geometry.object_thickness_mm / 2 + self.z_face
+        z_cam = self.hand.geometry.face_z_mm + self.z_face
         return [
             1.0, 0.0, 0.0, 0.0,
             0.0, -1.0, 0.0, self.axis_y,
