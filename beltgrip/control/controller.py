@@ -327,7 +327,7 @@ class Controller:
             dtheta_b_rad=dtheta_b,
             dtheta_hat_b_left_rad=tb_l,
             dtheta_hat_b_right_rad=tb_r,
-            predicted_contour_mm=[(float(x), float(y)) for x, y in pred],
+            predicted_contour_mm=list(map(tuple, pred.tolist())),
             predicted_contact_left_mm=pcl,
             predicted_contact_right_mm=pcr,
             predicted_centroid_mm=cpos,
@@ -382,8 +382,12 @@ class Controller:
         +-max_width/2 of the hand centre; CHOICE: the hand file gives the width range
         only, and the fingers are mounted symmetrically) and the width inside
         [min_width, max_width]; then each velocity is clamped to +-max_vel on its own
-        (each finger follows its own contact). Belts: both velocities are scaled by the
-        same factor when one exceeds max_vel, so the rotation/translation mix survives.
+        (each finger follows its own contact), and to sqrt(2 a_max |d|), the speed from
+        which the finger can still stop at its target at its acceleration limit: the
+        paper's d / dt asks for the whole displacement in one frame, which a velocity-mode
+        motor with a profile acceleration cannot do, and it then overshoots its target.
+        Belts: both velocities are scaled by the same factor when one exceeds max_vel, so
+        the rotation/translation mix survives.
         Anything non-finite becomes a hold (zero) rather than a bad command.
         """
         g, f, b = self.hand.geometry, self.hand.finger, self.hand.belt
@@ -398,8 +402,8 @@ class Controller:
         elif width > g.max_width_mm:
             mid = 0.5 * (tl + tr)
             tl, tr = mid - g.max_width_mm / 2, mid + g.max_width_mm / 2
-        vfl = _clamp((tl - fl) / dt, f.max_vel_mm_s)
-        vfr = _clamp((tr - fr) / dt, f.max_vel_mm_s)
+        vfl = _clamp(_stoppable(tl - fl, dt, f.max_acc_mm_s2), f.max_vel_mm_s)
+        vfr = _clamp(_stoppable(tr - fr, dt, f.max_acc_mm_s2), f.max_vel_mm_s)
         vbl, vbr = db[0] / dt, db[1] / dt
         peak = max(abs(vbl), abs(vbr))
         if math.isfinite(peak) and peak > b.max_vel_mm_s:
@@ -427,6 +431,13 @@ class Controller:
             phase=phase,
         )
         return cmd, ControllerState(header=header, method=self.params.method, phase=phase)
+
+
+def _stoppable(d_mm: float, dt_s: float, a_max_mm_s2: float) -> float:
+    """d / dt, but no faster than the speed that can brake to rest within |d|."""
+    v = d_mm / dt_s
+    cap = math.sqrt(2.0 * a_max_mm_s2 * abs(d_mm))
+    return math.copysign(min(abs(v), cap), v) if math.isfinite(v) else v
 
 
 def _clamp(v: float, limit: float) -> float:
