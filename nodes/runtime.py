@@ -117,12 +117,16 @@ class NodeContext:
         hand: HandConfig | None = None,
         pipeline_dir: Path | None = None,
         heartbeat_s: float = 1.0,
+        pipeline_path: Path | None = None,
+        hand_path: Path | None = None,
     ) -> None:
         self.name = name
         self.session = session
         self.namespace = namespace
         self.hand = hand
         self.pipeline_dir = pipeline_dir or Path.cwd()
+        self.pipeline_path = pipeline_path  # the files, for provenance (the recorder's metadata)
+        self.hand_path = hand_path
         self.stopping = threading.Event()
         self.counters: collections.Counter[str] = collections.Counter()
         self.last_error = ""
@@ -252,10 +256,20 @@ def run_node(
     namespace: str,
     hand: HandConfig | None,
     pipeline_dir: Path | None,
+    pipeline_path: Path | None = None,
+    hand_path: Path | None = None,
 ) -> int:
     """Open the session, run the node until it returns or a signal stops it, close cleanly."""
     session = zenoh.open(zenoh_config(bus))
-    ctx = NodeContext(name, session, namespace, hand, pipeline_dir)
+    ctx = NodeContext(
+        name,
+        session,
+        namespace,
+        hand,
+        pipeline_dir,
+        pipeline_path=pipeline_path,
+        hand_path=hand_path,
+    )
 
     def on_signal(signum: int, _frame: Any) -> None:
         ctx.log(f"{signal.Signals(signum).name}: stopping")
