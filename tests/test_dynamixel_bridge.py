@@ -169,14 +169,15 @@ def test_one_cycle_reads_state_and_writes_goals(emu: Emulator, bridge: MotorBrid
     # belts: +Y surface speed; direction -1 on the right motor flips the sign on the wire
     assert reg(emu, "belt_left", "goal_velocity") == J["belt_left"].mm_s_to_vel_units(-10.0) < 0
     assert reg(emu, "belt_right", "goal_velocity") == J["belt_right"].mm_s_to_vel_units(10.0) < 0
-    # fingers: goal one command-timeout ahead, Profile Velocity = |v|
+    # fingers: goal one command-timeout plus the braking distance ahead, Profile Velocity = |v|
     left_goal = J["finger_left"].pulses_to_mm(reg(emu, "finger_left", "goal_position"))
-    assert left_goal == pytest.approx(-20.0 + 2.0 * 0.1, abs=0.01)
+    ahead = 2.0 * 0.1 + 2.0**2 / (2 * HAND.finger.max_acc_mm_s2)  # horizon + braking
+    assert left_goal == pytest.approx(-20.0 + ahead, abs=0.01)
     assert reg(emu, "finger_left", "profile_velocity") == J["finger_left"].speed_to_profile_units(
         2.0
     )
     right_goal = J["finger_right"].pulses_to_mm(reg(emu, "finger_right", "goal_position"))
-    assert right_goal == pytest.approx(20.0 - 0.2, abs=0.01)
+    assert right_goal == pytest.approx(20.0 - ahead, abs=0.01)
 
 
 def test_out_of_range_commands_never_reach_the_motors(emu: Emulator, bridge: MotorBridge) -> None:

@@ -111,13 +111,21 @@ def finger_goal_mm(
 ) -> float:
     """Goal position that makes a position-controlled finger move at `vel_mm_s`.
 
-    The goal is placed `horizon_s` ahead of the present position (the bridge uses the
-    command timeout), and the motor's Profile Velocity is set to |vel|: the finger moves
-    at the commanded speed while commands keep coming, and if they stop (bridge crashed,
-    bus cut) it stops by itself within one horizon of travel. Clamped to the stroke.
+    The goal is placed v * horizon_s + v^2 / (2 a) ahead of the present position (the
+    bridge uses the command timeout as horizon, a the finger's Profile Acceleration) and
+    the motor's Profile Velocity is set to |v|. The braking term matters: with the goal
+    only v * horizon ahead, the motor's profile starts braking as soon as it is within
+    v^2 / (2a) of it (0.58 mm at 6.8 mm/s and 40 mm/s^2, nearly the 0.68 mm a 100 ms
+    horizon gives), so one late cycle slows the finger. With it, the finger runs at |v|
+    while goals keep coming, and if they stop (bridge crashed, bus cut) it runs on for at
+    most `horizon_s` and then brakes to a stop, as a stop command after the timeout would.
+    Clamped to the stroke.
     """
     lo, hi = lim.stroke(side)
-    return clamp(present_mm + vel_mm_s * horizon_s, lo, hi)
+    ahead = vel_mm_s * horizon_s + math.copysign(
+        vel_mm_s**2 / (2.0 * lim.finger_acc_mm_s2), vel_mm_s
+    )
+    return clamp(present_mm + ahead, lo, hi)
 
 
 def finger_hold_mm(side: str, present_mm: float, present_vel_mm_s: float, lim: Limits) -> float:
