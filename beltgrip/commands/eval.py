@@ -1,0 +1,121 @@
+"""Run the paper's experiment in simulation: methods x objects x sizes x trials.
+
+Defaults are the paper's: the three methods, all 16 shapes, both sizes, 10 trials per
+sample and method (960 trials). Trials differ by seed (start angle +-3 deg, position
++-0.5 mm, friction +-10 %, image noise); every method meets the same seeds. Runs the
+nodes' logic in-process by default (`--bus`: each trial through the Zenoh processes).
+Resumable: rerun with the same --out to finish an interrupted run.
+
+Writes into --out: trials.jsonl (one line per trial, as they finish), results.json,
+table5.md and table6.md beside the paper's figures, rates.png and angles.png.
+Exit status: 0 when every trial ran (whatever the outcomes), 1 if a trial errored,
+2 for bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from beltgrip.eval.experiment import grid, run_grid
+from beltgrip.eval.paper import METHODS
+from beltgrip.eval.report import write_reports
+from beltgrip.hand import ConfigError
+from beltgrip.pipeline import load_pipeline
+from beltgrip.sim.objects import SAMPLE_NAMES, ObjectError, load_custom
+
+
+def _list(s: str) -> list[str]:
+    return [x.strip() for x in s.split(",") if x.strip()]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--methods",
+        type=_list,
+        default=list(METHODS),
+        help="comma-separated: proposed,A,B (default all)",
+    )
+    parser.add_argument(
+        "--objects",
+        type=_list,
+        default=None,
+        help="comma-separated sample names (default: all 16, or every object of --shapes-file)",
+    )
+    parser.add_argument(
+        "--sizes",
+        type=_list,
+        default=["large", "small"],
+        help="comma-separated: large,small (ignored with --shapes-file)",
+    )
+    parser.add_argument("--trials", type=int, default=10, help="trials per sample and method")
+    parser.add_argument("--quick", action="store_true", help="1 trial each")
+    parser.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
+    parser.add_argument("--shapes-file", default="", help="custom objects (simulator JSON)")
+    parser.add_argument(
+        "--goal-deg", type=float, default=None, help="goal angle (default: the pipeline's, 360)"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the trials")
+    parser.add_argument(
+        "--pipeline",
+        default="sim.toml",
+        help="pipeline whose sim/perception/controller parameters are used",
+    )
+    parser.add_argument(
+        "--bus", action="store_true", help="run each trial through the Zenoh processes (slow)"
+    )
+    parser.add_argument("--out", default="", help="output folder (default runs/eval-TIME)")
+
+
+def main(args: argparse.Namespace) -> int:
+    bad = [m for m in args.methods if m not in METHODS]
+    if bad:
+        print(f"beltgrip eval: unknown method(s) {bad}; choose from {METHODS}", file=sys.stderr)
+        return 2
+    try:
+        load_pipeline(args.pipeline)
+        if args.shapes_file:
+            custom = [o.name for o in load_custom(args.shapes_file)]
+            objects = args.objects or custom
+            sizes = ["custom"]
+            missing = [o for o in objects if o not in custom]
+        else:
+            objects = args.objects or list(SAMPLE_NAMES)
+            sizes = args.sizes
+            missing = [o for o in objects if o not in SAMPLE_NAMES]
+    except (ConfigError, ObjectError) as exc:
+        print(f"beltgrip eval: {exc}", file=sys.stderr)
+        return 2
+    if missing:
+        print(f"beltgrip eval: unknown object(s) {missing}", file=sys.stderr)
+        return 2
+    if any(s not in ("large", "small", "custom") for s in sizes):
+        print(f"beltgrip eval: sizes are large and small, got {sizes}", file=sys.stderr)
+        return 2
+    trials = 1 if args.quick else args.trials
+    out = Path(args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}")
+    specs = grid(args.methods, objects, sizes, trials, args.seed, args.shapes_file)
+    print(f"beltgrip eval: {len(specs)} trials -> {out}", file=sys.stderr)
+    t0 = time.monotonic()
+    records = run_grid(specs, out, args.pipeline, args.jobs, args.goal_deg, args.bus)
+    write_reports(
+        records,
+        out,
+        {
+            "wall_s": round(time.monotonic() - t0, 1),
+            "jobs": args.jobs,
+            "seed": args.seed,
+            "pipeline": args.pipeline,
+        },
+    )
+    print((out / "table5.md").read_text())
+    print(f"beltgrip eval: results in {out}/ (results.json, table5.md, table6.md, *.png)")
+    errors = [r for r in records if r["outcome"] == "error"]
+    for r in errors[:5]:
+        print(
+            f"  error: {r['method']} {r['object']}/{r['size']}#{r['trial']}: {r['detail']}",
+            file=sys.stderr,
+        )
+    return 1 if errors else 0

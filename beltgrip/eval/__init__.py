@@ -1,0 +1,1 @@
+"""The paper's experiment (section VI) in simulation: trials, tables, plots."""

@@ -1,0 +1,177 @@
+"""Reports of an experiment: results.json, Tables 5 and 6 beside the paper's, plots."""
+
+from __future__ import annotations
+
+import json
+import statistics
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+from beltgrip.eval.paper import METHODS, TABLE5, TABLE6, TABLE6_TOTAL
+
+CASES = (("success", "Success"), ("stall", "Failure to rotate"), ("drop", "Dropping"))
+
+
+def rates(records: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
+    """{case: {size|total: {method: % of trials}}}; timeouts and errors count in none of
+    the paper's three cases and are reported apart."""
+    out: dict[str, dict[str, dict[str, float]]] = {c: {} for c, _ in CASES}
+    out["other"] = {}
+    for size in ("large", "small", "total"):
+        for m in METHODS:
+            rs = [r for r in records if r["method"] == m and size in ("total", r["size"])]
+            if not rs:
+                continue
+            for case in out:
+                n = sum(
+                    1
+                    for r in rs
+                    if (r["outcome"] == case)
+                    or (case == "other" and r["outcome"] not in ("success", "stall", "drop"))
+                )
+                out[case].setdefault(size, {})[m] = 100.0 * n / len(rs)
+    return out
+
+
+def angles(records: list[dict[str, Any]]) -> dict[tuple[str, str], dict[str, tuple[float, float]]]:
+    """{(object, size): {method: (mean, std) of the final angle}}."""
+    groups: dict[tuple[str, str, str], list[float]] = defaultdict(list)
+    for r in records:
+        groups[(r["object"], r["size"], r["method"])].append(r["final_angle_deg"])
+    out: dict[tuple[str, str], dict[str, tuple[float, float]]] = defaultdict(dict)
+    for (o, s, m), v in groups.items():
+        out[(o, s)][m] = (statistics.fmean(v), statistics.pstdev(v) if len(v) > 1 else 0.0)
+    return out
+
+
+def _fmt(x: float | None, nd: int = 1) -> str:
+    return "—" if x is None else f"{x:.{nd}f}"
+
+
+def table5_md(records: list[dict[str, Any]]) -> str:
+    r = rates(records)
+    methods = [m for m in METHODS if any(m in v for v in r["success"].values())]
+    head = "| Case | Size | " + " | ".join(f"{m} (ours) | {m} (paper)" for m in methods) + " |"
+    lines = [
+        "# Table 5: success, failure to rotate, dropping (% of trials)",
+        "",
+        f"{len(records)} trials. Ours: this simulator; paper: the real hand (its Table 5).",
+        "",
+        head,
+        "|" + "---|" * (2 + 2 * len(methods)),
+    ]
+    for case, label in CASES:
+        for size in ("large", "small", "total"):
+            cells = []
+            for m in methods:
+                cells += [_fmt(r[case].get(size, {}).get(m)), _fmt(TABLE5[case][size][m])]
+            lines.append(f"| {label} | {size} | " + " | ".join(cells) + " |")
+    other = r["other"].get("total", {})
+    if any(v > 0 for v in other.values()):
+        lines += [
+            "",
+            "Timeouts and errors (in none of the paper's cases), % of all trials: "
+            + ", ".join(f"{m} {_fmt(v)}" for m, v in other.items()),
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def table6_md(records: list[dict[str, Any]]) -> str:
+    a = angles(records)
+    methods = [m for m in METHODS if any(m in v for v in a.values())]
+    lines = [
+        "# Table 6: rotation angle (deg), mean ± std. dev. over trials",
+        "",
+        "**Bold**: every trial of that sample reached the goal. Paper: its Table 6.",
+        "",
+        "| Shape | Size | " + " | ".join(f"{m} (ours) | {m} (paper)" for m in methods) + " |",
+        "|" + "---|" * (2 + 2 * len(methods)),
+    ]
+    ok = defaultdict(lambda: True)
+    for r in records:
+        ok[(r["object"], r["size"], r["method"])] &= r["outcome"] == "success"
+    seen = list(dict.fromkeys((r["object"], r["size"]) for r in records))
+    for o, s in seen:
+        cells = []
+        for m in methods:
+            mean_std = a[(o, s)].get(m)
+            txt = "—" if mean_std is None else f"{mean_std[0]:.1f} ± {mean_std[1]:.1f}"
+            if mean_std is not None and ok[(o, s, m)]:
+                txt = f"**{txt}**"
+            p = TABLE6.get((o, s), {}).get(m)
+            cells += [txt, "—" if p is None else f"{p[0]:.1f} ± {p[1]:.1f}"]
+        lines.append(f"| {o} | {s} | " + " | ".join(cells) + " |")
+    for s in ("large", "small"):
+        cells = []
+        for m in methods:
+            v = [x[m][0] for (o, sz), x in a.items() if sz == s and m in x]
+            cells += [_fmt(statistics.fmean(v), 1) if v else "—", f"{TABLE6_TOTAL[s][m][0]:.1f}"]
+        lines.append(f"| Total | {s} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_rates(records: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    r = rates(records)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharey=True)
+    for ax, (case, label) in zip(axes, CASES, strict=True):
+        xs, ours, paper = [], [], []
+        for m in METHODS:
+            for s in ("large", "small"):
+                if m in r[case].get(s, {}):
+                    xs.append(f"{m}\n{s}")
+                    ours.append(r[case][s][m])
+                    paper.append(TABLE5[case][s][m])
+        idx = range(len(xs))
+        ax.bar([i - 0.2 for i in idx], ours, 0.4, label="ours (sim)")
+        ax.bar([i + 0.2 for i in idx], paper, 0.4, label="paper (real hand)", alpha=0.6)
+        ax.set_xticks(list(idx), xs, fontsize=8)
+        ax.set_title(label)
+        ax.set_ylim(0, 100)
+    axes[0].set_ylabel("% of trials")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_angles(records: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    a = angles(records)
+    keys = list(dict.fromkeys((r["object"], r["size"]) for r in records))
+    fig, ax = plt.subplots(figsize=(max(6, 0.45 * len(keys)), 4))
+    width = 0.8 / len(METHODS)
+    for j, m in enumerate(METHODS):
+        ys = [a[k].get(m, (float("nan"), 0))[0] for k in keys]
+        es = [a[k].get(m, (0, 0))[1] for k in keys]
+        ax.bar([i + (j - 1) * width for i in range(len(keys))], ys, width, yerr=es, label=m)
+    ax.axhline(360, color="k", lw=0.8, ls="--")
+    ax.set_xticks(range(len(keys)), [f"{o}\n{s}" for o, s in keys], rotation=90, fontsize=7)
+    ax.set_ylabel("final angle (deg)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_reports(records: list[dict[str, Any]], out: Path, meta: dict[str, Any]) -> None:
+    summary = {
+        "trials": len(records),
+        "rates": rates(records),
+        "angles": {f"{o}/{s}": v for (o, s), v in angles(records).items()},
+        **meta,
+    }
+    (out / "results.json").write_text(json.dumps({"summary": summary, "trials": records}, indent=1))
+    (out / "table5.md").write_text(table5_md(records))
+    (out / "table6.md").write_text(table6_md(records))
+    plot_rates(records, out / "rates.png")
+    plot_angles(records, out / "angles.png")

@@ -1,0 +1,211 @@
+"""One trial of the experiment: a sample, a method, a seed -> outcome and angles.
+
+A trial is defined by a pipeline (pipelines/sim.toml: the simulator's, perception's and
+controller's parameters) with the trial's object, method, goal and seeded perturbations
+applied (`trial_pipeline`). The same pipeline then runs either in-process
+(`run_in_process`: the nodes' logic called directly, lock-step, no bus) or as processes
+over Zenoh (beltgrip.eval.bus_trial), so both paths use one set of parameters by
+construction.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import zlib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from beltgrip.control.controller import Controller
+from beltgrip.hand import ConfigError
+from beltgrip.perception.pipeline import Perception
+from beltgrip.pipeline import Pipeline, parse_pipeline
+from beltgrip.schemas.messages import HandCommand
+from beltgrip.sim.objects import find_object
+from beltgrip.sim.simulator import Simulator
+
+# The paper's trial-to-trial variation, as the evaluation issue sets it: the placement
+# of a sample by hand varies by a few degrees and about half a millimetre, friction
+# between prints by about 10 %.
+JITTER_DEG = 3.0
+JITTER_MM = 0.5
+FRICTION_SPREAD = 0.10
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    method: str
+    object: str
+    size: str
+    trial: int
+    seed: int
+    shapes_file: str = ""
+
+    @property
+    def key(self) -> str:
+        return f"{self.method}/{self.object}/{self.size}/{self.trial}"
+
+
+def trial_seed(base_seed: int, obj: str, size: str, trial: int) -> int:
+    """The same seed for every method, so the methods meet the same perturbations."""
+    return zlib.crc32(f"{base_seed}/{obj}/{size}/{trial}".encode()) & 0x7FFFFFFF
+
+
+def node_of_type(p: Pipeline, node_type: str) -> str:
+    names = [n for n, s in p.spec.nodes.items() if s.type == node_type]
+    if len(names) != 1:
+        raise ConfigError(f"{p.path}: needs exactly one {node_type!r} node, has {len(names)}")
+    return names[0]
+
+
+def perturbation(seed: int) -> dict[str, Any]:
+    """The seeded start-pose and friction perturbation of a trial."""
+    rng = np.random.default_rng(seed)
+    return {
+        "angle_deg": float(rng.uniform(-JITTER_DEG, JITTER_DEG)),
+        "offset_mm": (
+            float(rng.uniform(-JITTER_MM, JITTER_MM)),
+            float(rng.uniform(-JITTER_MM, JITTER_MM)),
+        ),
+        "friction_scale": float(1.0 + rng.uniform(-FRICTION_SPREAD, FRICTION_SPREAD)),
+    }
+
+
+def trial_pipeline(
+    base: Pipeline,
+    spec: TrialSpec,
+    goal_deg: float | None = None,
+    perturb: bool = True,
+    extra: dict[str, dict[str, Any]] | None = None,
+) -> Pipeline:
+    """`base` with the trial's object, method, goal and perturbations applied.
+
+    `extra` merges further parameters into nodes by name ({"sim": {"clock": ...}})."""
+    raw = msgspec.to_builtins(base.spec)
+    for name, node in raw["nodes"].items():
+        node["params"] = msgspec.to_builtins(base.params[name])
+    sim_n = node_of_type(base, "sim")
+    ctl_n = node_of_type(base, "controller")
+    sim = raw["nodes"][sim_n]["params"]
+    sim.update(object=spec.object, size=spec.size, seed=spec.seed)
+    sim["shapes_file"] = str(Path(spec.shapes_file).resolve()) if spec.shapes_file else ""
+    ctl = raw["nodes"][ctl_n]["params"]
+    ctl["method"] = spec.method
+    if goal_deg is not None:
+        sim["sim"]["goal_deg"] = goal_deg
+        ctl["theta_goal_deg"] = goal_deg
+    if perturb:
+        pert = perturbation(spec.seed)
+        sim["sim"]["init_angle_deg"] = sim["sim"].get("init_angle_deg", 0.0) + pert["angle_deg"]
+        sim["sim"]["init_offset_mm"] = list(pert["offset_mm"])
+        sim["sim"]["friction_scale"] = pert["friction_scale"]
+    for name, params in (extra or {}).items():
+        raw["nodes"][name]["params"].update(params)
+    raw["hand"] = str(base.hand_path())
+    return parse_pipeline(raw, base.path)
+
+
+@dataclass
+class TrialResult:
+    method: str
+    object: str
+    size: str
+    trial: int
+    seed: int
+    outcome: str
+    final_angle_deg: float
+    max_angle_deg: float
+    duration_s: float
+    frames: int
+    loop_fps: float
+    detail: str = ""
+    series: dict[str, list[float]] = field(default_factory=dict)
+
+    def record(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("series")
+        return d
+
+
+SERIES = (
+    "t_s",
+    "theta_true_deg",
+    "theta_obs_deg",
+    "width_mm",
+    "finger_l_mm_s",
+    "finger_r_mm_s",
+    "belt_l_mm_s",
+    "belt_r_mm_s",
+)
+
+
+def run_in_process(p: Pipeline, spec: TrialSpec, keep_series: bool = False) -> TrialResult:
+    """Run the trial with the nodes' logic called directly, in lock-step.
+
+    The same order of events as the simulator node's lock-step clock: frame k's hand
+    state, then its image (unless dropped), perception, the controller's answer, the
+    ground truth; a dropped frame is answered by the previous command."""
+    hand = p.hand()
+    sim_params = p.params[node_of_type(p, "sim")]
+    shapes = sim_params.shapes_file or None
+    obj = find_object(sim_params.object, sim_params.size, shapes)
+    sim = Simulator(hand, obj, sim_params.sim, sim_params.seed)
+    perception = Perception(p.params[node_of_type(p, "perception")], hand)
+    controller = Controller(p.params[node_of_type(p, "controller")], hand)
+    info = sim.camera_info()
+    series: dict[str, list[float]] = {k: [] for k in SERIES} if keep_series else {}
+    last: HandCommand | None = None
+    max_deg = -math.inf
+    frames = 0
+    t0 = time.perf_counter()
+    while True:
+        state = sim.hand_state()
+        cmd: HandCommand | None = None
+        obs_theta = math.nan
+        if not sim.frame_dropped():
+            color, depth = sim.render()
+            obs = perception.step(color, info, depth)
+            cmd, _ = controller.step(obs, state)
+            obs_theta = obs.theta_rad if obs.found else math.nan
+        truth = sim.truth()
+        max_deg = max(max_deg, math.degrees(truth.theta_rad))
+        if keep_series:
+            applied = cmd or last
+            for k, v in (
+                ("t_s", truth.sim_time_s),
+                ("theta_true_deg", math.degrees(truth.theta_rad)),
+                ("theta_obs_deg", math.degrees(obs_theta)),
+                ("width_mm", state.finger_pos_mm.right - state.finger_pos_mm.left),
+                ("finger_l_mm_s", applied.finger_vel_mm_s.left if applied else 0.0),
+                ("finger_r_mm_s", applied.finger_vel_mm_s.right if applied else 0.0),
+                ("belt_l_mm_s", state.belt_vel_mm_s.left),
+                ("belt_r_mm_s", state.belt_vel_mm_s.right),
+            ):
+                series[k].append(v)
+        if truth.status != "running":
+            break
+        if cmd is None:
+            cmd = last
+        last = cmd
+        sim.step(cmd)
+        frames += 1
+    wall = time.perf_counter() - t0
+    return TrialResult(
+        method=spec.method,
+        object=spec.object,
+        size=spec.size,
+        trial=spec.trial,
+        seed=spec.seed,
+        outcome=truth.status,
+        final_angle_deg=round(math.degrees(truth.theta_rad), 3),
+        max_angle_deg=round(max_deg, 3),
+        duration_s=round(truth.sim_time_s, 3),
+        frames=frames,
+        loop_fps=round(frames / wall, 1) if wall > 0 else 0.0,
+        detail=truth.detail,
+        series=series,
+    )
