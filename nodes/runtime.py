@@ -129,6 +129,8 @@ class NodeContext:
         self.hand_path = hand_path
         self.stopping = threading.Event()
         self.counters: collections.Counter[str] = collections.Counter()
+        self.gauges: dict[str, float] = {}
+        self.rates_hz: dict[str, float] = {}
         self.last_error = ""
         self._queue: collections.deque[Event] = collections.deque()
         self._cv = threading.Condition()
@@ -146,6 +148,16 @@ class NodeContext:
         with self._lock:
             self.counters[counter] += n
 
+    def gauge(self, name: str, value: float) -> None:
+        """A latest value for NodeStatus.gauges (a cycle time, a queue depth)."""
+        with self._lock:
+            self.gauges[name] = float(value)
+
+    def rate(self, name: str, hz: float) -> None:
+        """A rate for NodeStatus.rates_hz (a loop rate measured by the node)."""
+        with self._lock:
+            self.rates_hz[name] = float(hz)
+
     def log(self, text: str) -> None:
         print(f"[{self.name}] {text}", file=sys.stderr, flush=True)
 
@@ -157,12 +169,16 @@ class NodeContext:
     def status(self, state: str = "running") -> NodeStatus:
         with self._lock:
             counters = dict(self.counters)
+            gauges = dict(self.gauges)
+            rates = dict(self.rates_hz)
         self._status_seq += 1
         return NodeStatus(
             header=Header(seq=self._status_seq, stamp_ns=time.time_ns(), frame_id=self.name),
             node=self.name,
             state=state,  # type: ignore[arg-type]
             counters=counters,
+            rates_hz=rates,
+            gauges=gauges,
             last_error=self.last_error,
         )
 

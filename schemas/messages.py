@@ -128,6 +128,8 @@ class HandState(Message):
     current_ma: list[float]
     hw_error: list[int]
     torque_enabled: bool
+    # Per motor: read successfully this cycle (empty: all, e.g. from the simulator).
+    motor_ok: list[bool] = []
 
 
 class ObjectObservation(Message):
@@ -201,6 +203,12 @@ class ControllerState(Message):
     phase: str
     dt_s: float = 0.0
     R_mm: float = 0.0
+    beta_left_rad: float = 0.0
+    beta_right_rad: float = 0.0
+    contact_left_mm: Point = (0.0, 0.0)
+    contact_right_mm: Point = (0.0, 0.0)
+    rot_center_mm: Point = (0.0, 0.0)
+    psi_rad: float = 0.0
     dtheta_f_max_rad: float = 0.0
     dtheta_b_max_rad: float = 0.0
     dtheta_max_rad: float = 0.0
@@ -256,6 +264,7 @@ class NodeStatus(Message):
     state: Literal["starting", "running", "stopping", "error"]
     counters: dict[str, int] = {}
     rates_hz: dict[str, float] = {}
+    gauges: dict[str, float] = {}  # latest values: cycle times in ms, queue depths, ...
     last_error: str = ""
 
 
