@@ -15,6 +15,7 @@ node and drives it through the real SDK: a pipeline without hardware, and the no
 
 from __future__ import annotations
 
+import os
 import time
 
 import msgspec
@@ -39,10 +40,23 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     check_deadline: bool = True
     emulate: bool = False  # run an emulated bus on a pty inside the node
     emulate_finger_start_mm: tuple[float, float] = (-20.0, 20.0)  # emulated fingers' start X
+    # Wait up to this long for `port` to appear: a bus made by another process (the
+    # hardware-in-the-loop simulator's pty, started alongside) or a USB adapter being
+    # plugged in. 0: the port must exist at start.
+    port_wait_s: float = 0.0
 
 
 def _set_gauge(ctx: NodeContext, name: str, value: int) -> None:
     ctx.counters[name] = value  # one dict store: atomic under the GIL
+
+
+def _wait_for_port(ctx: NodeContext, port: str, timeout_s: float) -> bool:
+    """True once `port` exists (False after `timeout_s`, or if the node is stopped)."""
+    deadline = time.monotonic() + timeout_s
+    while not os.path.exists(port):
+        if time.monotonic() > deadline or ctx.stopping.wait(0.05):
+            return False
+    return True
 
 
 def run(ctx: NodeContext, params: Params) -> int:
@@ -68,6 +82,9 @@ def run(ctx: NodeContext, params: Params) -> int:
         ).start()
         port = emu.port
         ctx.log(f"emulated bus on {port}")
+    if params.port_wait_s > 0 and not _wait_for_port(ctx, port, params.port_wait_s):
+        ctx.error(f"{port} did not appear within {params.port_wait_s} s")
+        return 2
     try:
         bus = SdkBus(
             port,

@@ -22,6 +22,7 @@ holds the requested bytes) is done per motor.
 
 from __future__ import annotations
 
+import termios
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Protocol
@@ -107,6 +108,16 @@ def with_retries(ids: Iterable[int], attempt: Attempt, tries: int) -> dict[int, 
     return final
 
 
+# What the serial port itself raises when the adapter is unplugged or the emulator's pty
+# closes under an open port (pyserial's SerialException is an OSError; tcflush on a
+# hung-up pty raises termios.error). Reported as a fault of the operation, not a crash.
+PORT_ERRORS = (OSError, termios.error)
+
+
+def _port_fault(exc: BaseException) -> str:
+    return f"serial port error: {type(exc).__name__}: {exc}"
+
+
 def _error_fault(error: int) -> str | None:
     """Fault text for a status error byte; None when the instruction was processed (the
     alert bit alone means it was, with a hardware error to look at)."""
@@ -148,7 +159,11 @@ class SdkBus:
         """Run a single-motor `op` -> (comm result, error byte) under the retry policy."""
 
         def attempt(_ids: set[int]) -> dict[int, str]:
-            result, error = op()
+            try:
+                result, error = op()
+            except PORT_ERRORS as exc:
+                self.port.is_using = False
+                return {dxl_id: _port_fault(exc)}
             fault = self._comm_fault(result) or _error_fault(error)
             return {dxl_id: fault} if fault else {}
 
@@ -202,6 +217,13 @@ class SdkBus:
         sdk = self.sdk
 
         def attempt(pending: set[int]) -> dict[int, str]:
+            try:
+                return _attempt(pending)
+            except PORT_ERRORS as exc:
+                self.port.is_using = False
+                return {i: _port_fault(exc) for i in pending}
+
+        def _attempt(pending: set[int]) -> dict[int, str]:
             order = sorted(pending)
             result = self.ph.syncReadTx(self.port, address, length, order, len(order), False)
             if result != sdk.COMM_SUCCESS:
@@ -251,7 +273,11 @@ class SdkBus:
         ids = [w[0] for w in writes]
 
         def attempt(pending: set[int]) -> dict[int, str]:
-            fault = self._comm_fault(group.txPacket())
+            try:
+                fault = self._comm_fault(group.txPacket())
+            except PORT_ERRORS as exc:
+                self.port.is_using = False
+                fault = _port_fault(exc)
             return {i: fault for i in ids} if fault else {}
 
         faults = with_retries(ids, attempt, self.tries)
@@ -260,4 +286,7 @@ class SdkBus:
 
     def close(self) -> None:
         if self.port.is_open:
-            self.port.closePort()
+            try:
+                self.port.closePort()
+            except PORT_ERRORS:
+                pass  # the port is gone already
