@@ -1,0 +1,177 @@
+"""The hardware-in-the-loop pipeline end to end: does the object turn, and how the loop runs.
+
+    python -m beltgrip.bench.hil [--object square] [--size large] [--timeout-s 180]
+
+Launches pipelines/hil.toml as it is (router, hil_sim, the real motor bridge over the
+emulated bus, perception, controller, recorder) except for what must not clash with other
+runs on the machine: a free loopback port, a private pty link and a temporary recording.
+Watches the bus until the simulator's trial ends (or `--timeout-s` of wall time) and prints
+one JSON object:
+
+- outcome, detail, final_deg / max_deg (ground-truth rotation since frame 0), sim_s;
+- frames, late_frames, frame_ms (hil_sim's compute per frame), from its NodeStatus;
+- bridge: cycles, cycle_hz, commands accepted (received) and rejected, cycles_holding;
+- command latency: control.command receipt here minus its stamp (the frame's exposure on
+  CLOCK_REALTIME), median and 95th percentile, ms: camera -> perception -> controller;
+- controller phases (counters), launcher exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import tomllib
+from pathlib import Path
+
+from beltgrip.nodes.runtime import BusConfig, zenoh_config
+from beltgrip.pipeline import PIPELINES_DIR
+from beltgrip.schemas import topics
+from beltgrip.schemas.codec import decode
+from beltgrip.schemas.messages import HandCommand, NodeStatus, SimTruth
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def hil_pipeline(folder: Path, obj: str, size: str, port: int) -> Path:
+    """pipelines/hil.toml with a private port, pty link and recording, as JSON in folder."""
+    doc = tomllib.loads((PIPELINES_DIR / "hil.toml").read_text())
+    ep = f"tcp/127.0.0.1:{port}"
+    doc["hand"] = str((PIPELINES_DIR / doc.get("hand", "hand.toml")).resolve())
+    doc["bus"]["connect"] = [ep]
+    nodes = doc["nodes"]
+    nodes["router"]["params"]["listen"] = [ep]
+    link = str(folder / "motors.pty")
+    nodes["hil"]["params"].update(object=obj, size=size, port_link=link)
+    nodes["motor_bridge"]["params"]["port"] = link
+    nodes["recorder"]["params"]["output"] = str(folder / "hil.mcap")
+    path = folder / "hil.json"
+    path.write_text(json.dumps(doc, indent=2))
+    return path
+
+
+def _pct(xs: list[float], q: float) -> float | None:
+    if not xs:
+        return None
+    s = sorted(xs)
+    return round(s[min(len(s) - 1, int(q * len(s)))], 1)
+
+
+def run(obj: str, size: str, timeout_s: float) -> dict:
+    import zenoh
+
+    with tempfile.TemporaryDirectory(prefix="beltgrip-hil-") as tmp:
+        port = _free_port()
+        path = hil_pipeline(Path(tmp), obj, size, port)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "beltgrip.cli", "launch", str(path)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        lines: list[str] = []
+        threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+        truths: list[SimTruth] = []
+        latency_ms: list[float] = []
+        status: dict[str, NodeStatus] = {}
+        lock = threading.Lock()
+
+        def on_truth(s: zenoh.Sample) -> None:
+            with lock:
+                truths.append(decode(SimTruth, s.payload.to_bytes()))
+
+        def on_cmd(s: zenoh.Sample) -> None:
+            m = decode(HandCommand, s.payload.to_bytes())
+            with lock:
+                latency_ms.append((time.time_ns() - m.header.stamp_ns) / 1e6)
+
+        def on_status(s: zenoh.Sample) -> None:
+            m = decode(NodeStatus, s.payload.to_bytes())
+            with lock:
+                status[m.node] = m
+
+        bus = BusConfig(
+            mode="client",
+            connect=(f"tcp/127.0.0.1:{port}",),
+            zenoh_config={"connect/timeout_ms": 30000},
+        )
+        t0 = time.monotonic()
+        session = zenoh.open(zenoh_config(bus))
+        subs = [
+            session.declare_subscriber(topics.key("sim.truth"), on_truth),
+            session.declare_subscriber(topics.key("control.command"), on_cmd),
+            session.declare_subscriber(topics.wildcard("node.status"), on_status),
+        ]
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(2)
+            proc.wait(timeout=30)
+        wall = time.monotonic() - t0
+        for s in subs:
+            s.undeclare()
+        session.close()
+    with lock:
+        first, last = (truths[0], truths[-1]) if truths else (None, None)
+        max_deg = max((math.degrees(t.theta_rad - first.theta_rad) for t in truths), default=0)
+        hil = status.get("hil")
+        br = status.get("motor_bridge")
+        ctl = status.get("controller")
+        out = {
+            "object": f"{obj}/{size}",
+            "outcome": last.status if last else "no_truth",
+            "detail": last.detail if last else "",
+            "final_deg": round(math.degrees(last.theta_rad - first.theta_rad), 2) if last else None,
+            "max_deg": round(max_deg, 2),
+            "sim_s": round(last.sim_time_s, 2) if last else None,
+            "wall_s": round(wall, 1),
+            "frames": hil.counters.get("frames") if hil else None,
+            "late_frames": hil.counters.get("late_frames", 0) if hil else None,
+            "frame_ms": round(hil.gauges.get("frame_ms", math.nan), 2) if hil else None,
+            "bridge": {
+                "cycles": br.counters.get("cycles"),
+                "cycle_hz": br.counters.get("cycle_hz_x100", 0) / 100,
+                "commands_received": br.counters.get("received:control.command", 0),
+                "commands_rejected": br.counters.get("commands_rejected", 0),
+                "cycles_holding": br.counters.get("cycles_holding", 0),
+            }
+            if br
+            else None,
+            "command_latency_ms": {
+                "n": len(latency_ms),
+                "p50": _pct(latency_ms, 0.5),
+                "p95": _pct(latency_ms, 0.95),
+            },
+            "controller_phases": {k: v for k, v in ctl.counters.items() if k.startswith("phase:")}
+            if ctl
+            else None,
+            "launch_rc": proc.returncode,
+        }
+    if proc.returncode != 0 or not truths:
+        out["log_tail"] = lines[-30:]
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--object", default="square")
+    ap.add_argument("--size", default="large", choices=["large", "small"])
+    ap.add_argument("--timeout-s", type=float, default=180.0, help="wall seconds")
+    args = ap.parse_args(argv)
+    print(json.dumps(run(args.object, args.size, args.timeout_s), indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,279 @@
+"""Hardware in the loop: the simulator's four motors as emulated Dynamixels on a pty.
+
+The simulator (beltgrip.sim.simulator) takes finger and belt *velocities* once per control
+period; the real motors take *register writes* over Protocol 2.0. `HilSim` joins the two
+so the unmodified motor bridge (beltgrip.dynamixel.bridge, real dynamixel_sdk) drives the
+simulated hand across the real serial protocol:
+
+    bridge --Sync Read / Bulk Write--> pty --> Emulator (physics off)
+                                                 | goal registers        ^ present registers
+                                                 v                       |
+                                       command_from_goals  ->  Simulator.step  ->  present_registers
+
+Per control period (`HilSim.step`): read every motor's goal registers (under the
+emulator's lock, so a half-applied Bulk Write is never seen), turn them into the
+velocities the motor's own controller would produce (`joint_velocity`), step the
+simulator one period, and write its new state into the present registers. The present
+registers therefore hold the state of the last period (a zero-order hold at the camera
+rate, 23 ms at 43.6 Hz): the bridge reads a state up to one period old, where the real
+motors' registers follow the shaft within a millisecond. The bridge's finger goals lead
+the present position by the 100 ms command horizon, so the lag shortens the lead by at
+most a quarter; it does not change what the fingers do.
+
+What the coupling applies from the control table, and what it does not:
+- Torque Enable 0: the joint does not move (as Motor's own motion model).
+- Velocity mode (belts): Goal Velocity, capped by Velocity Limit.
+- Position modes (fingers: current-based position): the velocity the motor's trapezoidal
+  profile would run at toward Goal Position: Profile Velocity (0 = Velocity Limit), and
+  the braking speed sqrt(2 a |error|) near the goal with a = Profile Acceleration.
+- Accelerations: the simulator slews every joint at the hand file's acceleration limits,
+  which are the values the bridge writes as Profile Acceleration (one rounded unit apart),
+  so the register is used for the braking speed only and not applied a second time.
+- Goal Current / Current Limit: the simulator bounds the finger force at the hand file's
+  force_limit_n, the force the bridge's current limit is derived from
+  (units.finger_current_limit_ma), so the bound is the same; a different register value
+  is not applied. Present Current is the simulator's finger force through the same
+  lead-screw relation; the belts report 0 (they are kinematic in the simulator).
+- Current and PWM modes: no motion (the simulator has no torque input), as Motor's model.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from beltgrip.dynamixel import control_table as ct
+from beltgrip.dynamixel import units
+from beltgrip.dynamixel.emulator import Emulator
+from beltgrip.hand import HandConfig
+from beltgrip.schemas.messages import LR, HandCommand, HandState, Header
+from beltgrip.sim.simulator import Simulator
+
+POSITION_MODES = (ct.MODE_POSITION, ct.MODE_EXTENDED_POSITION, ct.MODE_CURRENT_BASED_POSITION)
+
+
+@dataclass(frozen=True)
+class Present:
+    """One motor's present registers as the emulator's Motor.set_present takes them."""
+
+    pos_pulses: float  # before Homing Offset (Motor.pos)
+    vel_pulses_s: float
+    current_units: float
+
+
+def _pulses_f(j: units.Joint, mm: float) -> float:
+    """Joint position (mm) as motor pulses, unrounded (Joint.mm_to_pulses rounds)."""
+    return j.direction * (mm - j.zero_mm) * j.pulses_per_rev / j.mm_per_rev
+
+
+def _pulses_s(j: units.Joint, mm_s: float) -> float:
+    return j.direction * mm_s * j.pulses_per_rev / j.mm_per_rev
+
+
+def joint_velocity(
+    goals: dict[str, int], j: units.Joint, present_mm: float, hand: HandConfig
+) -> float:
+    """The joint velocity (mm/s, hand-frame sign) the motor's controller produces for its
+    goal registers `goals` (Motor.goals() plus `velocity_limit`) at `present_mm`.
+
+    Velocity mode: Goal Velocity, capped at Velocity Limit. Position modes: toward Goal
+    Position at Profile Velocity (0 means Velocity Limit, as on the motor), slowed to the
+    braking speed sqrt(2 a |e|) near the goal so it stops there (the XL330's
+    velocity-based trapezoidal profile; a = Profile Acceleration, 0 meaning the hand
+    file's limit). Within half a pulse of the goal: 0 (the position is a whole pulse).
+    Torque off, or the current / PWM modes: 0.
+    """
+    if goals["torque_enable"] != 1:
+        return 0.0
+    unit = j.mm_s_per_unit()
+    vlim = goals["velocity_limit"] * unit
+    mode = goals["operating_mode"]
+    if mode == ct.MODE_VELOCITY:
+        v = j.vel_units_to_mm_s(goals["goal_velocity"])
+        return max(-vlim, min(vlim, v))
+    if mode not in POSITION_MODES:
+        return 0.0
+    goal_mm = j.pulses_to_mm(goals["goal_position"])
+    err = goal_mm - present_mm
+    if abs(err) < 0.5 * j.mm_per_rev / j.pulses_per_rev:
+        return 0.0
+    pv = goals["profile_velocity"] * unit
+    vmax = min(pv, vlim) if pv > 0 else vlim
+    acc_units = goals["profile_acceleration"]
+    finger = j.role.startswith("finger")
+    acc_max = hand.finger.max_acc_mm_s2 if finger else hand.belt.max_acc_mm_s2
+    acc = j.acc_units_to_mm_s2(acc_units) if acc_units else acc_max
+    return math.copysign(min(vmax, math.sqrt(2.0 * acc * abs(err))), err)
+
+
+def command_from_goals(
+    goals: dict[str, dict[str, int]],
+    present_mm: dict[str, float],
+    joints: dict[str, units.Joint],
+    hand: HandConfig,
+    header: Header,
+    validity_ns: int,
+) -> HandCommand:
+    """The simulator command for one period from every motor's goal registers, by role
+    (finger_left, finger_right, belt_left, belt_right). The deadline is `validity_ns`
+    after the header's stamp: the command is built for exactly this step."""
+    v = {r: joint_velocity(goals[r], joints[r], present_mm[r], hand) for r in units.ROLES}
+    return HandCommand(
+        header=header,
+        finger_vel_mm_s=LR(v["finger_left"], v["finger_right"]),
+        belt_vel_mm_s=LR(v["belt_left"], v["belt_right"]),
+        deadline_ns=header.stamp_ns + validity_ns,
+        phase="hil",
+    )
+
+
+def present_registers(
+    state: HandState,
+    finger_force_n: tuple[float, float],
+    joints: dict[str, units.Joint],
+    hand: HandConfig,
+    homing_offset: dict[str, int],
+) -> dict[str, Present]:
+    """Every motor's present registers from the simulator's hand state, by role.
+
+    Positions and velocities go through the same joint conversions the bridge uses to read
+    them back (units.joints), so the bridge reads the simulator's state to within one
+    pulse (0.001 mm finger, 0.009 mm belt) and one velocity unit. Present Position is
+    Motor.pos + Homing Offset, so the offset is taken off here. Finger current: the force
+    on the carriage (N, +X) through the lead screw, I = F x finger_current_limit_ma /
+    force_limit_n (the relation units.finger_current_limit_ma defines), in the motor's
+    sense (direction) and control-table units; belts: 0.
+    """
+    ma_per_n = units.finger_current_limit_ma(hand) / hand.finger.force_limit_n
+    pos = {
+        "finger_left": state.finger_pos_mm.left,
+        "finger_right": state.finger_pos_mm.right,
+        "belt_left": state.belt_pos_mm.left,
+        "belt_right": state.belt_pos_mm.right,
+    }
+    vel = {
+        "finger_left": state.finger_vel_mm_s.left,
+        "finger_right": state.finger_vel_mm_s.right,
+        "belt_left": state.belt_vel_mm_s.left,
+        "belt_right": state.belt_vel_mm_s.right,
+    }
+    force = {"finger_left": finger_force_n[0], "finger_right": finger_force_n[1]}
+    out = {}
+    for role, j in joints.items():
+        cur_ma = force.get(role, 0.0) * ma_per_n
+        out[role] = Present(
+            pos_pulses=_pulses_f(j, pos[role]) - homing_offset.get(role, 0),
+            vel_pulses_s=_pulses_s(j, vel[role]),
+            current_units=j.direction * cur_ma / hand.motor.current_unit_ma,
+        )
+    return out
+
+
+class HilSim:
+    """A Simulator whose four motors are emulated Dynamixels on a pty (module docstring).
+
+    `start()` begins answering packets; `step()` advances one control period; `port` is
+    the pty's path (and `link`, if given, a symlink to it that a pipeline can name).
+    """
+
+    def __init__(
+        self,
+        hand: HandConfig,
+        sim: Simulator,
+        link: str | Path | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.hand = hand
+        self.sim = sim
+        self.joints = units.joints(hand)
+        self.ids = {role: j.dxl_id for role, j in self.joints.items()}
+        first = present_registers(sim.hand_state(), sim.grasp_force_n(), self.joints, hand, {})
+        # The motors exist at the simulator's pose before the bus answers its first packet,
+        # so the bridge's start-up reads (and holds) the grasp, never pulse 0.
+        self.emulator = Emulator(
+            self.ids.values(),
+            positions={self.ids[r]: p.pos_pulses for r, p in first.items()},
+            clock=clock,
+            link=link,
+        )
+        for m in self.emulator.motors.values():
+            m.physics = False
+        self.period_ns = int(round(sim.params.control_period_s * 1e9))
+        self.last_command: HandCommand | None = None
+        self._sync_present()
+
+    @property
+    def port(self) -> str:
+        return self.emulator.port
+
+    def start(self) -> HilSim:
+        self.emulator.start()
+        return self
+
+    def close(self) -> None:
+        self.emulator.close()
+
+    def __enter__(self) -> HilSim:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def motor(self, role: str):  # -> emulator.Motor
+        return self.emulator.motors[self.ids[role]]
+
+    def torque_on(self) -> bool:
+        """Whether every motor has torque on (the bridge has finished its start-up)."""
+        with self.emulator.lock:
+            return all(m.get("torque_enable") == 1 for m in self.emulator.motors.values())
+
+    def goals(self) -> dict[str, dict[str, int]]:
+        """Every motor's goal registers, by role, read in one go under the bus lock."""
+        with self.emulator.lock:
+            out = {}
+            for role in self.ids:
+                m = self.motor(role)
+                out[role] = {**m.goals(), "velocity_limit": m.get("velocity_limit")}
+            return out
+
+    def _present_mm(self) -> dict[str, float]:
+        s = self.sim.hand_state()
+        return {
+            "finger_left": s.finger_pos_mm.left,
+            "finger_right": s.finger_pos_mm.right,
+            "belt_left": s.belt_pos_mm.left,
+            "belt_right": s.belt_pos_mm.right,
+        }
+
+    def command(self) -> HandCommand:
+        """The simulator command the motors' goal registers amount to right now."""
+        return command_from_goals(
+            self.goals(),
+            self._present_mm(),
+            self.joints,
+            self.hand,
+            self.sim.header("hil"),
+            self.period_ns,
+        )
+
+    def step(self) -> HandCommand:
+        """One control period: goal registers -> simulator step -> present registers.
+        The simulator steps outside the bus lock, so the bridge's packets are answered
+        while it runs. Returns the command that was applied."""
+        cmd = self.command()
+        self.sim.step(cmd)
+        self._sync_present()
+        self.last_command = cmd
+        return cmd
+
+    def _sync_present(self) -> None:
+        with self.emulator.lock:
+            homing = {r: self.motor(r).get("homing_offset") for r in self.ids}
+            regs = present_registers(
+                self.sim.hand_state(), self.sim.grasp_force_n(), self.joints, self.hand, homing
+            )
+            for role, p in regs.items():
+                self.motor(role).set_present(p.pos_pulses, p.vel_pulses_s, p.current_units)
