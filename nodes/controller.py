@@ -2,10 +2,14 @@
 
 A thin shell around `beltgrip.control.controller.Controller` (all logic lives there).
 
-- Pairing: each observation is planned with the LATEST hand state received. In lock-step
-  with the simulator the hand state of frame k is published before the observation of
-  frame k (perception takes longer than a motor read), so the latest state is that frame's;
-  on the robot it is the most recent motor read, at most one motor cycle old.
+- Pairing: each observation is planned with the LATEST hand state received, but not
+  before a hand state stamped at or after the observation has arrived (waiting at most
+  `state_wait_s`). The two arrive by different routes (simulator/motor bridge -> router
+  and camera -> perception -> router) and Zenoh orders messages per publisher only, so
+  without the wait a lock-step run could pair frame k with state k-1 on one run and state
+  k on the next. In lock-step the state of frame k is then always the one used (state k+1
+  cannot exist before command k); on the robot the motor state (100 Hz, read after the
+  exposure) is normally already newer than the frame, so nothing waits.
 - Every observation gets exactly one command and one ControllerState, with the
   observation's header. Before any hand state has arrived the answer is a hold with phase
   `no_hand_state`.
@@ -32,6 +36,7 @@ class Params(ControllerParams, forbid_unknown_fields=True):
     """Every ControllerParams field, plus the node's tick period."""
 
     tick_s: float = 0.05
+    state_wait_s: float = 0.05  # longest wait for a hand state as new as the observation
 
 
 def run(ctx: NodeContext, params: Params) -> int:
@@ -51,15 +56,36 @@ def run(ctx: NodeContext, params: Params) -> int:
     last_hold_wall = 0.0
     timed_out = False
 
+    pending: ObjectObservation | None = None
+    pending_since = 0.0
+
     def publish(cmd_state: tuple) -> None:
         cmd, cs = cmd_state
         pub_cmd.put(cmd)
         pub_state.put(cs)
 
-    for ev in ctx.events(timeout_s=params.tick_s):
+    def answer(obs: ObjectObservation) -> None:
+        try:
+            if latest_state is None:
+                out = controller.hold(obs.header, "no_hand_state")
+            else:
+                out = controller.step(obs, latest_state)
+        except Exception as exc:  # a bug must cost one frame, not the node
+            ctx.error(f"step failed on seq {obs.header.seq}: {type(exc).__name__}: {exc}")
+            out = controller.hold(obs.header, "waiting")
+        publish(out)
+        ctx.count(f"phase:{out[0].phase}")
+
+    def state_is_current(obs: ObjectObservation) -> bool:
+        return latest_state is not None and latest_state.header.stamp_ns >= obs.header.stamp_ns
+
+    for ev in ctx.events(timeout_s=min(params.tick_s, params.state_wait_s)):
         msg = ev.msg
         if isinstance(msg, HandState):
             latest_state = msg
+            if pending is not None and state_is_current(pending):
+                answer(pending)
+                pending = None
         elif isinstance(msg, Goal):
             try:
                 controller.set_goal(msg)
@@ -72,17 +98,19 @@ def run(ctx: NodeContext, params: Params) -> int:
             if timed_out:
                 ctx.log("observations resumed")
                 timed_out = False
-            try:
-                if latest_state is None:
-                    out = controller.hold(msg.header, "no_hand_state")
-                else:
-                    out = controller.step(msg, latest_state)
-            except Exception as exc:  # a bug must cost one frame, not the node
-                ctx.error(f"step failed on seq {msg.header.seq}: {type(exc).__name__}: {exc}")
-                out = controller.hold(msg.header, "waiting")
-            publish(out)
-            ctx.count(f"phase:{out[0].phase}")
+            if pending is not None:  # a newer frame: the older one is answered as it stands
+                ctx.count("state_wait_timeouts")
+                answer(pending)
+                pending = None
+            if state_is_current(msg) or latest_state is None:
+                answer(msg)
+            else:
+                pending, pending_since = msg, time.monotonic()
         now = time.monotonic()
+        if pending is not None and now - pending_since >= params.state_wait_s:
+            ctx.count("state_wait_timeouts")
+            answer(pending)
+            pending = None
         if now - last_obs_wall > params.observation_timeout_s and (
             now - last_hold_wall >= params.tick_s
         ):
