@@ -11,7 +11,16 @@ from beltgrip.schemas.messages import Message
 
 M = TypeVar("M", bound=Message)
 
-_encoder = msgspec.msgpack.Encoder()
+
+def _enc_hook(obj: Any) -> Any:
+    """numpy scalars (what numerical code naturally hands over) encode as plain numbers."""
+    item = getattr(obj, "item", None)
+    if item is not None and getattr(obj, "shape", None) == ():
+        return item()
+    raise NotImplementedError(f"cannot encode objects of type {type(obj).__name__}")
+
+
+_encoder = msgspec.msgpack.Encoder(enc_hook=_enc_hook)
 
 
 class MessageError(ValueError):

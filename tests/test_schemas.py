@@ -173,3 +173,11 @@ def test_unknown_field_is_rejected() -> None:
     plain["extra"] = 1
     with pytest.raises(MessageError, match="extra"):
         decode(m.Goal, msgpack.packb(plain))
+
+
+def test_numpy_scalars_encode_as_plain_numbers() -> None:
+    import numpy as np
+
+    g = m.Goal(header=H, x_mm=np.float64(1.5), y_mm=np.float32(-41.0), theta_rad=np.int64(3))
+    assert msgpack.unpackb(encode(g))["x_mm"] == 1.5
+    assert decode(m.Goal, encode(g)).theta_rad == 3.0
