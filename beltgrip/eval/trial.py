@@ -34,6 +34,9 @@ from beltgrip.sim.simulator import Simulator
 JITTER_DEG = 3.0
 JITTER_MM = 0.5
 FRICTION_SPREAD = 0.10
+# ... and the image noise differs per trial (the simulator's noise is seeded by the trial's
+# seed): a D405 at 848x480 in lab light shows about 2 grey levels of sensor noise.
+IMAGE_NOISE_SIGMA = 2.0
 
 
 @dataclass(frozen=True)
@@ -103,6 +106,7 @@ def trial_pipeline(
         sim["sim"]["init_angle_deg"] = sim["sim"].get("init_angle_deg", 0.0) + pert["angle_deg"]
         sim["sim"]["init_offset_mm"] = list(pert["offset_mm"])
         sim["sim"]["friction_scale"] = pert["friction_scale"]
+        sim["sim"]["noise_sigma"] = max(sim["sim"].get("noise_sigma", 0.0), IMAGE_NOISE_SIGMA)
     for name, params in (extra or {}).items():
         raw["nodes"][name]["params"].update(params)
     raw["hand"] = str(base.hand_path())
@@ -160,6 +164,7 @@ def run_in_process(p: Pipeline, spec: TrialSpec, keep_series: bool = False) -> T
     series: dict[str, list[float]] = {k: [] for k in SERIES} if keep_series else {}
     last: HandCommand | None = None
     max_deg = -math.inf
+    theta0: float | None = None  # angles are rotations since frame 0 (Table 6's angle)
     frames = 0
     t0 = time.perf_counter()
     while True:
@@ -172,12 +177,15 @@ def run_in_process(p: Pipeline, spec: TrialSpec, keep_series: bool = False) -> T
             cmd, _ = controller.step(obs, state)
             obs_theta = obs.theta_rad if obs.found else math.nan
         truth = sim.truth()
-        max_deg = max(max_deg, math.degrees(truth.theta_rad))
+        if theta0 is None:
+            theta0 = truth.theta_rad
+        turned_deg = math.degrees(truth.theta_rad - theta0)
+        max_deg = max(max_deg, turned_deg)
         if keep_series:
             applied = cmd or last
             for k, v in (
                 ("t_s", truth.sim_time_s),
-                ("theta_true_deg", math.degrees(truth.theta_rad)),
+                ("theta_true_deg", turned_deg),
                 ("theta_obs_deg", math.degrees(obs_theta)),
                 ("width_mm", state.finger_pos_mm.right - state.finger_pos_mm.left),
                 ("finger_l_mm_s", applied.finger_vel_mm_s.left if applied else 0.0),
@@ -201,7 +209,7 @@ def run_in_process(p: Pipeline, spec: TrialSpec, keep_series: bool = False) -> T
         trial=spec.trial,
         seed=spec.seed,
         outcome=truth.status,
-        final_angle_deg=round(math.degrees(truth.theta_rad), 3),
+        final_angle_deg=round(turned_deg, 3),
         max_angle_deg=round(max_deg, 3),
         duration_s=round(truth.sim_time_s, 3),
         frames=frames,

@@ -1,0 +1,121 @@
+"""Rotate an object one revolution in the simulated pipeline (the main job).
+
+Launches pipelines/sim.toml as separate processes over Zenoh (simulator, perception,
+controller, recorder; lock-step by default, --realtime for wall-clock pacing), shows the
+angle, loop rate and phase live, and writes into --out: recording.mcap (every topic),
+summary.json, camera.mp4 (the camera view with the perception overlay), plot.png
+(rotation, finger width and belt velocities against time) and nodes.log.
+Exit status: 0 when the run completed (whatever the outcome), 1 when the pipeline
+failed to start or run, 2 for bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from beltgrip.eval.bus_trial import Progress, run_over_bus
+from beltgrip.eval.paper import METHODS
+from beltgrip.eval.plots import plot_run
+from beltgrip.eval.trial import TrialSpec, trial_pipeline
+from beltgrip.hand import ConfigError
+from beltgrip.pipeline import load_pipeline
+from beltgrip.sim.objects import ObjectError, find_object
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--object", default="square", help="sample name (default square)")
+    parser.add_argument("--size", default="large", choices=["large", "small"])
+    parser.add_argument("--method", default="proposed", choices=list(METHODS))
+    parser.add_argument("--shapes-file", default="", help="custom objects (simulator JSON)")
+    parser.add_argument(
+        "--goal-deg", type=float, default=None, help="rotation goal (default: the pipeline's, 360)"
+    )
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="pace the simulator by the wall clock (default lock-step)",
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--pipeline", default="sim.toml", help="pipeline file to run")
+    parser.add_argument("--no-video", action="store_true", help="skip camera.mp4")
+    parser.add_argument("--out", default="", help="output folder (default runs/demo-TIME)")
+
+
+def _line(p: Progress, t0: float, tty: bool, last: list[float]) -> None:
+    now = time.monotonic()
+    if now - last[0] < (0.1 if tty else 5.0):
+        return
+    last[0] = now
+    txt = (
+        f"  {p.theta_deg:7.1f} deg  frame {p.frames:5d}  {p.fps:5.1f} fps  "
+        f"{p.phase or p.status:<14} {now - t0:5.0f} s"
+    )
+    print(("\r" + txt) if tty else txt, end="" if tty else "\n", file=sys.stderr, flush=True)
+
+
+def main(args: argparse.Namespace) -> int:
+    try:
+        base = load_pipeline(args.pipeline)
+        obj = find_object(args.object, args.size, args.shapes_file or None)
+    except (ConfigError, ObjectError) as exc:
+        print(f"beltgrip demo: {exc}", file=sys.stderr)
+        return 2
+    size = args.size if not args.shapes_file else "custom"
+    spec = TrialSpec(args.method, obj.name, size, 0, args.seed, args.shapes_file)
+    out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}").resolve()
+    pipeline = trial_pipeline(base, spec, args.goal_deg, perturb=False)
+    clock = "real time" if args.realtime else "lock-step"
+    print(
+        f"beltgrip demo: {obj.name} ({size}), method {args.method}, {clock} -> {out}",
+        file=sys.stderr,
+    )
+    tty = sys.stderr.isatty()
+    t0, last = time.monotonic(), [0.0]
+    try:
+        result = run_over_bus(
+            pipeline, spec, out, args.realtime, on_progress=lambda p: _line(p, t0, tty, last)
+        )
+    except RuntimeError as exc:
+        print(f"\nbeltgrip demo: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("\nbeltgrip demo: interrupted", file=sys.stderr)
+        return 130
+    if tty:
+        print(file=sys.stderr)
+    mcap = out / "recording.mcap"
+    outputs = {"mcap": str(mcap), "plot": str(out / "plot.png"), "log": str(out / "nodes.log")}
+    plot_run(mcap, out / "plot.png", f"{obj.name} ({size}), {args.method}: {result.outcome}")
+    if not args.no_video:
+        from beltgrip.recording.tools import export_mp4
+
+        export_mp4(mcap, out / "camera.mp4")
+        outputs["video"] = str(out / "camera.mp4")
+    summary = {
+        "outcome": result.outcome,
+        "final_angle_deg": result.final_angle_deg,
+        "max_angle_deg": result.max_angle_deg,
+        "frames": result.frames,
+        "loop_fps": result.loop_fps,
+        "duration_s": result.duration_s,
+        "detail": result.detail,
+        "object": obj.name,
+        "size": size,
+        "method": args.method,
+        "clock": "realtime" if args.realtime else "lockstep",
+        **outputs,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"outcome: {result.outcome} ({result.detail})")
+    print(f"final angle: {result.final_angle_deg:.1f} deg (max {result.max_angle_deg:.1f})")
+    print(f"frames: {result.frames}, loop rate {result.loop_fps:.1f} fps")
+    print(
+        f"outputs in {out}: summary.json, recording.mcap, plot.png"
+        + ("" if args.no_video else ", camera.mp4")
+        + ", nodes.log"
+    )
+    return 0

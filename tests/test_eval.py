@@ -1,0 +1,115 @@
+"""The experiment's trial: in-process and over the bus agree; demo and eval write outputs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from beltgrip.eval.bus_trial import run_over_bus
+from beltgrip.eval.experiment import grid, load_done, run_grid
+from beltgrip.eval.trial import TrialSpec, run_in_process, trial_pipeline, trial_seed
+from beltgrip.pipeline import load_pipeline
+
+GOAL = 15.0  # a short rotation keeps the test quick; the mechanics are those of 360
+
+
+def test_in_process_and_bus_give_the_same_trial(tmp_path: Path) -> None:
+    spec = TrialSpec("A", "circle", "large", 0, trial_seed(0, "circle", "large", 0))
+    p = trial_pipeline(load_pipeline("sim.toml"), spec, goal_deg=GOAL)
+    local = run_in_process(p, spec)
+    bus = run_over_bus(p, spec, tmp_path / "bus")
+    assert (bus.outcome, bus.frames) == (local.outcome, local.frames)
+    assert bus.final_angle_deg == local.final_angle_deg
+    assert (tmp_path / "bus" / "recording.mcap").stat().st_size > 0
+
+
+def test_eval_is_resumable(tmp_path: Path) -> None:
+    specs = grid(["B"], ["circle"], ["small"], 2, base_seed=1)
+    first = run_grid(specs[:1], tmp_path, "sim.toml", goal_deg=GOAL)
+    assert len(load_done(tmp_path / "trials.jsonl")) == 1
+    both = run_grid(specs, tmp_path, "sim.toml", goal_deg=GOAL)
+    assert both[0] == first[0]  # the finished trial was not run again
+    assert len((tmp_path / "trials.jsonl").read_text().splitlines()) == 2
+
+
+def test_eval_command_writes_tables(tmp_path: Path) -> None:
+    out = tmp_path / "ev"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "beltgrip.cli",
+            "eval",
+            "--methods",
+            "A",
+            "--objects",
+            "circle",
+            "--sizes",
+            "large",
+            "--quick",
+            "--goal-deg",
+            str(GOAL),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    res = json.loads((out / "results.json").read_text())
+    assert res["summary"]["trials"] == 1 and len(res["trials"]) == 1
+    t5 = (out / "table5.md").read_text()
+    assert "| Success | large |" in t5 and "50.0" in t5  # the paper's figure beside ours
+    assert "| circle | large |" in (out / "table6.md").read_text()
+    assert (out / "rates.png").stat().st_size > 0
+
+
+def test_demo_writes_its_outputs(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "beltgrip.cli",
+            "demo",
+            "--object",
+            "circle",
+            "--method",
+            "A",
+            "--goal-deg",
+            str(GOAL),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["object"] == "circle" and summary["method"] == "A"
+    assert summary["outcome"] in ("success", "drop", "stall", "timeout")
+    for name in ("recording.mcap", "plot.png", "camera.mp4", "nodes.log"):
+        assert (out / name).stat().st_size > 0, name
+
+
+def test_demo_bad_object_is_a_clear_error(tmp_path: Path) -> None:
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "beltgrip.cli",
+            "demo",
+            "--object",
+            "dodecahedron",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2 and "dodecahedron" in r.stderr
