@@ -22,6 +22,8 @@ from __future__ import annotations
 import collections
 import contextlib
 import json
+import os
+import re
 import signal
 import sys
 import threading
@@ -33,20 +35,51 @@ from typing import Any
 
 import zenoh
 
-from beltgrip.hand import HandConfig
+from beltgrip.hand import ConfigError, HandConfig
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import MessageError, decode, encode
 from beltgrip.schemas.messages import Header, Message, NodeStatus
 
+_ENV_REF = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
+
+
+def expand_env(value: Any, where: str = "bus") -> Any:
+    """`value` with every `${NAME}` in its strings replaced by the environment's NAME.
+
+    Certificate and key paths come from the environment (BELTGRIP_CERT_DIR) rather than
+    the pipeline file, so the repository holds no deployment's secrets or paths. An unset
+    variable is a ConfigError naming it and the setting: a TLS link with an empty path
+    would fail later with a far less clear message."""
+    if isinstance(value, str):
+
+        def sub(mt: re.Match[str]) -> str:
+            name = mt.group(1)
+            if name not in os.environ:
+                raise ConfigError(f"{where}: environment variable {name} is not set")
+            return os.environ[name]
+
+        return _ENV_REF.sub(sub, value)
+    if isinstance(value, list | tuple):
+        return type(value)(expand_env(v, where) for v in value)
+    if isinstance(value, dict):
+        return {k: expand_env(v, f"{where}.{k}") for k, v in value.items()}
+    return value
+
 
 @dataclass(frozen=True)
 class BusConfig:
-    """How a node reaches the bus; see the pipeline file's `[bus]` table."""
+    """How a node reaches the bus; see the pipeline file's `[bus]` table. `${NAME}` in
+    endpoints and Zenoh settings is taken from the environment (expand_env)."""
 
     mode: str = "client"
     connect: tuple[str, ...] = ()
     listen: tuple[str, ...] = ()
     zenoh_config: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "connect", expand_env(tuple(self.connect), "bus.connect"))
+        object.__setattr__(self, "listen", expand_env(tuple(self.listen), "bus.listen"))
+        object.__setattr__(self, "zenoh_config", expand_env(dict(self.zenoh_config), "bus.zenoh"))
 
 
 def zenoh_config(bus: BusConfig) -> zenoh.Config:
@@ -275,8 +308,15 @@ def run_node(
     pipeline_path: Path | None = None,
     hand_path: Path | None = None,
 ) -> int:
-    """Open the session, run the node until it returns or a signal stops it, close cleanly."""
-    session = zenoh.open(zenoh_config(bus))
+    """Open the session, run the node until it returns or a signal stops it, close cleanly.
+
+    A bus that cannot be opened (router unreachable, a TLS key file missing or refused)
+    is reported in one line naming the node and exits 2, not with a traceback."""
+    try:
+        session = zenoh.open(zenoh_config(bus))
+    except Exception as exc:
+        print(f"[{name}] error: cannot open the bus: {exc}", file=sys.stderr, flush=True)
+        return 2
     ctx = NodeContext(
         name,
         session,
