@@ -1,0 +1,85 @@
+"""Pipeline and hand files: every shipped file validates; errors name the field."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from beltgrip.cli import _verbs
+from beltgrip.hand import ConfigError, load_hand
+from beltgrip.launch import _endpoint_port
+from beltgrip.pipeline import PIPELINES_DIR, load_pipeline, parse_pipeline
+
+SHIPPED = sorted(p for p in PIPELINES_DIR.glob("*.toml") if p.name != "hand.toml")
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+def test_shipped_pipelines_validate(path: Path) -> None:
+    p = load_pipeline(path)
+    p.hand()
+    assert p.names()
+
+
+def test_the_simulated_pipeline_listens_on_loopback_only() -> None:
+    p = load_pipeline("sim.toml")
+    for name in p.names():
+        if p.spec.nodes[name].type == "router":
+            for ep in p.params[name].listen:
+                host, _ = _endpoint_port(ep)
+                assert host == "127.0.0.1", ep
+
+
+def test_pipeline_errors_name_the_field(tmp_path: Path) -> None:
+    base = {"nodes": {"r": {"type": "router", "params": {"listen": "tcp/x"}}}}
+    with pytest.raises(ConfigError, match=r"nodes\.r\.params.*listen"):
+        parse_pipeline(base, tmp_path / "p.toml")
+    with pytest.raises(ConfigError, match=r"nodes\.r\.type.*unknown node type 'rooter'"):
+        parse_pipeline({"nodes": {"r": {"type": "rooter"}}}, tmp_path / "p.toml")
+    with pytest.raises(ConfigError, match=r"group"):
+        parse_pipeline({"nodes": {"r": {"type": "router", "group": "cloud"}}}, tmp_path / "p")
+    with pytest.raises(ConfigError, match=r"no such pipeline file"):
+        load_pipeline(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[nodes\n")
+    with pytest.raises(ConfigError, match=r"not valid TOML"):
+        load_pipeline(bad)
+
+
+def test_hand_file_errors_name_the_field(tmp_path: Path) -> None:
+    text, n = re.subn(
+        r"(?m)^lead_mm = [0-9.]+", 'lead_mm = "x"', (PIPELINES_DIR / "hand.toml").read_text()
+    )
+    assert n == 1
+    f = tmp_path / "hand.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=r"finger\.lead_mm"):
+        load_hand(f)
+    f.write_text("[geometry]\n")
+    with pytest.raises(ConfigError, match=str(f)):
+        load_hand(f)
+
+
+def test_help_lists_every_verb_and_each_verb_has_help() -> None:
+    top = subprocess.run(
+        [sys.executable, "-m", "beltgrip.cli", "--help"], capture_output=True, text=True, timeout=60
+    )
+    assert top.returncode == 0
+    verbs = _verbs()
+    for v in ("demo", "eval", "launch", "record", "replay", "info", "recover", "export"):
+        assert v in verbs and v in top.stdout
+    for v in verbs:
+        r = subprocess.run(
+            [sys.executable, "-m", "beltgrip.cli", v, "--help"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert r.returncode == 0 and "usage: beltgrip " + v in r.stdout, (v, r.stderr)
+    unknown = subprocess.run(
+        [sys.executable, "-m", "beltgrip.cli", "fly"], capture_output=True, text=True, timeout=60
+    )
+    assert unknown.returncode == 2 and "unknown verb" in unknown.stderr
