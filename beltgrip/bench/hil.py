@@ -44,8 +44,11 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def hil_pipeline(folder: Path, obj: str, size: str, port: int) -> Path:
-    """pipelines/hil.toml with a private port, pty link and recording, as JSON in folder."""
+def hil_pipeline(
+    folder: Path, obj: str, size: str, port: int, recorder: bool = True, overlay_every: int = -1
+) -> Path:
+    """pipelines/hil.toml with a private port, pty link and recording, as JSON in folder;
+    optionally without the recorder, or with another overlay rate (-1: the file's)."""
     doc = tomllib.loads((PIPELINES_DIR / "hil.toml").read_text())
     ep = f"tcp/127.0.0.1:{port}"
     doc["hand"] = str((PIPELINES_DIR / doc.get("hand", "hand.toml")).resolve())
@@ -56,6 +59,10 @@ def hil_pipeline(folder: Path, obj: str, size: str, port: int) -> Path:
     nodes["hil"]["params"].update(object=obj, size=size, port_link=link)
     nodes["motor_bridge"]["params"]["port"] = link
     nodes["recorder"]["params"]["output"] = str(folder / "hil.mcap")
+    if not recorder:
+        del nodes["recorder"]
+    if overlay_every >= 0:
+        nodes["perception"].setdefault("params", {})["overlay_every"] = overlay_every
     path = folder / "hil.json"
     path.write_text(json.dumps(doc, indent=2))
     return path
@@ -68,12 +75,14 @@ def _pct(xs: list[float], q: float) -> float | None:
     return round(s[min(len(s) - 1, int(q * len(s)))], 1)
 
 
-def run(obj: str, size: str, timeout_s: float) -> dict:
+def run(
+    obj: str, size: str, timeout_s: float, recorder: bool = True, overlay_every: int = -1
+) -> dict:
     import zenoh
 
     with tempfile.TemporaryDirectory(prefix="beltgrip-hil-") as tmp:
         port = _free_port()
-        path = hil_pipeline(Path(tmp), obj, size, port)
+        path = hil_pipeline(Path(tmp), obj, size, port, recorder, overlay_every)
         proc = subprocess.Popen(
             [sys.executable, "-m", "beltgrip.cli", "launch", str(path)],
             stdout=subprocess.PIPE,
@@ -131,6 +140,8 @@ def run(obj: str, size: str, timeout_s: float) -> dict:
         ctl = status.get("controller")
         out = {
             "object": f"{obj}/{size}",
+            "recorder": recorder,
+            "overlay_every": overlay_every,
             "outcome": last.status if last else "no_truth",
             "detail": last.detail if last else "",
             "final_deg": round(math.degrees(last.theta_rad - first.theta_rad), 2) if last else None,
@@ -169,8 +180,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--object", default="square")
     ap.add_argument("--size", default="large", choices=["large", "small"])
     ap.add_argument("--timeout-s", type=float, default=180.0, help="wall seconds")
+    ap.add_argument("--no-recorder", action="store_true", help="leave the recorder out")
+    ap.add_argument(
+        "--overlay-every", type=int, default=-1, help="perception overlay rate (0: none)"
+    )
     args = ap.parse_args(argv)
-    print(json.dumps(run(args.object, args.size, args.timeout_s), indent=2))
+    res = run(args.object, args.size, args.timeout_s, not args.no_recorder, args.overlay_every)
+    print(json.dumps(res, indent=2))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,159 @@
+"""The hardware-in-the-loop coupling: goal registers -> simulator velocities, simulator
+state -> present registers, and the real motor bridge driving the simulator through the
+real dynamixel_sdk on the pty (no Zenoh)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from beltgrip.dynamixel import control_table as ct
+from beltgrip.dynamixel import units
+from beltgrip.dynamixel.bridge import MotorBridge
+from beltgrip.dynamixel.bus import SdkBus
+from beltgrip.dynamixel.hil import HilSim, joint_velocity, present_registers
+from beltgrip.hand import load_hand
+from beltgrip.schemas.messages import LR, HandCommand, HandState, Header
+from beltgrip.sim.objects import sample
+from beltgrip.sim.simulator import SimParams, Simulator
+
+HAND = load_hand()
+J = units.joints(HAND)
+PULSE_MM = {r: j.mm_per_rev / j.pulses_per_rev for r, j in J.items()}
+
+
+def goals(**kw: int) -> dict[str, int]:
+    base = {
+        "operating_mode": ct.MODE_VELOCITY,
+        "torque_enable": 1,
+        "goal_position": 0,
+        "goal_velocity": 0,
+        "goal_current": 0,
+        "profile_velocity": 0,
+        "profile_acceleration": 0,
+        "homing_offset": 0,
+        "velocity_limit": HAND.motor.velocity_limit,
+    }
+    return {**base, **kw}
+
+
+def test_velocity_mode_applies_direction_and_velocity_limit() -> None:
+    jr, jl = J["belt_right"], J["belt_left"]
+    unit = jr.mm_s_per_unit()
+    # belt_right turns the other way (direction -1): +69 units is -69 units of surface speed
+    assert joint_velocity(goals(goal_velocity=69), jr, 0.0, HAND) == pytest.approx(-69 * unit)
+    assert joint_velocity(goals(goal_velocity=69), jl, 0.0, HAND) == pytest.approx(69 * unit)
+    capped = joint_velocity(goals(goal_velocity=400, velocity_limit=100), jl, 0.0, HAND)
+    assert capped == pytest.approx(100 * unit)
+    assert joint_velocity(goals(goal_velocity=69, torque_enable=0), jl, 0.0, HAND) == 0.0
+
+
+def test_position_mode_runs_at_profile_velocity_then_brakes_onto_the_goal() -> None:
+    j = J["finger_right"]  # direction -1: closing (-X) is positive pulses
+    unit = j.mm_s_per_unit()
+    mode = ct.MODE_CURRENT_BASED_POSITION
+    here = 20.0
+    far = goals(operating_mode=mode, goal_position=j.mm_to_pulses(10.0), profile_velocity=200,
+                profile_acceleration=168)  # fmt: skip
+    assert joint_velocity(far, j, here, HAND) == pytest.approx(-200 * unit)  # toward -X
+    # near the goal: the braking speed sqrt(2 a e), below Profile Velocity
+    near = {**far, "goal_position": j.mm_to_pulses(here - 0.01)}
+    a = j.acc_units_to_mm_s2(168)
+    e = here - j.pulses_to_mm(near["goal_position"])
+    assert joint_velocity(near, j, here, HAND) == pytest.approx(-math.sqrt(2 * a * e))
+    # on the goal (within half a pulse): stopped
+    at = {**far, "goal_position": j.mm_to_pulses(here)}
+    assert joint_velocity(at, j, here + 0.4 * PULSE_MM["finger_right"], HAND) == 0.0
+    # Profile Velocity 0 means Velocity Limit, as on the motor
+    unlimited = {**far, "profile_velocity": 0}
+    assert joint_velocity(unlimited, j, here, HAND) == pytest.approx(
+        -HAND.motor.velocity_limit * unit
+    )
+    # torque off or a mode without a load model: no motion
+    assert joint_velocity({**far, "torque_enable": 0}, j, here, HAND) == 0.0
+    assert joint_velocity({**far, "operating_mode": ct.MODE_CURRENT}, j, here, HAND) == 0.0
+
+
+def test_present_registers_read_back_through_the_bridge_conversions() -> None:
+    state = HandState(
+        header=Header(3, 0),
+        finger_pos_mm=LR(-13.9413, 13.9413),
+        finger_vel_mm_s=LR(0.52, -0.52),
+        belt_pos_mm=LR(-13.16, 13.16),
+        belt_vel_mm_s=LR(-9.93, 9.93),
+        current_ma=[0.0] * 4,
+        hw_error=[0] * 4,
+        torque_enabled=True,
+    )
+    homing = {"finger_left": 100, "belt_right": -50}
+    regs = present_registers(state, (4.0, -4.0), J, HAND, homing)
+    pos = {"finger_left": -13.9413, "finger_right": 13.9413, "belt_left": -13.16,
+           "belt_right": 13.16}  # fmt: skip
+    vel = {"finger_left": 0.52, "finger_right": -0.52, "belt_left": -9.93, "belt_right": 9.93}
+    for role, j in J.items():
+        present = round(regs[role].pos_pulses) + homing.get(role, 0)  # Present Position
+        assert abs(j.pulses_to_mm(present) - pos[role]) <= PULSE_MM[role]
+        vel_units = round(regs[role].vel_pulses_s / (0.229 * 4096 / 60))
+        assert abs(j.vel_units_to_mm_s(vel_units) - vel[role]) <= j.mm_s_per_unit()
+    # 4 N on each carriage, closing: the same current, in each motor's own sense
+    ma = units.finger_current_limit_ma(HAND) * 4.0 / HAND.finger.force_limit_n
+    assert regs["finger_left"].current_units == pytest.approx(ma)
+    assert regs["finger_right"].current_units == pytest.approx(ma)  # -4 N x direction -1
+    assert regs["belt_left"].current_units == 0.0
+
+
+def _cmd(seq: int, belt: float, finger: float = 0.0) -> HandCommand:
+    now = time.time_ns()
+    return HandCommand(Header(seq, now), LR(finger, -finger), LR(-belt, belt), now + 10**9)
+
+
+def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
+    sim = Simulator(HAND, sample("square", "large"), SimParams())
+    start = sim.hand_state()
+    theta0 = sim.truth().theta_rad
+    with HilSim(HAND, sim) as hil:
+        bus = SdkBus(hil.port, HAND.motors.baud, rx_timeout_ms=20)
+        bridge = MotorBridge(bus, HAND)
+        first = bridge.start()
+        assert hil.torque_on()
+        # the bridge starts from the simulator's grasp, not from pulse 0
+        for a, b in ((first.finger_pos_mm.left, start.finger_pos_mm.left),
+                     (first.finger_pos_mm.right, start.finger_pos_mm.right)):  # fmt: skip
+            assert abs(a - b) <= PULSE_MM["finger_left"]
+        # stream: belts turn the object CCW, fingers close slowly
+        for k in range(25):
+            bridge.submit(_cmd(k, 10.0, 0.5))
+            bridge.cycle()
+            applied = hil.step()
+        state = bridge.cycle().state
+        assert state is not None
+        quantized = J["belt_left"].mm_s_per_unit() * round(10.0 / J["belt_left"].mm_s_per_unit())
+        assert applied.belt_vel_mm_s.left == pytest.approx(-quantized)
+        assert applied.belt_vel_mm_s.right == pytest.approx(quantized)
+        assert applied.finger_vel_mm_s.left > 0 > applied.finger_vel_mm_s.right
+        truth = sim.hand_state()
+        # what the bridge reads over the protocol is the simulator's state
+        assert abs(state.finger_pos_mm.left - truth.finger_pos_mm.left) <= PULSE_MM["finger_left"]
+        assert abs(state.belt_pos_mm.right - truth.belt_pos_mm.right) <= PULSE_MM["belt_right"]
+        assert state.belt_vel_mm_s.right == pytest.approx(quantized)
+        assert sim.truth().theta_rad > theta0 + math.radians(3)  # the belts turned it CCW
+        # commands stop: past the 100 ms arrival timeout the bridge holds
+        time.sleep(HAND.motors.command_timeout_ms / 1000 + 0.05)
+        width = truth.finger_pos_mm.right - truth.finger_pos_mm.left
+        for _ in range(20):
+            report = bridge.cycle()
+            applied = hil.step()
+        assert report.holding
+        assert applied.belt_vel_mm_s == LR(0.0, 0.0)
+        after = sim.hand_state()
+        assert after.belt_vel_mm_s == LR(0.0, 0.0)
+        assert after.finger_pos_mm.right - after.finger_pos_mm.left <= width + 1e-3  # not opened
+        tr = sim.truth()
+        assert tr.status == "running" and tr.contact_left and tr.contact_right
+        # the bus vanishing (emulator gone, as an unplugged adapter) is a fault, not a crash
+        hil.close()
+        lost = bridge.cycle()
+        assert lost.state is None and lost.faults
+        bus.close()
