@@ -1,0 +1,115 @@
+"""The hil_sim node over Zenoh, with the real motor_bridge node on its pty, gives the same
+frames and truth as HilSim with a MotorBridge in-process, and stamps on the bus clock."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from pathlib import Path
+
+from helpers import client_session, launch, wait_until, write_pipeline
+
+from beltgrip.dynamixel.bridge import MotorBridge
+from beltgrip.dynamixel.bus import SdkBus
+from beltgrip.dynamixel.hil import HilSim
+from beltgrip.hand import load_hand
+from beltgrip.schemas import topics
+from beltgrip.schemas.codec import decode
+from beltgrip.schemas.messages import HandState, Image, SimTruth
+from beltgrip.sim.objects import sample
+from beltgrip.sim.simulator import SimParams, Simulator
+
+HAND = load_hand()
+N = 25  # frames compared
+SIM = {"noise_sigma": 2.0}
+
+
+def in_process() -> tuple[dict[int, bytes], dict[int, SimTruth], HandState]:
+    """Same start, motors held by the bridge (no command): frames 0..N."""
+    sim = Simulator(HAND, sample("circle", "small"), SimParams(**SIM), seed=3)
+    images, truths = {}, {}
+    with HilSim(HAND, sim) as hil:
+        bus = SdkBus(hil.port, HAND.motors.baud, rx_timeout_ms=20)
+        bridge = MotorBridge(bus, HAND)
+        first = bridge.start()
+        bridge.cycle()
+        for k in range(N + 1):
+            if k:
+                hil.step()
+            images[k] = sim.render()[0].data
+            truths[k] = sim.truth()
+        bus.close()
+    return images, truths, first
+
+
+def test_node_matches_in_process(tmp_path: Path) -> None:
+    link = str(tmp_path / "motors.pty")
+    hil = {"object": "circle", "size": "small", "seed": 3, "port_link": link, "sim": SIM,
+           "exit_on_end": False}  # fmt: skip
+    bridge = {"port": link, "port_wait_s": 30.0, "rx_timeout_ms": 20.0}
+    pipeline, port = write_pipeline(
+        tmp_path,
+        {
+            "hil": {"type": "hil_sim", "params": hil},
+            "motors": {"type": "motor_bridge", "params": bridge},
+        },
+    )
+    t_start_ns = time.time_ns()
+    proc = launch(pipeline)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+    images: dict[int, Image] = {}
+    truths: dict[int, SimTruth] = {}
+    states: list[HandState] = []
+    lock = threading.Lock()
+
+    def keep(store: dict, cls: type):
+        def on(s) -> None:
+            m = decode(cls, s.payload.to_bytes())
+            with lock:
+                store.setdefault(m.header.seq, m)
+
+        return on
+
+    session = client_session(port)
+    subs = [
+        session.declare_subscriber(topics.key("camera.color"), keep(images, Image)),
+        session.declare_subscriber(topics.key("sim.truth"), keep(truths, SimTruth)),
+        session.declare_subscriber(
+            topics.key("hand.state"),
+            lambda s: states.append(decode(HandState, s.payload.to_bytes())),
+        ),
+    ]
+    try:
+        assert wait_until(lambda: len([k for k in truths if k > N]) > 0, 60), lines
+        for s in subs:
+            s.undeclare()
+    finally:
+        session.close()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    assert proc.returncode == 0, lines
+    ref_images, ref_truths, ref_first = in_process()
+    seqs = sorted(k for k in truths if k <= N)
+    assert len(seqs) >= N // 2, (seqs, lines)  # the first few may precede the subscription
+    for k in seqs:
+        got, ref = truths[k], ref_truths[k]
+        assert (got.x_mm, got.y_mm, got.theta_rad, got.status, got.contact_left) == (
+            ref.x_mm, ref.y_mm, ref.theta_rad, ref.status, ref.contact_left
+        ), k  # fmt: skip
+        assert images[k].data == ref_images[k], f"frame {k} differs"
+    # stamps: on CLOCK_REALTIME (bus_clock), frame k exactly k periods after frame 0
+    k0, k1 = seqs[0], seqs[-1]
+    t0 = truths[k0].header.stamp_ns - ref_truths[k0].header.stamp_ns
+    assert t_start_ns < t0 < time.time_ns()
+    assert truths[k1].header.stamp_ns - t0 == ref_truths[k1].header.stamp_ns
+    assert (images[k1].header.seq, images[k1].header.stamp_ns) == (k1, truths[k1].header.stamp_ns)
+    # the bridge node read the simulator's grasp over the protocol, as in-process (the
+    # held fingers stay within a pulse of it)
+    pulse = HAND.finger.lead_mm / HAND.motor.pulses_per_rev
+    assert states
+    for a, b in ((states[0].finger_pos_mm, ref_first.finger_pos_mm),
+                 (states[-1].finger_pos_mm, ref_first.finger_pos_mm)):  # fmt: skip
+        assert abs(a.left - b.left) <= pulse and abs(a.right - b.right) <= pulse
+    assert states[-1].torque_enabled and states[-1].belt_vel_mm_s.left == 0.0
