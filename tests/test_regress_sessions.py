@@ -100,3 +100,16 @@ def test_atol_admits_small_float_differences(monkeypatch: pytest.MonkeyPatch) ->
     loose = regress_file(smallest(), Tolerances(atol=1e-3))
     assert exact.regressed
     assert not loose.regressed and loose.topics["control.command"].within_tol > 0
+
+
+def test_perception_over_the_bus_reproduces_the_observations() -> None:
+    """--bus: the recorded inputs through the perception and controller *processes* and
+    Zenoh (replayer in lock-step). The observations come back with the recorded bytes.
+    The commands are compared too but not asserted: see the report's known issue (the
+    controller node's wall-clock watchdog and the hand-state pairing across processes)."""
+    from beltgrip.recording.regress import regress_over_bus
+
+    rep = regress_over_bus(smallest(), timeout_s=60.0)
+    obs = rep.topics["perception.object"]
+    assert obs.identical == obs.recorded > 0, rep.text()
+    assert rep.topics["control.command"].compared == rep.topics["control.command"].recorded
