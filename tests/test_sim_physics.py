@@ -75,11 +75,13 @@ def test_fingers_that_cannot_follow_the_width_drop_or_jam_a_rectangle() -> None:
 
 def test_grasp_force_turns_a_polygon_squeezed_at_an_angle() -> None:
     """Section III-A2: a square pinched at its corners (phi != 0) with belts stopped turns
-    toward the flat orientation by the grasp force alone; at phi = 0 it does not."""
+    toward the flat orientation by the grasp force alone; at phi = 0 it does not. The
+    tensioned belt wraps the corners and resists (section V-D: the tension cancels the
+    grasp-force rotation), so the turn is about a degree, not tens."""
     tilted = Simulator(HAND, sample("square"), SimParams(init_angle_deg=15.0), seed=0)
     th0 = tilted.object_pose_mm()[2]
     run(tilted, 1.0)
-    assert tilted.object_pose_mm()[2] - th0 < -math.radians(2.0)
+    assert tilted.object_pose_mm()[2] - th0 < -math.radians(0.5)
     flat = Simulator(HAND, sample("square"), SimParams(init_angle_deg=0.0), seed=0)
     run(flat, 1.0)
     assert abs(flat.object_pose_mm()[2]) < math.radians(0.2)

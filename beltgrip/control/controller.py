@@ -229,19 +229,27 @@ class Controller:
             obs.header.stamp_ns, obs.theta_rad, state.belt_pos_mm.left, state.belt_pos_mm.right
         )
 
-    def _eq1(self, state: HandState, R: float, psi: float, dt: float) -> tuple[float, float]:
-        """Eq. (1) budgets per actuator, per side, in the direction each must move."""
+    def _eq1(
+        self, state: HandState, R: float, psi: float, dt: float, lag: tuple[float, float]
+    ) -> tuple[float, float]:
+        """Eq. (1) budgets per actuator, per side, in the direction each must move.
+
+        `lag` is each finger's closing still owed to the present contacts
+        (`eq.eq1_finger_lag_mm`): it is spent before the rotation, so it comes off the
+        closing budget and adds to the opening one (f(t) of eq. (1) is the encoder's)."""
         f, b = self.hand.finger, self.hand.belt
         vf, vb = state.finger_vel_mm_s, state.belt_vel_mm_s
         # Closing is +X for the left finger, -X for the right one; opening the reverse.
-        close = min(
+        reach_close = (
             eq.max_displacement_mm(vf.left, f.max_vel_mm_s, f.max_acc_mm_s2, dt),
             eq.max_displacement_mm(-vf.right, f.max_vel_mm_s, f.max_acc_mm_s2, dt),
         )
-        open_ = min(
+        reach_open = (
             eq.max_displacement_mm(-vf.left, f.max_vel_mm_s, f.max_acc_mm_s2, dt),
             eq.max_displacement_mm(vf.right, f.max_vel_mm_s, f.max_acc_mm_s2, dt),
         )
+        close = min(reach_close[0] - lag[0], reach_close[1] - lag[1])
+        open_ = min(reach_open[0] + lag[0], reach_open[1] + lag[1])
         # A rotation in direction s moves the left belt -s*Y and the right belt +s*Y.
         belt = min(
             eq.max_displacement_mm(-self.s * vb.left, b.max_vel_mm_s, b.max_acc_mm_s2, dt),
@@ -250,6 +258,14 @@ class Controller:
         return (
             eq.eq1_finger_max_rotation_rad(R, psi, close, open_),
             eq.eq1_belt_max_rotation_rad(R, psi, belt),
+        )
+
+    def _finger_positions(self, state: HandState) -> tuple[float, float]:
+        """f_l(t), f_r(t) as the paper's equations mean them (the encoder's finger, one
+        belt thickness behind the belt surface; `eq.encoder_finger_position_mm`)."""
+        fp = state.finger_pos_mm
+        return eq.encoder_finger_position_mm(
+            fp.left, fp.right, self.hand.geometry.belt_thickness_mm
         )
 
     def _plan_prediction(
@@ -266,7 +282,16 @@ class Controller:
         p = self.params
         s = self.s
         psi = eq.contact_line_angle_rad(c.left, c.right, s)
-        dth_f, dth_b = self._eq1(state, R, psi, dt)
+        w_o = abs(c.right[0] - c.left[0])
+        phi = eq.eq4_phi_rad(w_o, R)
+        if p.method == "proposed":
+            deflect = eq.eq5_deflection_mm(p.delta_w_mm, phi)
+        else:  # Method A deflects by X_m; phi is reported only
+            deflect = p.X_m_mm
+        deflect = self._clamp_deflection(deflect)
+        f_l, f_r = self._finger_positions(state)
+        lag = eq.eq1_finger_lag_mm(c.left[0], c.right[0], f_l, f_r, deflect)
+        dth_f, dth_b = self._eq1(state, R, psi, dt, lag)
         dth_max = eq.eq1_max_rotation_rad(dth_f, dth_b)
         mag = eq.eq2_desired_rotation_rad(
             p.K_theta, c.beta_left_rad, c.beta_right_rad, dth_max, dtheta_goal
@@ -282,17 +307,8 @@ class Controller:
         pcl, pcr = eq.eq3_predicted_contacts(pred)
         cpos = eq.eq3_rotate_point(obs.centroid_mm, c_rot, dtheta_hat)
 
-        w_o = abs(c.right[0] - c.left[0])
-        if p.method == "proposed":
-            phi = eq.eq4_phi_rad(w_o, R)
-            deflect = eq.eq5_deflection_mm(p.delta_w_mm, phi)
-        else:
-            phi = eq.eq4_phi_rad(w_o, R)  # reported only; Method A deflects by X_m
-            deflect = p.X_m_mm
-        deflect = self._clamp_deflection(deflect)
-        f_pos = state.finger_pos_mm
         df = eq.eq7_finger_displacement_mm(
-            p.K_f_pos, self.X_goal_mm, cpos[0], pcl[0], pcr[0], f_pos.left, f_pos.right, deflect
+            p.K_f_pos, self.X_goal_mm, cpos[0], pcl[0], pcr[0], f_l, f_r, deflect
         )
 
         if prev is not None:
@@ -341,10 +357,10 @@ class Controller:
     ) -> tuple[HandCommand, ControllerState]:
         """Method B: eqs. (13)-(14), present contacts and centroid, fixed belt rate."""
         p = self.params
-        f_pos = state.finger_pos_mm
+        f_l, f_r = self._finger_positions(state)
         cx, cy = obs.centroid_mm
         df = eq.eq13_method_b_finger_displacement_mm(
-            p.K_f_pos, self.X_goal_mm, cx, c.left[0], c.right[0], f_pos.left, f_pos.right,
+            p.K_f_pos, self.X_goal_mm, cx, c.left[0], c.right[0], f_l, f_r,
             self._clamp_deflection(p.X_m_mm),
         )  # fmt: skip
         db = eq.eq14_method_b_belt_displacement_mm(
@@ -364,8 +380,13 @@ class Controller:
         return cmd, cs
 
     def _clamp_deflection(self, d: float) -> float:
+        """delta_deflect, at most the belt's travel less the squeeze the belt thickness
+        already takes (`eq.encoder_finger_position_mm`): the belt's outer surface ends up
+        thickness + delta into the object, and past max_deflection_mm the belt bottoms on
+        the finger and pressing further pushes the rigid finger into the object."""
         if self.params.clamp_deflection:
-            return min(d, self.hand.belt_rubber.max_deflection_mm)
+            room = self.hand.belt_rubber.max_deflection_mm - self.hand.geometry.belt_thickness_mm
+            return min(d, max(room, 0.0))
         return d
 
     def _command(

@@ -236,6 +236,54 @@ def eq5_deflection_mm(delta_w_mm: float, phi_rad: float) -> float:
     return delta_w_mm * math.sin(phi_rad)
 
 
+def encoder_finger_position_mm(
+    f_l_mm: float, f_r_mm: float, belt_thickness_mm: float
+) -> tuple[float, float]:
+    """f_l(t), f_r(t) of eqs. (1), (7) and (13): "the present positions of the fingers given
+    by the rotary encoders" (paper V-E1), in this project's hand frame.
+
+    Interpretation. HandState.finger_pos_mm is the X of each belt's undeflected OUTER
+    surface (hand.toml), the surface the camera's contact P_c lies on. The encoder, through
+    the lead screw, measures the finger itself: the carriage and its idlers, on which the
+    belt runs, i.e. the belt's INNER surface, one belt thickness (1 mm, Table 1) behind the
+    outer one. Eq. (7) drives f(t) onto P_c^X(t+1|t) + delta: read with f(t) the finger,
+    the belt's outer surface then presses `belt_thickness_mm` into the object before any
+    delta_deflect. That is the grasp squeeze the paper's Fig. 9 assumes exists ("the
+    grasping forces F", drawn for the belts stopped, independent of the deflection) and
+    that a circle (phi = 0, so delta_deflect = 0 by eq. (5)) needs to be held at all: read
+    with f(t) the belt's outer surface, eq. (7) would servo the belts onto the contour with
+    zero force and the proposed method would drop every circle, which the paper's real
+    hand rotated (Table 6: 360.81 deg). The offset is the belt's own thickness, a hand
+    fact, not a tuned squeeze.
+
+    Returns (f_l, f_r): the left finger 1 thickness further left, the right one further
+    right (both away from the object).
+    """
+    return f_l_mm - belt_thickness_mm, f_r_mm + belt_thickness_mm
+
+
+def eq1_finger_lag_mm(
+    P_cl_x_mm: float,
+    P_cr_x_mm: float,
+    f_l_mm: float,
+    f_r_mm: float,
+    delta_deflect_mm: float,
+) -> tuple[float, float]:
+    """How far each finger must still CLOSE (mm, < 0: open) before the rotation starts,
+    to stand where eq. (7) puts it for the present contacts: (P_cl^X + delta) - f_l and
+    f_r - (P_cr^X - delta).
+
+    Interpretation of f(t) in eq. (1): the paper takes f(t) from the encoders, the same
+    f(t) as in eq. (7), not the geometric contact. A finger that lags (still short of the
+    width the present contacts need, e.g. a finger still opening toward a growing width)
+    has used up part of its reachable displacement Delta f_max before any further rotation
+    can be followed, so eq. (1) must count from where the finger IS. The controller
+    subtracts this lag from the closing budget and adds it to the opening budget of that
+    finger before `eq1_finger_max_rotation_rad`; with no lag the bound is the geometric one.
+    """
+    return (P_cl_x_mm + delta_deflect_mm) - f_l_mm, f_r_mm - (P_cr_x_mm - delta_deflect_mm)
+
+
 # --------------------------------------------------------------------------------------
 # Eqs. (6)-(7): the finger command
 # --------------------------------------------------------------------------------------

@@ -13,11 +13,13 @@ Bodies and joints
   current limit. That is an `intvelocity` actuator (the activation integrates the
   commanded velocity into a reference position) with a stiff position gain and
   `forcerange = +-force_limit_n` (the current limit seen at the nut).
-- `belt_l<k>`, `belt_r<k>`: the compliant rubber, `N` spring-mounted segments along Y per
-  belt (a Winkler foundation), each a capsule whose surface moves at the belt velocity
-  (MuJoCo geom `surfacevel`). A segment deflects away from the object by up to
+- `belt_l<k>`, `belt_r<k>`: the compliant rubber, `N` segments along Y per belt, each a
+  capsule whose surface moves at the belt velocity (MuJoCo geom `surfacevel`), on a slide
+  joint along X. The segments are coupled as a tensioned string (fixed tendons between
+  neighbours, the ends held by the idlers; see BELT_TENSION_N), so a corner deflects a
+  smooth dent, not one step. A segment deflects away from the object by up to
   `max_deflection_mm` (then bottoms on the finger's back plate: a joint limit). Pressing
-  the finger further in deflects more segments more: the grasp force rises and the belt
+  the finger further in deflects more of the belt: the grasp force rises and the belt
   wraps around a corner (the paper's "enveloping", section V-D).
 - `object`: slide X, slide Y, hinge Z at the centroid; one mesh geom per convex piece.
 
@@ -36,21 +38,54 @@ MM = 1e-3
 # ---- physical parameters (estimates, with their reasoning) -------------------------
 # Belt compliance. The 1 mm rubber itself is stiff in compression (E A / t for one
 # 4.75 x 30 mm patch = 1.8 MPa x 142 mm^2 / 1 mm ~ 260 N/mm), so what deflects by mm is the
-# tensioned belt spanning the idlers (Fig. 5), a membrane. Pre-strain of a rubber belt
-# stretched over its idlers: ~15 % (ESTIMATE), tension T = E w t eps = 1.8 MPa x 30 mm x
-# 1 mm x 0.15 ~ 8 N. A point load mid-span on a membrane of span L = 57 mm has stiffness
-# 4 T / L ~ 0.57 N/mm. Each segment gets that stiffness, so a corner pressing one segment
-# sees the membrane's point stiffness and a flat face pressing many sees a stiffer belt,
-# as a membrane pressed by a plate does. (The Winkler model ignores the coupling of
-# neighbouring segments through the tension; that spreads a corner's load in reality.)
-BELT_SEGMENT_STIFFNESS_N_M = 570.0
-# Effective moving mass per segment: the rubber under it (~0.17 g) plus a share of the
-# belt that moves with a membrane mode (~5.5 g belt); 1 g keeps the segment's natural
-# frequency (~120 Hz) resolvable at the 1 ms physics step. ESTIMATE.
-BELT_SEGMENT_MASS_KG = 1.0e-3
+# tensioned belt spanning the idlers (Fig. 5), a string under tension. Pre-strain of a
+# rubber belt stretched over its idlers: ~15 % (ESTIMATE), tension
+# T = E w t eps = 1.8 MPa x 30 mm x 1 mm x 0.15 ~ 8 N.
+BELT_TENSION_N = 8.0
+# The belt is discretised into N segments along Y, each a slide joint along X, coupled to
+# its neighbours by the string's tension: the transverse force on segment i is
+# T/h (2 d_i - d_(i-1) - d_(i+1)) (central difference of T d''(y), h = segment length),
+# with the ends held at d = 0 by the idlers half a segment beyond the end segments
+# (stiffness 2 T / h to ground). A point load then sees the string's own stiffness,
+# T L / (a (L - a)) at distance a from an idler (4 T / L ~ 0.56 N/mm at mid-span), and the
+# deflection spreads to the neighbouring segments as a real belt's does. Without the
+# coupling (independent springs, a Winkler bed) a corner carried along the belt meets the
+# undeflected next segment as a step of the full deflection (mm): it snags and is thrown
+# off, an artefact that dropped squares at ~20 deg in closed loop.
+# Behind the belt there is air (hand.toml, belt_rubber): no foundation stiffness.
+# Effective moving mass per segment. The rubber under a segment is ~0.2 g, but the
+# coupled chain's highest mode has stiffness ~4 T / h, and explicit springs are stable
+# only for omega dt < 2; the mass is the smallest that keeps omega_max dt = 1 at the
+# physics step (a numerical stand-in, like the finger's armature). At 2 ms and 12
+# segments this is ~27 g per segment, whose mode (~23 Hz on a corner) is still far faster
+# than the contact moves along the belt (a segment in ~0.5 s), so the belt is
+# quasi-static, as the real one is.
+BELT_MIN_SEGMENT_MASS_KG = 1.0e-3
+BELT_OMEGA_DT = 1.0
+# Collision shape of a segment: a capsule whose flat side is the belt surface. Neighbouring
+# segments at different deflections form a staircase (step = the dent's slope x h; a
+# corner pressing ~2 N into the 8 N belt bends it by ~F/T = 0.25 rad, i.e. ~0.6 mm steps
+# at h = 4.75 mm) where the real belt is smooth. A corner carried along the belt has to
+# ride over each step on the next capsule's rounded end; with friction mu the contact
+# jams once the step exceeds ~(1 - cos(atan(1/mu))) r (~0.33 r at mu = 0.9). With the
+# belt's own half thickness as the radius (0.5 mm) every step jams or snags a corner and
+# the gaps between capsule ends are 0.5 mm notches. So the rounding radius is half a
+# segment (the cylinders overlap their neighbours by it: no notches), and the ramp it
+# gives carries a corner over steps up to ~0.8 mm. A numerical device for the smooth
+# belt, not a property of the rubber.
+BELT_SEGMENT_ROUNDING = 0.5
 # Rubber is lossy (CR loss factor ~0.1-0.3); a damping ratio of 0.5 on the segment mode
 # (c = 2 zeta sqrt(k m)). ESTIMATE.
 BELT_SEGMENT_DAMPING_RATIO = 0.5
+
+
+def belt_segment_mass_kg(seg_len_mm: float, physics_dt_s: float) -> float:
+    """The segment mass that keeps the coupled belt's highest mode at omega dt =
+    BELT_OMEGA_DT (see BELT_TENSION_N)."""
+    k_max = 4.0 * BELT_TENSION_N / (seg_len_mm * MM)
+    return max(BELT_MIN_SEGMENT_MASS_KG, k_max * (physics_dt_s / BELT_OMEGA_DT) ** 2)
+
+
 # Finger velocity loop as seen at the carriage: reaching the current limit takes 0.5 mm of
 # position error (stiff, the motor's P/I gains times 288:1 times the screw). ESTIMATE.
 FINGER_SERVO_ERROR_AT_LIMIT_MM = 0.5
@@ -111,11 +146,14 @@ def build_xml(
     rub = hand.belt_rubber
     half_t = g.object_thickness_mm / 2 * MM
     seg_len = g.belt_length_mm / n_seg
-    r = g.belt_thickness_mm / 2
+    rc = seg_len * BELT_SEGMENT_ROUNDING
     top = g.belt_top_y_mm
     max_def = rub.max_deflection_mm * MM
-    k_seg = BELT_SEGMENT_STIFFNESS_N_M
-    c_seg = 2 * BELT_SEGMENT_DAMPING_RATIO * math.sqrt(k_seg * BELT_SEGMENT_MASS_KG)
+    h_m = seg_len * MM
+    k_cpl = BELT_TENSION_N / h_m  # neighbour coupling, N/m
+    k_end = 2 * BELT_TENSION_N / h_m  # end segment to its idler
+    m_seg = belt_segment_mass_kg(seg_len, physics_dt_s)
+    c_seg = 2 * BELT_SEGMENT_DAMPING_RATIO * math.sqrt(k_cpl * m_seg)
     kp = f.force_limit_n / (FINGER_SERVO_ERROR_AT_LIMIT_MM * MM)
     m_car = f.carriage_mass_g * 1e-3
     kv = 2 * FINGER_SERVO_DAMPING_RATIO * math.sqrt(kp * (m_car + FINGER_REFLECTED_MASS_KG))
@@ -131,20 +169,35 @@ def build_xml(
         for k in range(n_seg):
             yc = (top - seg_len * (k + 0.5)) * MM
             half = seg_len / 2 * MM
-            x_axis = sgn * r * MM  # capsule axis one radius behind the contact surface
+            x_axis = sgn * rc * MM  # capsule axis one radius behind the contact surface
+            # The cylinder spans the whole segment (its rounded ends overlap the
+            # neighbours), except at the belt's ends, where the belt leaves over its idler.
+            y_top = (half - rc * MM) if k == 0 else half
+            y_bot = (-half + rc * MM) if k == n_seg - 1 else -half
+            k_seg = k_end if k in (0, n_seg - 1) else 0.0
             out.append(
                 f'<body name="belt_{side}{k}" pos="0 {yc:.9g} 0">'
                 f'<joint name="seg_{side}{k}" type="slide" axis="{sgn} 0 0" limited="true" '
-                f'range="0 {max_def:.9g}" stiffness="{k_seg}" damping="{c_seg:.6g}" '
-                f'armature="{BELT_SEGMENT_MASS_KG - 1e-4}"/>'
+                f'range="0 {max_def:.9g}" stiffness="{k_seg:.6g}" damping="{c_seg:.6g}" '
+                f'armature="{m_seg - 1e-4:.6g}"/>'
                 f'<inertial pos="0 0 0" mass="1e-4" diaginertia="1e-9 1e-9 1e-9"/>'
                 f'<geom name="bgeom_{side}{k}" type="capsule" '
-                f'fromto="{x_axis:.9g} {-half + r * MM:.9g} 0 {x_axis:.9g} {half - r * MM:.9g} 0" '
-                f'size="{r * MM:.9g}" contype="1" conaffinity="2" '
+                f'fromto="{x_axis:.9g} {y_bot:.9g} 0 {x_axis:.9g} {y_top:.9g} 0" '
+                f'size="{rc * MM:.9g}" contype="1" conaffinity="2" '
                 f'friction="0 0 0" surfacevel="0 0 1e-9 0 0 0" rgba="0.1 0.1 0.1 1"/>'
                 "</body>"
             )
         return "".join(out)
+
+    def couplings(side: str) -> str:
+        # the string's tension between neighbouring segments: a spring on d_k - d_(k+1)
+        return "".join(
+            f'<fixed name="tension_{side}{k}" stiffness="{k_cpl:.6g}" springlength="0" '
+            f'damping="{c_seg:.6g}">'
+            f'<joint joint="seg_{side}{k}" coef="1"/><joint joint="seg_{side}{k + 1}" coef="-1"/>'
+            "</fixed>"
+            for k in range(n_seg - 1)
+        )
 
     pieces = obj.pieces_mm
     assets = "".join(
@@ -184,6 +237,7 @@ def build_xml(
   {obj_geoms}
 </body>
 </worldbody>
+<tendon>{couplings("l")}{couplings("r")}</tendon>
 <actuator>
   <intvelocity name="finger_l" joint="finger_l" kp="{kp:.6g}" kv="{kv:.6g}"
       actrange="{-half_w:.9g} 0" forcerange="{-f.force_limit_n} {f.force_limit_n}"/>
@@ -191,5 +245,11 @@ def build_xml(
       actrange="0 {half_w:.9g}" forcerange="{-f.force_limit_n} {f.force_limit_n}"/>
 </actuator>
 </mujoco>"""
-    consts = {"kp": kp, "kv": kv, "seg_len_mm": seg_len, "seg_radius_mm": r}
+    consts = {
+        "kp": kp,
+        "kv": kv,
+        "seg_len_mm": seg_len,
+        "seg_radius_mm": rc,
+        "seg_mass_kg": m_seg,
+    }
     return xml, consts
