@@ -1,0 +1,176 @@
+"""Success rate over the 32 samples under faults, against the clean run (issue 10).
+
+    python -m beltgrip.bench.faults [--goal-deg 360] [--timeout-s 120] [--objects a,b]
+                                    [--sizes large,small] [--workers 2] [--out runs/faults]
+
+Each sample runs twice with the same seed (beltgrip.eval.trial: the pipelines/sim.toml
+parameters, the trial's seeded placement and friction perturbation):
+- clean: sim.toml as it is (lock-step, no latency, the file's image noise);
+- faults: 10 % of frames dropped (`drop_prob` 0.1), the command of each frame applied after
+  a latency of 20 +- 20 ms (uniform, seeded), and three times the file's image noise.
+
+Latency model (why not the in-process lock-step loop as it is): lock-step applies frame k's
+command at step k, zero latency. Here frame k's command arrives at k T + d_k and is applied
+from the first step at or after that time; until then the previous command stays in force
+(the simulator itself drops a command past its deadline, as the motor bridge does). d_k in
+[0, 40] ms is 20 ms of pipeline latency +- the issue's 20 ms of jitter; with T = 22.9 ms a
+command is applied one or two frames late, sometimes overtaken by the next one (the newest
+arrived command wins, as the simulator node's real-time clock does).
+Image noise x3: the file's sigma is a D405 in lab light; three times that is the same camera
+at high gain in dim light (an assumption, not a measurement).
+
+Prints one JSON object: per condition, successes / trials and the outcome counts, and the
+samples whose outcome differs between the conditions. A trial's outcome is the
+simulator's verdict (success, drop, stall, timeout) from ground truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import multiprocessing as mp
+import time
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from beltgrip.control.controller import Controller
+from beltgrip.eval.trial import TrialSpec, node_of_type, trial_pipeline, trial_seed
+from beltgrip.perception.pipeline import Perception
+from beltgrip.pipeline import Pipeline, load_pipeline
+from beltgrip.schemas.messages import HandCommand
+from beltgrip.sim.objects import SAMPLE_NAMES, find_object
+from beltgrip.sim.simulator import SimParams, Simulator
+
+DROP_PROB = 0.1
+LATENCY_S = 0.020
+JITTER_S = 0.020
+NOISE_FACTOR = 3.0
+
+
+def run_trial(
+    p: Pipeline, sim_params: SimParams, latency: tuple[float, float] | None, seed: int
+) -> dict[str, Any]:
+    """One trial in-process with `sim_params`; `latency` (base_s, jitter_s) delays each
+    command (see the module docstring), None applies it at once (run_in_process's loop)."""
+    hand = p.hand()
+    sp = p.params[node_of_type(p, "sim")]
+    obj = find_object(sp.object, sp.size, sp.shapes_file or None)
+    sim = Simulator(hand, obj, sim_params, sp.seed)
+    perception = Perception(p.params[node_of_type(p, "perception")], hand)
+    controller = Controller(p.params[node_of_type(p, "controller")], hand)
+    info = sim.camera_info()
+    rng = np.random.default_rng(seed + 7919)  # separate from the sim's own draws
+    T = sim.params.control_period_s
+    pending: list[tuple[float, int, HandCommand]] = []  # (arrival time, seq, command)
+    in_force: HandCommand | None = None
+    frames = 0
+    while True:
+        state = sim.hand_state()
+        t_k = sim.seq * T
+        if not sim.frame_dropped():
+            color, depth = sim.render()
+            obs = perception.step(color, info, depth)
+            cmd, _ = controller.step(obs, state)
+            d = 0.0
+            if latency is not None:
+                d = max(0.0, latency[0] + rng.uniform(-latency[1], latency[1]))
+            pending.append((t_k + d, cmd.header.seq, cmd))
+        truth = sim.truth()
+        if truth.status != "running":
+            break
+        arrived = [c for c in pending if c[0] <= t_k + 1e-12]
+        if arrived:
+            newest = max(arrived, key=lambda c: c[1])
+            if in_force is None or newest[1] >= in_force.header.seq:
+                in_force = newest[2]
+            pending = [c for c in pending if c[0] > t_k + 1e-12]
+        sim.step(in_force)
+        frames += 1
+    return {
+        "outcome": truth.status,
+        "final_deg": round(math.degrees(truth.theta_rad), 1),
+        "sim_s": round(truth.sim_time_s, 1),
+        "frames": frames,
+        "detail": truth.detail,
+    }
+
+
+def _job(args: tuple[str, str, str, bool, float | None, float | None]) -> dict[str, Any]:
+    pipeline_file, obj, size, faulty, goal_deg, timeout_s = args
+    base = load_pipeline(pipeline_file)
+    seed = trial_seed(0, obj, size, 0)
+    p = trial_pipeline(base, TrialSpec("proposed", obj, size, 0, seed), goal_deg=goal_deg)
+    sim = p.params[node_of_type(p, "sim")].sim  # the trial's, perturbation applied
+    over: dict[str, Any] = {}
+    if timeout_s is not None:
+        over["timeout_s"] = timeout_s
+    if faulty:
+        over.update(drop_prob=DROP_PROB, noise_sigma=NOISE_FACTOR * sim.noise_sigma)
+    t0 = time.perf_counter()
+    res = run_trial(
+        p, msgspec.structs.replace(sim, **over), (LATENCY_S, JITTER_S) if faulty else None, seed
+    )
+    res.update(sample=f"{obj}/{size}", condition="faults" if faulty else "clean")
+    res["wall_s"] = round(time.perf_counter() - t0, 1)
+    return res
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pipeline", default="sim.toml")
+    ap.add_argument("--objects", default=",".join(SAMPLE_NAMES))
+    ap.add_argument("--sizes", default="large,small")
+    ap.add_argument("--goal-deg", type=float, default=None, help="default: the file's (360)")
+    ap.add_argument("--timeout-s", type=float, default=None, help="simulated; default: file's")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default="", help="also append each trial to OUT/trials.jsonl")
+    args = ap.parse_args(argv)
+    jobs = [
+        (args.pipeline, o, s, faulty, args.goal_deg, args.timeout_s)
+        for o in args.objects.split(",")
+        for s in args.sizes.split(",")
+        for faulty in (False, True)
+    ]
+    out = Path(args.out) / "trials.jsonl" if args.out else None
+    if out:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    results = []
+    t0 = time.perf_counter()
+    with mp.get_context("spawn").Pool(args.workers) as pool:
+        for r in pool.imap_unordered(_job, jobs):
+            results.append(r)
+            if out:
+                with out.open("a") as f:
+                    f.write(json.dumps(r) + "\n")
+    by = collections.defaultdict(dict)
+    for r in results:
+        by[r["sample"]][r["condition"]] = r
+    summary: dict[str, Any] = {
+        "goal_deg": args.goal_deg,
+        "drop_prob": DROP_PROB,
+        "latency_ms": f"{LATENCY_S * 1e3:.0f} +- {JITTER_S * 1e3:.0f}",
+        "noise_factor": NOISE_FACTOR,
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    for cond in ("clean", "faults"):
+        rs = [r for r in results if r["condition"] == cond]
+        summary[cond] = {
+            "success": sum(r["outcome"] == "success" for r in rs),
+            "trials": len(rs),
+            "outcomes": dict(collections.Counter(r["outcome"] for r in rs)),
+        }
+    summary["differ"] = {
+        s: {c: (v[c]["outcome"], v[c]["final_deg"]) for c in v}
+        for s, v in sorted(by.items())
+        if len({x["outcome"] for x in v.values()}) > 1
+    }
+    print(json.dumps(summary, indent=2))
+
+
+if __name__ == "__main__":
+    main()
