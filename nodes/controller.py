@@ -14,9 +14,13 @@ A thin shell around `beltgrip.control.controller.Controller` (all logic lives th
   observation's header. Before any hand state has arrived the answer is a hold with phase
   `no_hand_state`.
 - Watchdog: when no observation has arrived for `observation_timeout_s` (checked on
-  ticks) the node publishes hold commands with phase `no_observation`, once per tick
-  until observations return. The wall clock is used ONLY for this watchdog; the
-  controller's time step comes from the message stamps.
+  ticks) since the last one, the node publishes hold commands with phase
+  `no_observation`, once per tick until observations return. A hold answers no new
+  frame: it carries the seq of the last observation (already answered, so a lock-step
+  simulator waiting for the next frame never takes it for an answer) and the newest
+  stamp known (so its deadline means something). Before the first observation there is
+  nothing to hold: the motor bridge's own watchdog keeps the hand still. The wall clock
+  is used ONLY for this watchdog; the controller's time step comes from the stamps.
 - Goals arrive on control.goal; a goal that cannot be used is reported (ctx.error) and
   ignored. A message the runtime could not decode never reaches this loop.
 """
@@ -111,16 +115,17 @@ def run(ctx: NodeContext, params: Params) -> int:
             ctx.count("state_wait_timeouts")
             answer(pending)
             pending = None
-        if now - last_obs_wall > params.observation_timeout_s and (
-            now - last_hold_wall >= params.tick_s
+        if (
+            last_header is not None
+            and now - last_obs_wall > params.observation_timeout_s
+            and now - last_hold_wall >= params.tick_s
         ):
             last_hold_wall = now
             if not timed_out:
                 ctx.log(f"no observation for {params.observation_timeout_s} s: holding")
                 timed_out = True
-            # The hold answers no frame: it carries the newest stamp known (the hand
-            # state's, else the last observation's) so its deadline is meaningful.
-            header = latest_state.header if latest_state is not None else last_header
-            publish(controller.hold(header or Header(seq=0, stamp_ns=0), "no_observation"))
+            stamp = max(last_header.stamp_ns, latest_state.header.stamp_ns if latest_state else 0)
+            header = Header(seq=last_header.seq, stamp_ns=stamp, frame_id=last_header.frame_id)
+            publish(controller.hold(header, "no_observation"))
             ctx.count("phase:no_observation")
     return 0

@@ -14,7 +14,7 @@ from beltgrip.control.controller import Controller, ControllerParams
 from beltgrip.hand import load_hand
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode, encode
-from beltgrip.schemas.messages import ControllerState, HandCommand
+from beltgrip.schemas.messages import ControllerState, HandCommand, NodeStatus
 
 
 def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
@@ -44,11 +44,16 @@ def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
         ]
         pub_state = session.declare_publisher(topics.key("hand.state"))
         pub_obs = session.declare_publisher(topics.key("perception.object"))
-        # The node is in its loop (subscribed) once its watchdog holds arrive.
-        assert wait_until(lambda: any(c.phase == "no_observation" for c in cmds), 30), lines
-        with lock:
-            cmds.clear()
-            states.clear()
+        # The node is in its loop (subscribed) once it reports itself running.
+        running: list[bool] = []
+        subs.append(session.declare_subscriber(
+            topics.key("node.status", node="ctrl"),
+            lambda smp: running.append(
+                decode(NodeStatus, smp.payload.to_bytes()).state == "running"),
+        ))  # fmt: skip
+        assert wait_until(lambda: any(running), 30), lines
+        # No observation yet: nothing to hold (the motor bridge keeps the hand still).
+        assert not cmds
 
         frames = [
             (hand_state(k, b=(-0.1 * k, 0.1 * k), bv=(-5.0, 5.0)),
@@ -86,6 +91,8 @@ def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
         assert wait_until(lambda: any(c.phase == "no_observation" for c in cmds), 5)
         hold = next(c for c in cmds if c.phase == "no_observation")
         assert (hold.finger_vel_mm_s.left, hold.belt_vel_mm_s.right) == (0.0, 0.0)
+        # it answers no new frame: the last observation's seq, never a lock-step's next
+        assert hold.header.seq == frames[-1][1].header.seq
         for s in subs:
             s.undeclare()
     finally:
