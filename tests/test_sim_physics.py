@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from beltgrip.control.controller import GOAL_TOLERANCE_DEG
 from beltgrip.hand import load_hand
 from beltgrip.schemas.messages import LR, HandCommand, Header
 from beltgrip.sim.objects import sample
@@ -135,7 +136,9 @@ def test_trial_status_success_stall_timeout() -> None:
     run(sim, 5.0, belt=(-10.0, 10.0))
     tr = sim.truth()
     assert tr.status == "success" and tr.contact_left and tr.contact_right
-    assert 20 <= math.degrees(tr.theta_rad - sim._theta0) < 25
+    # success within the one goal tolerance the controller stops at (finding: the sim
+    # wanted exactly 20.0 while the controller holds within GOAL_TOLERANCE_DEG)
+    assert 20 - GOAL_TOLERANCE_DEG <= math.degrees(tr.theta_rad - sim._theta0) < 25
     ended_at = tr.header.seq
     sim.step(None)
     assert sim.truth().status == "success" and ended_at + 1 == sim.seq  # latched

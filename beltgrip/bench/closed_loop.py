@@ -51,8 +51,8 @@ def trial(name: str, size: str, method: str, timeout_s: float, seed: int = 0) ->
     return {
         "object": f"{name}/{size}",
         "method": method,
-        # the controller's goal (within goal_tolerance_deg) ends the trial as the paper's
-        # experiment does (Table 6 counts 359.x deg as reached); the sim wants >= 360.0
+        # the controller's goal ends the trial as the paper's experiment does; the sim
+        # judges success with the same GOAL_TOLERANCE_DEG (Table 6 counts 359.x as reached)
         "outcome": "goal_reached" if cmd.phase == "goal_reached" else truth.status,
         "detail": truth.detail,
         "final_deg": round(math.degrees(truth.theta_rad - theta0), 2),

@@ -37,6 +37,14 @@ from beltgrip.schemas.messages import (
 
 Method = Literal["proposed", "A", "B"]
 
+GOAL_TOLERANCE_DEG = 1.0
+"""The one tolerance on theta_goal, for the controller (it stops and holds within it) and
+the simulator (its trial succeeds within it): with two different ones a trial the
+controller has finished is judged a stall. 1 deg: one pixel (distance_mm / fx = 0.16 mm)
+seen at a marker ~10 mm from the centroid is ~0.9 deg, the orientation's resolution; a
+smaller tolerance would chase noise forever. The paper's Table 6 counts 359.07 deg as
+the 360 deg goal reached, i.e. within 1 deg."""
+
 
 class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     """The controller's parameters (`[nodes.<name>.params]` of a pipeline file).
@@ -63,10 +71,6 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     # reset() or a new goal ("start": the paper's "rotate to 1 revolution"), or is compared
     # with the perception's cumulative theta as is ("absolute").
     theta_reference: Literal["start", "absolute"] = "start"
-    # The goal counts as reached within this angle. 1 deg: one pixel (distance_mm / fx =
-    # 0.16 mm) seen at a marker ~10 mm from the centroid is ~0.9 deg, the orientation's
-    # resolution; a smaller tolerance would chase noise forever.
-    goal_tolerance_deg: float = 1.0
     nominal_period_s: float = 1.0 / 43.6  # paper VI-C frame rate; first frame only
     observation_timeout_s: float = 0.25  # ~10 frames at 43.6 fps
     # deadline = stamp + this; 0 means the hand's motors.command_timeout_ms.
@@ -85,7 +89,7 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
         for name in (
             "K_theta", "K_f_pos", "K_b_pos", "X_goal_mm", "Y_goal_mm", "theta_goal_deg",
             "delta_w_mm", "X_m_mm", "method_b_belt_mm_s", "continuous_dtheta_goal_deg",
-            "goal_tolerance_deg", "nominal_period_s", "observation_timeout_s",
+            "nominal_period_s", "observation_timeout_s",
             "command_validity_s", "contact_tol_mm", "min_radius_mm",
         ):  # fmt: skip
             v = getattr(self, name)
@@ -189,7 +193,7 @@ class Controller:
             dtheta_goal = math.radians(p.continuous_dtheta_goal_deg)
         else:
             dtheta_goal = eq.eq2_goal_rotation_rad(self.theta_goal_rad, theta_rel, self.s)
-            if self._goal_reached or dtheta_goal <= math.radians(p.goal_tolerance_deg):
+            if self._goal_reached or dtheta_goal <= math.radians(GOAL_TOLERANCE_DEG):
                 self._goal_reached = True
                 self._remember(obs, state)
                 cmd, cs = self._hold(obs.header, "goal_reached")

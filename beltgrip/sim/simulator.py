@@ -28,6 +28,7 @@ import msgspec
 import mujoco
 import numpy as np
 
+from beltgrip.control.controller import GOAL_TOLERANCE_DEG
 from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import (
     LR,
@@ -68,7 +69,9 @@ class SimParams(msgspec.Struct, forbid_unknown_fields=True):
     settle_s: float = 0.4  # closing the fingers onto the object before frame 0
     friction_scale: float = 1.0  # multiplies the object's friction against the belts
     # trial
-    goal_deg: float = 360.0  # cumulative rotation for success (sign = direction)
+    # cumulative rotation for success (sign = direction), reached within the controller's
+    # GOAL_TOLERANCE_DEG (one tolerance for both, defined there)
+    goal_deg: float = 360.0
     timeout_s: float = 120.0
     stall_deg: float = 2.0  # stall: no more rotation than this ...
     stall_s: float = 10.0  # ... within this long while held
@@ -90,8 +93,11 @@ class SimParams(msgspec.Struct, forbid_unknown_fields=True):
                 raise ValueError(f"{name} must be >= 0")
         if self.friction_scale <= 0:
             raise ValueError(f"friction_scale must be > 0, got {self.friction_scale}")
-        if self.goal_deg == 0 or self.timeout_s <= 0:
-            raise ValueError("goal_deg must be non-zero and timeout_s > 0")
+        if abs(self.goal_deg) <= GOAL_TOLERANCE_DEG or self.timeout_s <= 0:
+            raise ValueError(
+                f"goal_deg must exceed the goal tolerance ({GOAL_TOLERANCE_DEG} deg) and "
+                f"timeout_s must be > 0, got {self.goal_deg} and {self.timeout_s}"
+            )
 
 
 def _slew(v_prev: float, v_cmd: float, v_max: float, a_max: float, dt: float) -> float:
@@ -293,7 +299,7 @@ class Simulator:
         held = self._contacts[0] and self._contacts[1]
         self._no_contact_s = 0.0 if held else self._no_contact_s + p.control_period_s
         turned = (theta - self._theta0) * math.copysign(1.0, p.goal_deg)
-        if turned >= abs(math.radians(p.goal_deg)):
+        if turned >= math.radians(abs(p.goal_deg) - GOAL_TOLERANCE_DEG):
             self._status, self._detail = "success", f"turned {math.degrees(turned):.1f} deg"
         elif y < bottom:
             self._status, self._detail = "drop", f"centroid Y {y:.1f} mm below the belts"
