@@ -16,12 +16,17 @@ from beltgrip.dynamixel.bus import SdkBus
 from beltgrip.dynamixel.hil import HilSim, joint_velocity, present_registers
 from beltgrip.hand import load_hand
 from beltgrip.schemas.messages import LR, HandCommand, HandState, Header
+from beltgrip.sim.model import FINGER_SERVO_ERROR_AT_LIMIT_MM
 from beltgrip.sim.objects import sample
 from beltgrip.sim.simulator import SimParams, Simulator
 
 HAND = load_hand()
 J = units.joints(HAND)
 PULSE_MM = {r: j.mm_per_rev / j.pulses_per_rev for r, j in J.items()}
+# The simulator's finger servo sits this far behind its reference per newton of grip
+# (beltgrip.sim.model: FINGER_SERVO_ERROR_AT_LIMIT_MM at the force limit). The bridge holds
+# a finger at its *measured* position, so a pressing finger relaxes by up to this much.
+SAG_MM_PER_N = FINGER_SERVO_ERROR_AT_LIMIT_MM / HAND.finger.force_limit_n
 
 
 def goals(**kw: int) -> dict[str, int]:
@@ -43,37 +48,43 @@ def test_velocity_mode_applies_direction_and_velocity_limit() -> None:
     jr, jl = J["belt_right"], J["belt_left"]
     unit = jr.mm_s_per_unit()
     # belt_right turns the other way (direction -1): +69 units is -69 units of surface speed
-    assert joint_velocity(goals(goal_velocity=69), jr, 0.0, HAND) == pytest.approx(-69 * unit)
-    assert joint_velocity(goals(goal_velocity=69), jl, 0.0, HAND) == pytest.approx(69 * unit)
-    capped = joint_velocity(goals(goal_velocity=400, velocity_limit=100), jl, 0.0, HAND)
+    assert joint_velocity(goals(goal_velocity=69), jr, 0.0, HAND)[0] == pytest.approx(-69 * unit)
+    assert joint_velocity(goals(goal_velocity=69), jl, 0.0, HAND)[0] == pytest.approx(69 * unit)
+    capped = joint_velocity(goals(goal_velocity=400, velocity_limit=100), jl, 0.0, HAND)[0]
     assert capped == pytest.approx(100 * unit)
-    assert joint_velocity(goals(goal_velocity=69, torque_enable=0), jl, 0.0, HAND) == 0.0
+    assert joint_velocity(goals(goal_velocity=69, torque_enable=0), jl, 0.0, HAND)[0] == 0.0
 
 
-def test_position_mode_runs_at_profile_velocity_then_brakes_onto_the_goal() -> None:
+def test_position_profile_ramps_cruises_and_settles_on_the_goal() -> None:
     j = J["finger_right"]  # direction -1: closing (-X) is positive pulses
     unit = j.mm_s_per_unit()
-    mode = ct.MODE_CURRENT_BASED_POSITION
-    here = 20.0
-    far = goals(operating_mode=mode, goal_position=j.mm_to_pulses(10.0), profile_velocity=200,
-                profile_acceleration=168)  # fmt: skip
-    assert joint_velocity(far, j, here, HAND) == pytest.approx(-200 * unit)  # toward -X
-    # near the goal: the braking speed sqrt(2 a e), below Profile Velocity
-    near = {**far, "goal_position": j.mm_to_pulses(here - 0.01)}
+    T = 1 / 43.6
+    here, goal = 20.0, 19.0
+    g = goals(operating_mode=ct.MODE_CURRENT_BASED_POSITION, goal_position=j.mm_to_pulses(goal),
+              profile_velocity=200, profile_acceleration=168)  # fmt: skip
     a = j.acc_units_to_mm_s2(168)
-    e = here - j.pulses_to_mm(near["goal_position"])
-    assert joint_velocity(near, j, here, HAND) == pytest.approx(-math.sqrt(2 * a * e))
-    # on the goal (within half a pulse): stopped
-    at = {**far, "goal_position": j.mm_to_pulses(here)}
-    assert joint_velocity(at, j, here + 0.4 * PULSE_MM["finger_right"], HAND) == 0.0
+    v, prof = joint_velocity(g, j, here, HAND, None, T)  # torque just on: from rest, here
+    assert v == pytest.approx(-a * T, rel=0.05)  # ramping at Profile Acceleration, toward -X
+    speeds = []
+    for _ in range(200):
+        v, prof = joint_velocity(g, j, here, HAND, prof, T)  # the shaft is blocked at `here`
+        speeds.append(v)
+    assert min(speeds) == pytest.approx(-200 * unit)  # cruises at Profile Velocity
+    # the profile runs to the goal whatever the shaft does, and stays there at rest: no
+    # hunting around the goal
+    assert prof.pos_mm == pytest.approx(j.pulses_to_mm(g["goal_position"]))
+    assert speeds[-50:] == [0.0] * 50
     # Profile Velocity 0 means Velocity Limit, as on the motor
-    unlimited = {**far, "profile_velocity": 0}
-    assert joint_velocity(unlimited, j, here, HAND) == pytest.approx(
-        -HAND.motor.velocity_limit * unit
-    )
-    # torque off or a mode without a load model: no motion
-    assert joint_velocity({**far, "torque_enable": 0}, j, here, HAND) == 0.0
-    assert joint_velocity({**far, "operating_mode": ct.MODE_CURRENT}, j, here, HAND) == 0.0
+    far = {**g, "profile_velocity": 0, "goal_position": j.mm_to_pulses(5.0)}
+    p = None
+    for _ in range(20):  # 0.46 s: past the 0.17 s ramp to the top speed
+        v, p = joint_velocity(far, j, here, HAND, p, T)
+    assert v == pytest.approx(-HAND.motor.velocity_limit * unit)
+    # torque off or a mode without a load model: no motion, no profile
+    assert joint_velocity({**g, "torque_enable": 0}, j, here, HAND, prof, T) == (0.0, None)
+    assert joint_velocity({**g, "operating_mode": ct.MODE_CURRENT}, j, here, HAND, prof, T) == (
+        0.0, None
+    )  # fmt: skip
 
 
 def test_present_registers_read_back_through_the_bridge_conversions() -> None:
@@ -109,10 +120,15 @@ def _cmd(seq: int, belt: float, finger: float = 0.0) -> HandCommand:
     return HandCommand(Header(seq, now), LR(finger, -finger), LR(-belt, belt), now + 10**9)
 
 
+def _w(s: HandState) -> float:
+    return s.finger_pos_mm.right - s.finger_pos_mm.left
+
+
 def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
     sim = Simulator(HAND, sample("square", "large"), SimParams())
     start = sim.hand_state()
     theta0 = sim.truth().theta_rad
+    force0 = abs(sim.grasp_force_n()[0])
     with HilSim(HAND, sim) as hil:
         bus = SdkBus(hil.port, HAND.motors.baud, rx_timeout_ms=20)
         bridge = MotorBridge(bus, HAND)
@@ -124,7 +140,7 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
             assert abs(a - b) <= PULSE_MM["finger_left"]
         # stream: belts turn the object CCW, fingers close slowly
         for k in range(25):
-            bridge.submit(_cmd(k, 10.0, 0.5))
+            bridge.submit(_cmd(k, 10.0, 3.0))
             bridge.cycle()
             applied = hil.step()
         state = bridge.cycle().state
@@ -132,7 +148,12 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
         quantized = J["belt_left"].mm_s_per_unit() * round(10.0 / J["belt_left"].mm_s_per_unit())
         assert applied.belt_vel_mm_s.left == pytest.approx(-quantized)
         assert applied.belt_vel_mm_s.right == pytest.approx(quantized)
-        assert applied.finger_vel_mm_s.left > 0 > applied.finger_vel_mm_s.right
+        # the fingers closed onto the object: narrower, squeezing harder (a profile that has
+        # reached its goal ahead of a blocked finger commands 0, so the last command's
+        # finger speed is not the test)
+        now = sim.hand_state()
+        assert _w(now) < _w(start) - 0.05, (_w(now), _w(start))
+        assert abs(sim.grasp_force_n()[0]) > force0 + 0.5, (sim.grasp_force_n(), force0)
         truth = sim.hand_state()
         # what the bridge reads over the protocol is the simulator's state
         assert abs(state.finger_pos_mm.left - truth.finger_pos_mm.left) <= PULSE_MM["finger_left"]
@@ -142,6 +163,9 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
         # commands stop: past the 100 ms arrival timeout the bridge holds
         time.sleep(HAND.motors.command_timeout_ms / 1000 + 0.05)
         width = truth.finger_pos_mm.right - truth.finger_pos_mm.left
+        relax = (
+            sum(abs(f) for f in sim.grasp_force_n()) * SAG_MM_PER_N + 2 * PULSE_MM["finger_left"]
+        )
         for _ in range(20):
             report = bridge.cycle()
             applied = hil.step()
@@ -149,7 +173,10 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
         assert applied.belt_vel_mm_s == LR(0.0, 0.0)
         after = sim.hand_state()
         assert after.belt_vel_mm_s == LR(0.0, 0.0)
-        assert after.finger_pos_mm.right - after.finger_pos_mm.left <= width + 1e-3  # not opened
+        assert applied.finger_vel_mm_s == LR(0.0, 0.0)  # the profile settled: no hunting
+        # not opened: at most by the finger servo's position error at the grip force, which
+        # holding at the measured position gives back (see SAG_MM_PER_N)
+        assert after.finger_pos_mm.right - after.finger_pos_mm.left <= width + relax
         tr = sim.truth()
         assert tr.status == "running" and tr.contact_left and tr.contact_right
         # the bus vanishing (emulator gone, as an unplugged adapter) is a fault, not a crash

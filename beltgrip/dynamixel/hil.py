@@ -23,12 +23,14 @@ most a quarter; it does not change what the fingers do.
 What the coupling applies from the control table, and what it does not:
 - Torque Enable 0: the joint does not move (as Motor's own motion model).
 - Velocity mode (belts): Goal Velocity, capped by Velocity Limit.
-- Position modes (fingers: current-based position): the velocity the motor's trapezoidal
-  profile would run at toward Goal Position: Profile Velocity (0 = Velocity Limit), and
-  the braking speed sqrt(2 a |error|) near the goal with a = Profile Acceleration.
+- Position modes (fingers: current-based position): the motor's trapezoidal profile
+  toward Goal Position (Profile Velocity, 0 = Velocity Limit; Profile Acceleration),
+  kept as a reference state of its own (`Profile`) that starts at the present position
+  when torque comes on; the simulator's finger is commanded the profile's velocity, and
+  lags the profile only when it is blocked (pressing on the object at the force limit).
 - Accelerations: the simulator slews every joint at the hand file's acceleration limits,
-  which are the values the bridge writes as Profile Acceleration (one rounded unit apart),
-  so the register is used for the braking speed only and not applied a second time.
+  which are the values the bridge writes as Profile Acceleration (one rounded unit apart);
+  the register shapes the finger profile and is not applied a second time to the belts.
 - Goal Current / Current Limit: the simulator bounds the finger force at the hand file's
   force_limit_n, the force the bridge's current limit is derived from
   (units.finger_current_limit_ma), so the bound is the same; a different register value
@@ -73,40 +75,85 @@ def _pulses_s(j: units.Joint, mm_s: float) -> float:
     return j.direction * mm_s * j.pulses_per_rev / j.mm_per_rev
 
 
-def joint_velocity(
-    goals: dict[str, int], j: units.Joint, present_mm: float, hand: HandConfig
-) -> float:
-    """The joint velocity (mm/s, hand-frame sign) the motor's controller produces for its
-    goal registers `goals` (Motor.goals() plus `velocity_limit`) at `present_mm`.
+@dataclass(frozen=True)
+class Profile:
+    """A position-mode motor's profile reference (the XL330's Position / Velocity
+    Trajectory, addresses 140 / 136): where the profile generator is, not where the shaft
+    is. It starts at the present position when torque comes on and runs toward Goal
+    Position whatever the shaft does; a shaft that is blocked (a finger pressing on the
+    object) lags it at the current limit, as in current-based position mode."""
 
-    Velocity mode: Goal Velocity, capped at Velocity Limit. Position modes: toward Goal
-    Position at Profile Velocity (0 means Velocity Limit, as on the motor), slowed to the
-    braking speed sqrt(2 a |e|) near the goal so it stops there (the XL330's
-    velocity-based trapezoidal profile; a = Profile Acceleration, 0 meaning the hand
-    file's limit). Within half a pulse of the goal: 0 (the position is a whole pulse).
-    Torque off, or the current / PWM modes: 0.
+    pos_mm: float
+    vel_mm_s: float = 0.0
+
+
+def profile_step(
+    prof: Profile, goal_mm: float, vmax: float, acc: float, dt: float, tol_mm: float
+) -> Profile:
+    """Advance a trapezoidal position profile by `dt` (1 ms sub-steps, as Motor's model).
+
+    Velocity-based profile: accelerate at `acc` toward the goal up to `vmax`, brake at
+    `acc` so that it stops on the goal: the target speed is min(vmax, sqrt(2 acc |e|)).
+    Within `tol_mm` of the goal and slow enough to stop in one sub-step, it is at the goal
+    with speed 0, and stays there. Why a profile state and not the braking law on the
+    present position: applied once per 23 ms control period through the simulator's own
+    velocity slew, that law overshoots whenever |e| < 2 acc T^2 (0.04 mm) and the finger
+    hunts around its goal (+-0.05 mm, +-1.5 mm/s measured); the motor's profile runs at
+    1 kHz and settles.
+    """
+    steps = max(1, math.ceil(dt / 0.001))
+    h = dt / steps
+    pos, vel = prof.pos_mm, prof.vel_mm_s
+    for _ in range(steps):
+        err = goal_mm - pos
+        if abs(err) <= max(abs(vel) * h, tol_mm) and abs(vel) <= acc * h + 1e-9:
+            return Profile(goal_mm, 0.0)
+        target = math.copysign(min(vmax, math.sqrt(2.0 * acc * abs(err))), err)
+        dv = target - vel
+        vel = target if abs(dv) <= acc * h else vel + math.copysign(acc * h, dv)
+        pos += vel * h
+    return Profile(pos, vel)
+
+
+def joint_velocity(
+    goals: dict[str, int],
+    j: units.Joint,
+    present_mm: float,
+    hand: HandConfig,
+    profile: Profile | None = None,
+    dt: float = 0.0,
+) -> tuple[float, Profile | None]:
+    """The joint velocity (mm/s, hand-frame sign) the motor's controller produces over the
+    next `dt` for its goal registers `goals` (Motor.goals() plus `velocity_limit`), and
+    the position profile's new state (None outside the position modes).
+
+    Velocity mode: Goal Velocity, capped at Velocity Limit. Position modes: the velocity
+    of the profile (`profile_step`) at the end of the period: toward Goal Position at
+    Profile Velocity (0 means Velocity Limit, as on the motor), braking at Profile
+    Acceleration (0 means the hand file's limit) to stop on the goal. `profile` None
+    (torque just came on) starts it at `present_mm`, at rest. Torque off, or the current /
+    PWM modes: 0.
     """
     if goals["torque_enable"] != 1:
-        return 0.0
+        return 0.0, None
     unit = j.mm_s_per_unit()
     vlim = goals["velocity_limit"] * unit
     mode = goals["operating_mode"]
     if mode == ct.MODE_VELOCITY:
         v = j.vel_units_to_mm_s(goals["goal_velocity"])
-        return max(-vlim, min(vlim, v))
+        return max(-vlim, min(vlim, v)), None
     if mode not in POSITION_MODES:
-        return 0.0
-    goal_mm = j.pulses_to_mm(goals["goal_position"])
-    err = goal_mm - present_mm
-    if abs(err) < 0.5 * j.mm_per_rev / j.pulses_per_rev:
-        return 0.0
+        return 0.0, None
     pv = goals["profile_velocity"] * unit
     vmax = min(pv, vlim) if pv > 0 else vlim
     acc_units = goals["profile_acceleration"]
     finger = j.role.startswith("finger")
     acc_max = hand.finger.max_acc_mm_s2 if finger else hand.belt.max_acc_mm_s2
     acc = j.acc_units_to_mm_s2(acc_units) if acc_units else acc_max
-    return math.copysign(min(vmax, math.sqrt(2.0 * acc * abs(err))), err)
+    tol = 0.5 * j.mm_per_rev / j.pulses_per_rev  # half a pulse: a position is whole pulses
+    start = profile if profile is not None else Profile(present_mm)
+    new = profile_step(start, j.pulses_to_mm(goals["goal_position"]), vmax, acc, dt, tol)
+    return new.vel_mm_s, new
 
 
 def command_from_goals(
@@ -115,19 +162,26 @@ def command_from_goals(
     joints: dict[str, units.Joint],
     hand: HandConfig,
     header: Header,
-    validity_ns: int,
-) -> HandCommand:
+    period_ns: int,
+    profiles: dict[str, Profile | None],
+) -> tuple[HandCommand, dict[str, Profile | None]]:
     """The simulator command for one period from every motor's goal registers, by role
-    (finger_left, finger_right, belt_left, belt_right). The deadline is `validity_ns`
-    after the header's stamp: the command is built for exactly this step."""
-    v = {r: joint_velocity(goals[r], joints[r], present_mm[r], hand) for r in units.ROLES}
-    return HandCommand(
+    (finger_left, finger_right, belt_left, belt_right), and the position profiles' new
+    states. The deadline is one period after the header's stamp: the command is built for
+    exactly this step."""
+    v, new = {}, {}
+    for r in units.ROLES:
+        v[r], new[r] = joint_velocity(
+            goals[r], joints[r], present_mm[r], hand, profiles.get(r), period_ns * 1e-9
+        )
+    cmd = HandCommand(
         header=header,
         finger_vel_mm_s=LR(v["finger_left"], v["finger_right"]),
         belt_vel_mm_s=LR(v["belt_left"], v["belt_right"]),
-        deadline_ns=header.stamp_ns + validity_ns,
+        deadline_ns=header.stamp_ns + period_ns,
         phase="hil",
     )
+    return cmd, new
 
 
 def present_registers(
@@ -203,6 +257,7 @@ class HilSim:
             m.physics = False
         self.period_ns = int(round(sim.params.control_period_s * 1e9))
         self.last_command: HandCommand | None = None
+        self.profiles: dict[str, Profile | None] = {r: None for r in self.ids}
         self._sync_present()
 
     @property
@@ -248,22 +303,19 @@ class HilSim:
             "belt_right": s.belt_pos_mm.right,
         }
 
-    def command(self) -> HandCommand:
-        """The simulator command the motors' goal registers amount to right now."""
-        return command_from_goals(
+    def step(self) -> HandCommand:
+        """One control period: goal registers -> simulator step -> present registers.
+        The simulator steps outside the bus lock, so the bridge's packets are answered
+        while it runs. Returns the command that was applied."""
+        cmd, self.profiles = command_from_goals(
             self.goals(),
             self._present_mm(),
             self.joints,
             self.hand,
             self.sim.header("hil"),
             self.period_ns,
+            self.profiles,
         )
-
-    def step(self) -> HandCommand:
-        """One control period: goal registers -> simulator step -> present registers.
-        The simulator steps outside the bus lock, so the bridge's packets are answered
-        while it runs. Returns the command that was applied."""
-        cmd = self.command()
         self.sim.step(cmd)
         self._sync_present()
         self.last_command = cmd
