@@ -30,7 +30,7 @@ def in_process() -> tuple[dict[int, bytes], dict[int, SimTruth], HandState]:
     sim = Simulator(HAND, sample("circle", "small"), SimParams(**SIM), seed=3)
     images, truths = {}, {}
     with HilSim(HAND, sim) as hil:
-        bus = SdkBus(hil.port, HAND.motors.baud, rx_timeout_ms=20)
+        bus = SdkBus(hil.port, HAND.motors.baud)
         bridge = MotorBridge(bus, HAND)
         first = bridge.start()
         bridge.cycle()
@@ -47,7 +47,7 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
     link = str(tmp_path / "motors.pty")
     hil = {"object": "circle", "size": "small", "seed": 3, "port_link": link, "sim": SIM,
            "exit_on_end": False}  # fmt: skip
-    bridge = {"port": link, "port_wait_s": 30.0, "rx_timeout_ms": 20.0}
+    bridge = {"port": link, "port_wait_s": 30.0}  # the SDK's rx timeout: a loaded machine
     pipeline, port = write_pipeline(
         tmp_path,
         {

@@ -8,7 +8,9 @@ runs on the machine: a free loopback port, a private pty link and a temporary re
 Watches the bus until the simulator's trial ends (or `--timeout-s` of wall time) and prints
 one JSON object:
 
-- outcome, detail, final_deg / max_deg (ground-truth rotation since frame 0), sim_s;
+- outcome, detail (the simulator's verdict; its "turned" angle counts from frame 0),
+  final_deg / max_deg (ground-truth rotation since the first truth this script received,
+  `first_seq`: frames published before its subscription was in place are not seen), sim_s;
 - frames, late_frames, frame_ms (hil_sim's compute per frame), from its NodeStatus;
 - bridge: cycles, cycle_hz, commands accepted (received) and rejected, cycles_holding;
 - command latency: control.command receipt here minus its stamp (the frame's exposure on
@@ -146,6 +148,7 @@ def run(
             "detail": last.detail if last else "",
             "final_deg": round(math.degrees(last.theta_rad - first.theta_rad), 2) if last else None,
             "max_deg": round(max_deg, 2),
+            "first_seq": first.header.seq if first else None,
             "sim_s": round(last.sim_time_s, 2) if last else None,
             "wall_s": round(wall, 1),
             "frames": hil.counters.get("frames") if hil else None,
