@@ -1,0 +1,65 @@
+"""The perception node: camera.color (+ camera.info, camera.depth) -> perception.object and
+perception.overlay.
+
+A thin shell around `beltgrip.perception.pipeline.Perception` (all logic lives there):
+
+- every colour frame gets exactly one ObjectObservation with the frame's header; before
+  any CameraInfo it is found=False with the reason ("no camera info received yet");
+- depth is used when a depth frame with the colour frame's seq has arrived (the camera
+  and the simulator publish depth before or right after colour; a depth frame that is not
+  the colour frame's is not used, so a late depth never mixes two instants);
+- the overlay (the paper's Fig. 8) is drawn on every `overlay_every`-th frame with the
+  latest ControllerState, if any (0 = no overlay);
+- a frame the pipeline cannot use is answered found=False, never an exception; a failure
+  while drawing the overlay costs the overlay, not the observation.
+"""
+
+from __future__ import annotations
+
+from beltgrip.nodes.runtime import NodeContext
+from beltgrip.perception.pipeline import Perception, PerceptionParams
+from beltgrip.schemas.messages import CameraInfo, ControllerState, Image
+
+STOP_RANK = 1  # with the controller: after the sources, before recorder and router
+
+
+class Params(PerceptionParams, forbid_unknown_fields=True):
+    """Every PerceptionParams field, plus how often the overlay is drawn."""
+
+    overlay_every: int = 1
+
+
+def run(ctx: NodeContext, params: Params) -> int:
+    perception = Perception(params, ctx.hand)
+    pub_obs = ctx.publisher("perception.object")
+    pub_overlay = ctx.publisher("perception.overlay") if params.overlay_every > 0 else None
+    ctx.subscribe("camera.info")
+    ctx.subscribe("camera.depth")
+    ctx.subscribe("control.state")
+    ctx.subscribe("camera.color")
+    info: CameraInfo | None = None
+    depth: Image | None = None
+    ctrl: ControllerState | None = None
+    n = 0
+    for ev in ctx.events(timeout_s=0.1):
+        msg = ev.msg
+        if ev.topic == "camera.info" and isinstance(msg, CameraInfo):
+            info = msg
+        elif ev.topic == "camera.depth" and isinstance(msg, Image):
+            depth = msg
+        elif ev.topic == "control.state" and isinstance(msg, ControllerState):
+            ctrl = msg
+        elif ev.topic == "camera.color" and isinstance(msg, Image):
+            d = depth if depth is not None and depth.header.seq == msg.header.seq else None
+            obs = perception.step(msg, info, d)
+            pub_obs.put(obs)
+            ctx.count("found" if obs.found else "not_found")
+            if not obs.found:
+                ctx.count(f"not_found:{obs.reason.split(':')[0][:40]}")
+            n += 1
+            if pub_overlay is not None and n % params.overlay_every == 0:
+                try:
+                    pub_overlay.put(perception.overlay(msg, obs, ctrl))
+                except Exception as exc:  # drawing must not cost the observation
+                    ctx.error(f"overlay not drawn: {type(exc).__name__}: {exc}")
+    return 0

@@ -1,0 +1,100 @@
+"""Perception.step on bad input, the overlay, and accuracy against the simulator's truth."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import numpy as np
+import pytest
+
+from beltgrip.bench.perception_accuracy import run_sample
+from beltgrip.hand import load_hand
+from beltgrip.perception import synthetic as syn
+from beltgrip.perception.pipeline import Perception, PerceptionParams
+from beltgrip.schemas.messages import ControllerState, Header, Image
+from beltgrip.sim.objects import sample
+
+HAND = load_hand()
+
+
+def _img(a: np.ndarray, seq: int = 0) -> Image:
+    h, w = a.shape[:2]
+    return Image(Header(seq=seq, stamp_ns=seq), w, h, "bgr8", w * 3, a.tobytes())
+
+
+def test_bad_frames_give_found_false_with_the_reason() -> None:
+    d = syn.draw(HAND, syn.square())
+    p = Perception(PerceptionParams(), HAND)
+    black = _img(np.zeros((480, 848, 3), np.uint8))
+    assert "no object" in p.step(black, d.info).reason
+    noise = np.random.default_rng(0).integers(0, 256, (480, 848, 3), dtype=np.uint8)
+    o = p.step(_img(noise), d.info)
+    assert not o.found and o.reason
+    assert "camera info" in p.step(d.image, None).reason
+    small = _img(np.zeros((10, 20, 3), np.uint8))
+    assert "camera info says 848x480" in p.step(small, d.info).reason
+    mono = Image(Header(seq=0, stamp_ns=0), 848, 480, "mono8", 848, bytes(848 * 480))
+    assert "bgr8" in p.step(mono, d.info).reason
+    bad_T = msgspec.structs.replace(d.info, T_hand_camera=[float("nan")] * 16)
+    assert "T_hand_camera" in Perception(PerceptionParams(), HAND).step(d.image, bad_T).reason
+
+
+def test_two_objects_are_refused_and_a_lost_marker_holds_theta() -> None:
+    p = Perception(PerceptionParams(), HAND)
+    a = syn.draw(HAND, syn.square(12), x=-14, belts=False)
+    b = syn.draw(HAND, syn.square(12), x=14, belts=False)
+    ia = np.frombuffer(a.image.data, np.uint8).reshape(480, 848, 3)
+    ib = np.frombuffer(b.image.data, np.uint8).reshape(480, 848, 3)
+    both = np.where(np.any(ib != syn.BACKDROP, axis=2, keepdims=True), ib, ia)
+    o = p.step(_img(both), a.info)
+    assert not o.found and "ambiguous" in o.reason
+    first = p.step(syn.draw(HAND, syn.square(), theta=0.5).image, a.info)
+    lost = p.step(syn.draw(HAND, syn.square(), theta=0.7, marker_r=0).image, a.info)
+    assert first.marker_found and lost.found and not lost.marker_found
+    assert lost.theta_rad == first.theta_rad and "marker" in lost.reason
+
+
+@pytest.mark.parametrize("bgr", [(40, 200, 40), (30, 220, 230), (200, 40, 160)])
+def test_auto_mode_needs_no_object_colour(bgr: tuple[int, int, int]) -> None:
+    d = syn.draw(HAND, syn.l_shape(), theta=0.4, object_bgr=bgr, marker=(-6, -6), noise=2.0)
+    o = Perception(PerceptionParams(mode="auto"), HAND).step(d.image, d.info)
+    assert o.found and o.marker_found, o.reason
+    assert np.hypot(*(np.array(o.centroid_mm) - d.centroid_mm)) < 0.3
+    assert math.degrees(o.theta_rad) == pytest.approx(
+        math.degrees(0.4 + math.atan2(-6, -6)) % 360 - 360, abs=1.0
+    )
+
+
+def test_overlay_draws_fig8_and_the_prediction() -> None:
+    d = syn.draw(HAND, syn.square(), theta=0.3)
+    p = Perception(PerceptionParams(), HAND)
+    o = p.step(d.image, d.info)
+    pred = [(x + 5.0, y) for x, y in o.hull_mm]
+    ctrl = ControllerState(
+        header=d.image.header, method="proposed", phase="rotating", predicted_contour_mm=pred
+    )
+    plain = np.frombuffer(p.overlay(d.image, o).data, np.uint8).reshape(480, 848, 3)
+    with_pred = np.frombuffer(p.overlay(d.image, o, ctrl).data, np.uint8).reshape(480, 848, 3)
+    src = np.frombuffer(d.image.data, np.uint8).reshape(480, 848, 3)
+    u, v = (int(round(c)) for c in o.centroid_px)
+    assert tuple(plain[v, u]) == (0, 255, 255)  # the yellow centroid dot
+    changed = np.any(with_pred != plain, axis=2)
+    assert changed.sum() > 200  # the magenta predicted contour
+    assert np.any(plain != src)
+    lost = p.overlay(d.image, p.step(_img(np.zeros((480, 848, 3), np.uint8)), d.info))
+    assert lost.header == d.image.header and lost.width == 848
+
+
+@pytest.mark.parametrize(
+    "name,size", [("square", "large"), ("l_angle", "large"), ("circle", "small"), ("pear", "large")]
+)
+def test_accuracy_against_the_simulators_truth_over_a_revolution(name: str, size: str) -> None:
+    obj = sample(name, size, HAND.geometry.max_width_mm)
+    r = run_sample(HAND, obj, ["color", "auto"], 10.0, 0.0, 0.0, 0, False)
+    for mode in ("color", "auto"):
+        e = r[mode]
+        assert e["lost"] == 0
+        assert e["centroid"]["max"] <= 0.3, (mode, e)
+        assert e["theta"]["max"] <= 1.0, (mode, e)
+        assert e["contact"]["max"] <= 0.5, (mode, e)

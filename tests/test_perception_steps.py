@@ -1,0 +1,221 @@
+"""Each perception step (paper V-B) on drawn images and polygons with known answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from beltgrip.hand import load_hand
+from beltgrip.perception import synthetic as syn
+from beltgrip.perception.beta import beta_angle
+from beltgrip.perception.centroid import polygon_centroid
+from beltgrip.perception.contacts import (
+    next_contact_index,
+    present_contact_index,
+    refine_contact,
+    rotation_center,
+)
+from beltgrip.perception.hull import ccw_in_hand, convex_hull_indices, signed_area
+from beltgrip.perception.orientation import marker_angle, unwrap_angle, wrap_pi
+from beltgrip.perception.pipeline import Perception, PerceptionParams
+from beltgrip.perception.polygon import douglas_peucker
+from beltgrip.perception.projection import projection_from_info
+from beltgrip.perception.segmentation import HsvRange, auto_mask, hsv_mask, object_contour
+
+HAND = load_hand()
+DEG = math.pi / 180
+
+
+def _perceive(poly, theta=0.0, mode="color", **kw):
+    d = syn.draw(HAND, poly, theta=theta, **kw)
+    return d, Perception(PerceptionParams(mode=mode), HAND).step(d.image, d.info)
+
+
+# ---------------------------------------------------------------- px <-> mm
+def test_projection_matches_the_hand_files_pinhole_and_round_trips() -> None:
+    info = syn.nominal_camera_info(HAND)
+    proj = projection_from_info(info)
+    c = HAND.camera
+    xy = np.array([[0.0, c.axis_y_mm], [10.0, -30.0], [-20.0, -60.0]])
+    uv = proj.mm_to_px(xy)
+    # the issue's formulas: u = cx + fx X / d, v = cy - fy (Y - axis_y) / d (v down, Y up)
+    assert np.allclose(uv[:, 0], c.cx + c.fx * xy[:, 0] / c.distance_mm)
+    assert np.allclose(uv[:, 1], c.cy - c.fy * (xy[:, 1] - c.axis_y_mm) / c.distance_mm)
+    assert np.allclose(proj.px_to_mm(uv), xy)
+
+
+def test_projection_handles_a_tilted_camera_and_a_nearer_plane() -> None:
+    info = syn.nominal_camera_info(HAND)
+    a = 5 * DEG  # camera rolled 5 deg about its optical axis
+    T = np.array(info.T_hand_camera).reshape(4, 4)
+    Rz = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+    T[:3, :3] = T[:3, :3] @ Rz
+    import msgspec
+
+    tilted = msgspec.structs.replace(info, T_hand_camera=T.ravel().tolist())
+    proj = projection_from_info(tilted, distance_mm=60.0)
+    xy = np.array([[3.0, -40.0], [-12.0, -50.0]])
+    assert np.allclose(proj.px_to_mm(proj.mm_to_px(xy)), xy)
+    assert proj.plane_z_mm == pytest.approx(T[2, 3] - 60.0)
+
+
+# ---------------------------------------------------------------- segmentation
+def test_hsv_mask_and_auto_mask_find_the_object_and_not_the_backdrop() -> None:
+    d = syn.draw(HAND, syn.square(), noise=3.0)
+    img = np.frombuffer(d.image.data, np.uint8).reshape(480, 848, 3)
+    import cv2
+
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    red = hsv_mask(hsv, [HsvRange((170, 90, 60), (10, 255, 255))])  # wraps around hue 0
+    auto, th = auto_mask(img[100:400, 250:620], hsv[100:400, 250:620])
+    side_px = 30 * HAND.camera.fx / HAND.camera.distance_mm
+    for m in (red[100:400, 250:620], auto):
+        blob = object_contour(m, 100, 0.3)
+        assert blob.n_blobs == 1 and not blob.touches_border
+        assert blob.area_px == pytest.approx(side_px**2, rel=0.04)
+    assert th.chroma > 10
+
+
+def test_two_similar_blobs_are_refused_and_specks_ignored() -> None:
+    m = np.zeros((200, 300), np.uint8)
+    m[50:100, 20:70] = 255
+    m[50:100, 200:245] = 255
+    with pytest.raises(ValueError, match="ambiguous"):
+        object_contour(m, 50, 0.3)
+    m[50:100, 200:245] = 0
+    m[10, 10] = m[150, 150] = 255  # specks
+    assert object_contour(m, 50, 0.3).n_blobs == 1
+
+
+# ---------------------------------------------------------------- centroid, DP, hull
+def test_centroid_of_an_l_shape_is_its_area_centroid() -> None:
+    p = np.array([[0, 0], [30, 0], [30, 10], [10, 10], [10, 30], [0, 30]], float)
+    (cx, cy), area = polygon_centroid(p)
+    assert area == pytest.approx(500.0)
+    assert (cx, cy) == pytest.approx((11.0, 11.0))  # (250*15 + ... ) / 500: both 11
+
+
+def test_douglas_peucker_keeps_corners_and_drops_the_pixel_staircase() -> None:
+    d, obs = _perceive(syn.l_shape(), theta=20 * DEG, noise=2.0, marker=(-6.0, -6.0))
+    assert obs.found, obs.reason
+    # 6 outline corners, hull of 5 (the concave corner of the L is not on the hull)
+    d_hull = np.array(obs.hull_mm)
+    assert len(d_hull) == 5
+    truth = d.outline_mm
+    concave = truth[3]  # (10, 10) of the L, placed
+    assert np.min(np.hypot(*(d_hull - concave).T)) > 5.0
+    for v in np.delete(truth, 3, axis=0):  # every convex corner is a hull vertex
+        assert np.min(np.hypot(*(d_hull - v).T)) < 0.4
+    poly = douglas_peucker(np.array(obs.contour_px), 0.4 / 0.164)
+    assert len(poly) == 6
+
+
+def test_star_hull_is_its_five_tips() -> None:
+    d, obs = _perceive(syn.star(), theta=7 * DEG, marker=(2.5, 0.0), marker_r=1.5)
+    assert obs.found, obs.reason
+    hull = np.array(obs.hull_mm)
+    tips = d.outline_mm[::2]
+    assert len(hull) == 5
+    for t in tips:
+        assert np.min(np.hypot(*(hull - t).T)) < 0.4
+    assert np.hypot(*(np.array(obs.centroid_mm) - d.centroid_mm)) < 0.1
+
+
+def test_hull_orientation_is_counter_clockwise_in_the_hand_frame() -> None:
+    pts = np.array([[0, 0], [0, 10], [10, 10], [10, 0], [5, 5]], float)  # clockwise + inside
+    idx = convex_hull_indices(pts)
+    idx, h = ccw_in_hand(idx, pts[idx])
+    assert len(idx) == 4 and signed_area(h) > 0
+
+
+# ---------------------------------------------------------------- contacts and beta
+@pytest.mark.parametrize("alpha_deg", [3.0, 17.0, 45.0, 70.0, 87.0])
+def test_square_contacts_next_contacts_and_beta_at_known_angles(alpha_deg: float) -> None:
+    d, obs = _perceive(syn.square(), theta=alpha_deg * DEG, noise=2.0, x=1.0)
+    assert obs.found, obs.reason
+    w = d.outline_mm
+    il, ir = np.argmin(w[:, 0]), np.argmax(w[:, 0])
+    assert np.hypot(*(np.array(obs.contact_left_mm) - w[il])) < 0.3
+    assert np.hypot(*(np.array(obs.contact_right_mm) - w[ir])) < 0.3
+    # CCW: the next contact on the left is the vertex above, on the right the one below;
+    # rotating a square CCW by alpha leaves 90 - alpha until the next switch, both sides.
+    nl, nr = np.array(obs.next_left_mm), np.array(obs.next_right_mm)
+    assert nl[1] > obs.contact_left_mm[1] and nr[1] < obs.contact_right_mm[1]
+    assert np.hypot(*(nl - w[(il - 1) % 4])) < 0.4  # CCW outline: the vertex above is -1
+    assert math.degrees(obs.beta_left_rad) == pytest.approx(90 - alpha_deg, abs=1.0)
+    assert math.degrees(obs.beta_right_rad) == pytest.approx(90 - alpha_deg, abs=1.0)
+    assert np.allclose(
+        obs.rot_center_mm, (np.array(obs.contact_left_mm) + obs.contact_right_mm) / 2
+    )
+
+
+def test_beta_goes_to_zero_at_the_switch_and_jumps_after_it() -> None:
+    betas = []
+    for a in (84.0, 88.0, 90.0, 92.0, 96.0):  # the square's left edge is vertical at 90
+        _, obs = _perceive(syn.square(), theta=a * DEG, noise=1.0)
+        betas.append(math.degrees(obs.beta_left_rad))
+    assert betas[0] == pytest.approx(6, abs=1) and betas[1] == pytest.approx(2, abs=1)
+    assert betas[2] < 1.0  # at the switch: both corners touch, the next one is the tied one
+    assert betas[3] == pytest.approx(88, abs=1) and betas[4] == pytest.approx(84, abs=1)
+
+
+def test_clockwise_direction_takes_the_other_neighbours() -> None:
+    d = syn.draw(HAND, syn.square(), theta=30 * DEG)
+    obs = Perception(PerceptionParams(direction="cw"), HAND).step(d.image, d.info)
+    assert obs.next_left_mm[1] < obs.contact_left_mm[1]
+    assert math.degrees(obs.beta_left_rad) == pytest.approx(30, abs=1.0)
+
+
+def test_circle_contact_is_the_tangent_point() -> None:
+    d, obs = _perceive(syn.circle(), theta=0.3, noise=2.0, x=-2.0)
+    assert obs.found, obs.reason
+    cx, cy = d.centroid_mm
+    assert obs.contact_left_mm == pytest.approx((cx - 15.0, cy), abs=0.3)
+    assert obs.contact_right_mm == pytest.approx((cx + 15.0, cy), abs=0.3)
+    assert obs.rot_center_mm == pytest.approx((cx, cy), abs=0.2)
+    assert 0 < obs.beta_left_rad < 20 * DEG  # a round hull: the next vertex is close
+
+
+def test_contact_pure_functions() -> None:
+    hull = np.array([[0, 0], [10, -1], [10, 9], [0, 10]], float)  # CCW, left edge vertical
+    # tie on the left: the vertex behind (CCW: lower) is the present contact
+    assert present_contact_index(hull, "left", "ccw", tie_mm=0.1) == 0
+    assert present_contact_index(hull, "left", "cw", tie_mm=0.1) == 3
+    assert present_contact_index(hull, "left", "ccw", tie_mm=0.0) in (0, 3)
+    assert next_contact_index(4, 0, "ccw") == 3 and next_contact_index(4, 0, "cw") == 1
+    assert beta_angle(hull[0], hull[3]) == 0.0
+    assert beta_angle(np.array([0, 0]), np.array([1, 1])) == pytest.approx(math.pi / 4)
+    assert rotation_center(hull[0], hull[1]) == pytest.approx((5, -0.5))
+    # a sharp corner is kept; on a curve the touching set's middle is taken
+    contour = syn.circle(10.0, 360)
+    hull_c = contour[::30]
+    i = int(np.argmin(hull_c[:, 0]))
+    p = refine_contact(hull_c, i + 1, contour, "left", 0.05, math.radians(40))
+    assert p == pytest.approx((-10.0, 0.0), abs=0.05)
+
+
+# ---------------------------------------------------------------- orientation
+def test_marker_angle_and_unwrapping_across_180() -> None:
+    assert marker_angle((0, 0), (0, 1)) == pytest.approx(math.pi / 2)
+    assert wrap_pi(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+    a = unwrap_angle(None, math.radians(179))
+    b = unwrap_angle(a, math.radians(-179))
+    assert math.degrees(b) == pytest.approx(181)
+    assert math.degrees(unwrap_angle(b, math.radians(170))) == pytest.approx(170)
+
+
+def test_a_full_revolution_reads_360_degrees_across_the_wrap() -> None:
+    p = Perception(PerceptionParams(), HAND)
+    seen = []
+    for k, a in enumerate(np.arange(0, 361, 15)):
+        d = syn.draw(HAND, syn.square(), theta=a * DEG, noise=2.0, seed=k, supersample=2)
+        obs = p.step(d.image, d.info)
+        assert obs.found and obs.marker_found, obs.reason
+        seen.append(math.degrees(obs.theta_rad))
+    assert np.all(np.diff(seen) > 10)  # monotone through +-180
+    assert seen[-1] - seen[0] == pytest.approx(360, abs=0.5)
+    p.reset()
+    d = syn.draw(HAND, syn.square(), theta=200 * DEG)
+    assert math.degrees(p.step(d.image, d.info).theta_rad) == pytest.approx(-160, abs=0.5)
