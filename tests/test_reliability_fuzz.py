@@ -155,17 +155,6 @@ SHAPES = {
 }
 
 
-# KNOWN DEFECT (reported to the lead; beltgrip/sim/ is another engineer's): load_custom lets
-# TypeError/ValueError/IndexError/KeyError out of make_object for a field of the wrong type
-# (marker_mm [null, 1], color_bgr "x", mass_g [], an outline point [1]) and
-# UnicodeDecodeError for a file that is not UTF-8. strict: the test fails once it is fixed,
-# so the mark cannot outlive the defect.
-OBJECTS_DEFECT = pytest.mark.xfail(
-    strict=True, reason="load_custom raises TypeError/ValueError/... instead of ObjectError"
-)
-
-
-@OBJECTS_DEFECT
 @FAST
 @given(data=st.data(), value=values)
 def test_a_shapes_file_with_any_field_replaced_loads_or_raises_object_error(
@@ -197,7 +186,6 @@ def test_any_outline_gives_an_object_or_object_error(
         assert "'x'" in str(exc) or "x" in str(exc)
 
 
-@OBJECTS_DEFECT
 @FAST
 @given(raw=st.binary(max_size=300))
 def test_shapes_file_bytes_of_any_kind_give_object_error(

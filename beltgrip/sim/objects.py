@@ -304,6 +304,22 @@ def _default_marker(outline: list[Pt]) -> Pt:
     return best[1] if best is not None else best_clear[1]
 
 
+def _number(name: str, field: str, value: object) -> float:
+    """A user-given number, or an ObjectError naming the object and the field."""
+    if isinstance(value, bool):
+        raise ObjectError(f"object {name!r}: {field} must be a number, got {value!r}")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ObjectError(f"object {name!r}: {field} must be a number, got {value!r}") from None
+
+
+def _pair(name: str, field: str, value: object) -> Pt:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ObjectError(f"object {name!r}: {field} must be an [x, y] pair, got {value!r}")
+    return _number(name, field, value[0]), _number(name, field, value[1])
+
+
 def make_object(
     name: str,
     outline_mm: list[Pt] | list[list[float]],
@@ -324,10 +340,9 @@ def make_object(
     revolution in the opening), a marker outside the face, non-positive mass/friction.
     `marker_mm` is given in the input outline's frame and moved with the centroid shift.
     """
-    try:
-        pts = [(float(p[0]), float(p[1])) for p in outline_mm]
-    except (TypeError, ValueError, IndexError):
-        raise ObjectError(f"object {name!r}: outline_mm must be a list of [x, y] pairs") from None
+    if not isinstance(outline_mm, (list, tuple)):
+        raise ObjectError(f"object {name!r}: outline_mm must be a list of [x, y] pairs")
+    pts = [_pair(name, f"outline_mm[{i}]", p) for i, p in enumerate(outline_mm)]
     if len(pts) < 3:
         raise ObjectError(f"object {name!r}: outline needs at least 3 points, got {len(pts)}")
     if not all(math.isfinite(c) for p in pts for c in p):
@@ -361,16 +376,18 @@ def make_object(
         )
     if mass_g is None:
         mass_g = abs(area) * thickness_mm * PLA_DENSITY_G_MM3 * PRINT_FILL_FRACTION
+    mass_g = _number(name, "mass_g", mass_g)
     if not (math.isfinite(mass_g) and mass_g > 0):
         raise ObjectError(f"object {name!r}: mass_g must be > 0, got {mass_g}")
     if friction is None:
         friction = DEFAULT_FRICTION
+    friction = _number(name, "friction", friction)
     if not (math.isfinite(friction) and friction > 0):
         raise ObjectError(f"object {name!r}: friction must be > 0, got {friction}")
     if marker_mm is None:
         marker = _default_marker(outline)
     else:
-        mx, my = float(marker_mm[0]), float(marker_mm[1])
+        mx, my = _pair(name, "marker_mm", marker_mm)
         marker = (mx - cx, my - cy) if marker_in_input_frame else (mx, my)
         if not point_in_polygon(marker, outline):
             raise ObjectError(f"object {name!r}: marker_mm {tuple(marker_mm)} is outside the face")
@@ -380,7 +397,9 @@ def make_object(
             )
     if color_bgr is None:
         color_bgr = DEFAULT_COLOR_BGR
-    color = tuple(int(c) for c in color_bgr)
+    ok = isinstance(color_bgr, (list, tuple)) and len(color_bgr) == 3
+    ok = ok and all(isinstance(c, int) and not isinstance(c, bool) for c in color_bgr)
+    color = tuple(color_bgr) if ok else ()
     if len(color) != 3 or not all(0 <= c <= 255 for c in color):
         raise ObjectError(f"object {name!r}: color_bgr must be 3 integers in 0-255")
     try:
@@ -507,6 +526,8 @@ def load_custom(path: str | Path, max_width_mm: float = 60.0) -> list[ObjectSpec
         raw = json.loads(p.read_text())
     except FileNotFoundError:
         raise ObjectError(f"{p}: no such shapes file") from None
+    except UnicodeDecodeError:
+        raise ObjectError(f"{p}: not a text (UTF-8) file") from None
     except json.JSONDecodeError as exc:
         raise ObjectError(f"{p}: not valid JSON: {exc}") from None
     if not isinstance(raw, dict) or not isinstance(raw.get("objects"), list):
