@@ -148,7 +148,11 @@ class Parser:
     """Incremental parser of a byte stream into packets.
 
     Bytes before a header are skipped (line noise, a partial packet after a reset). A
-    length that cannot be a packet drops the header and searches again.
+    length that cannot be a packet drops the header and searches again. A packet whose CRC
+    fails is reported (crc_ok False) and then only its first byte is dropped, so a real
+    packet that noise had seemed to swallow is still found; and while a packet is still
+    incomplete, a complete valid packet further on wins over it (a header in line noise
+    can claim up to 1 KiB that will never come).
     """
 
     MAX_LENGTH = 1024
@@ -178,12 +182,30 @@ class Parser:
                 continue
             total = 7 + length
             if len(self._buf) < total:
-                return
+                later = self._valid_packet_after(1)
+                if later is None:
+                    return
+                self.skipped_bytes += later
+                del self._buf[:later]
+                continue
             raw = bytes(self._buf[:total])
-            del self._buf[:total]
-            crc = raw[-2] | (raw[-1] << 8)
+            crc_ok = crc16(raw[:-2]) == (raw[-2] | (raw[-1] << 8))
+            del self._buf[: total if crc_ok else 1]
             body = unstuff(raw[7:-2])
-            yield Packet(raw[4], body[0], body[1:], crc16(raw[:-2]) == crc)
+            yield Packet(raw[4], body[0], body[1:], crc_ok)
+
+    def _valid_packet_after(self, pos: int) -> int | None:
+        """Offset of the first complete packet with a valid CRC at or after `pos`."""
+        buf = self._buf
+        while (i := buf.find(HEADER, pos)) >= 0:
+            if len(buf) - i >= 7:
+                total = 7 + (buf[i + 5] | (buf[i + 6] << 8))
+                if 10 <= total <= 7 + self.MAX_LENGTH and len(buf) - i >= total:
+                    raw = bytes(buf[i : i + total])
+                    if crc16(raw[:-2]) == (raw[-2] | (raw[-1] << 8)):
+                        return i
+            pos = i + 1
+        return None
 
 
 def le(value: int, size: int) -> bytes:
