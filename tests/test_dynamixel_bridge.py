@@ -82,7 +82,9 @@ def test_unit_conversions_follow_the_hand_file() -> None:
     assert fl.vel_units_to_mm_s(445) == pytest.approx(HAND.finger.max_vel_mm_s, rel=0.01)
     assert br.vel_units_to_mm_s(445) == pytest.approx(-HAND.belt.max_vel_mm_s, rel=0.01)
     assert br.mm_s_to_vel_units(-10.0) == round(10.0 / br.mm_s_per_unit())
-    assert fl.mm_s2_to_acc_units(HAND.finger.max_acc_mm_s2) == 168  # hand.toml's comment
+    # mm/s^2 -> rev/s^2 (lead) -> rev/min^2 (x 3600) -> units of 214.577 rev/min^2
+    want = round(HAND.finger.max_acc_mm_s2 / HAND.finger.lead_mm * 3600 / 214.577)
+    assert fl.mm_s2_to_acc_units(HAND.finger.max_acc_mm_s2) == want
     assert J["belt_left"].mm_s2_to_acc_units(HAND.belt.max_acc_mm_s2) == 45
     assert units.to_signed(0xFFFFFFFF, 4) == -1 and units.to_unsigned(-1, 2) == 0xFFFF
 
