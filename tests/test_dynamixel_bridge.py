@@ -85,7 +85,9 @@ def test_unit_conversions_follow_the_hand_file() -> None:
     # mm/s^2 -> rev/s^2 (lead) -> rev/min^2 (x 3600) -> units of 214.577 rev/min^2
     want = round(HAND.finger.max_acc_mm_s2 / HAND.finger.lead_mm * 3600 / 214.577)
     assert fl.mm_s2_to_acc_units(HAND.finger.max_acc_mm_s2) == want
-    assert J["belt_left"].mm_s2_to_acc_units(HAND.belt.max_acc_mm_s2) == 45
+    belt_rev_mm = 2 * math.pi * HAND.belt.drive_radius_mm
+    want_b = round(HAND.belt.max_acc_mm_s2 / belt_rev_mm * 3600 / 214.577)
+    assert J["belt_left"].mm_s2_to_acc_units(HAND.belt.max_acc_mm_s2) == want_b
     assert units.to_signed(0xFFFFFFFF, 4) == -1 and units.to_unsigned(-1, 2) == 0xFFFF
 
 
