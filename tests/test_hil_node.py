@@ -46,7 +46,9 @@ def in_process() -> tuple[dict[int, bytes], dict[int, SimTruth], HandState]:
 def test_node_matches_in_process(tmp_path: Path) -> None:
     link = str(tmp_path / "motors.pty")
     hil = {"object": "circle", "size": "small", "seed": 3, "port_link": link, "sim": SIM,
-           "exit_on_end": False}  # fmt: skip
+           "exit_on_end": False,
+           # frame 0 waits until this test's subscribers are surely declared (loaded CI)
+           "start_delay_s": 3.0}  # fmt: skip
     bridge = {"port": link, "port_wait_s": 30.0}  # the SDK's rx timeout: a loaded machine
     pipeline, port = write_pipeline(
         tmp_path,
