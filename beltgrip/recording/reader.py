@@ -45,7 +45,7 @@ class ChannelInfo:
     """A channel with its schema resolved."""
 
     id: int
-    topic: str  # the concrete key, e.g. "hand0/camera/color"
+    topic: str  # the concrete key, e.g. hand0/camera/color
     message_encoding: str
     metadata: dict[str, str]
     schema_id: int = 0
