@@ -100,6 +100,27 @@ def stats_ms(values_ms: list[float] | np.ndarray) -> dict[str, float | int]:
     }
 
 
+def stall_episodes(lat_ms: list[float], threshold_ms: float) -> dict[str, int]:
+    """Runs of consecutive frames slower than `threshold_ms`: one stall of any process on
+    the path delays every frame queued behind it, so a tail made of a few long runs points
+    at stalls (scheduling, a pause), a tail of scattered frames at per-frame cost."""
+    runs, cur = [], 0
+    for x in lat_ms:
+        if x > threshold_ms:
+            cur += 1
+        elif cur:
+            runs.append(cur)
+            cur = 0
+    if cur:
+        runs.append(cur)
+    return {
+        "threshold_ms": int(threshold_ms),
+        "frames_over": sum(runs),
+        "episodes": len(runs),
+        "longest_run": max(runs, default=0),
+    }
+
+
 # -- the frames ------------------------------------------------------------------------------
 def render_pool(
     n: int, obj: str = "square", size: str = "large", noise: float = IMAGE_NOISE_SIGMA
@@ -245,18 +266,20 @@ def publisher_run(ctx: NodeContext, p: PublisherParams) -> int:
 
 
 # -- the run ---------------------------------------------------------------------------------
-def _pipeline(folder: Path, port: int, overlay_every: int) -> Path:
+def _pipeline(folder: Path, port: int, overlay_every: int, recorder: bool = True) -> Path:
     """sim.toml's perception, controller and recorder (their parameters as shipped) with a
     router on `port` and the recording in `folder`; no simulator (the bench camera)."""
     base = load_pipeline("sim.toml")
     ep = f"tcp/127.0.0.1:{port}"
     nodes: dict[str, Any] = {"router": {"type": "router", "params": {"listen": [ep]}}}
-    for name in ("perception", "controller", "recorder"):
+    names = ["perception", "controller"] + (["recorder"] if recorder else [])
+    for name in names:
         spec = base.spec.nodes[name]
         nodes[name] = {"type": spec.type, "params": msgspec.to_builtins(base.params[name])}
     nodes["perception"]["params"]["overlay_every"] = overlay_every
-    nodes["recorder"]["params"]["output"] = str(folder / "e2e.mcap")
-    nodes["recorder"]["params"]["progress_every_s"] = 3600.0
+    if recorder:
+        nodes["recorder"]["params"]["output"] = str(folder / "e2e.mcap")
+        nodes["recorder"]["params"]["progress_every_s"] = 3600.0
     doc = {"hand": str(base.hand_path()), "bus": {"connect": [ep]}, "nodes": nodes}
     path = folder / "e2e.json"
     path.write_text(json.dumps(doc, indent=2))
@@ -336,6 +359,7 @@ def measure(
     noise: float = IMAGE_NOISE_SIGMA,
     overlay_every: int = 0,
     start_timeout_s: float = 60.0,
+    recorder: bool = True,
 ) -> dict[str, Any]:
     """Run the pipeline over Zenoh at each rate and the in-process floor; the figures."""
     rates = [float(r) for r in rates_hz]
@@ -347,6 +371,7 @@ def measure(
         "source": f"simulator frames square/large, {pool_frames}-frame pool played back and "
         f"forth, noise sigma {noise}, 848x480 bgr8, restamped at publication",
         "overlay_every": overlay_every,
+        "recorder": recorder,
         "phases": {},
     }
     with tempfile.TemporaryDirectory(prefix="beltgrip-e2e-") as d:
@@ -355,7 +380,7 @@ def measure(
         with pool_file.open("wb") as f:
             pickle.dump(pool, f, protocol=pickle.HIGHEST_PROTOCOL)
         port = _free_port()
-        pipeline_file = _pipeline(folder, port, overlay_every)
+        pipeline_file = _pipeline(folder, port, overlay_every, recorder)
         pipeline = load_pipeline(pipeline_file)
         log = io.StringIO()
         launcher = Launcher(pipeline, pipeline_file, out=log)
@@ -371,7 +396,7 @@ def measure(
         side = _MotorSide(session, ns)
         pub: subprocess.Popen[str] | None = None
         try:
-            need = {"perception", "controller", "recorder"}
+            need = {"perception", "controller"} | ({"recorder"} if recorder else set())
             deadline = time.monotonic() + start_timeout_s
             while time.monotonic() < deadline:
                 with side.lock:
@@ -427,10 +452,11 @@ def measure(
             if pub is not None and pub.poll() is None:
                 pub.kill()
         rec_path = folder / "e2e.mcap"
-        out["recorder_file"] = _recorded_colour(rec_path, ns)
-        out["recorder_file"]["file_MB"] = (
-            round(rec_path.stat().st_size / 1e6, 1) if rec_path.exists() else None
-        )
+        if recorder:
+            out["recorder_file"] = _recorded_colour(rec_path, ns)
+            out["recorder_file"]["file_MB"] = (
+                round(rec_path.stat().st_size / 1e6, 1) if rec_path.exists() else None
+            )
         out["launcher_exit_codes"] = dict(launcher.exit_codes)
     measured = [ph for ph in sent if ph["name"] != "warmup"]
     for ph in measured:
@@ -444,9 +470,10 @@ def measure(
             "lost_at_perception": sum(1 for s in seqs if s not in side.obs),
             "lost_at_controller": sum(1 for s in seqs if s not in side.cmd),
             "frame_to_command": stats_ms(lat),
+            "slow_runs": stall_episodes(lat, 20.0),
         }
     all_seqs = range(sent[0]["first_seq"], sent[-1]["first_seq"] + sent[-1]["count"])
-    rec = out["recorder_file"]
+    rec = out.get("recorder_file", {})
     out["lost_at_recorder"] = (
         len(all_seqs) - rec["written"] if isinstance(rec.get("written"), int) else None
     )
@@ -486,6 +513,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pool", type=int, default=90, help="pre-rendered frames")
     ap.add_argument("--noise", type=float, default=IMAGE_NOISE_SIGMA, help="sensor noise sigma")
     ap.add_argument("--overlay-every", type=int, default=0, help="perception overlay (0: off)")
+    ap.add_argument("--no-recorder", action="store_true", help="leave the recorder out")
     a = ap.parse_args(argv)
     if a.cmd == "publish":
         return _publish_main(a)
@@ -495,7 +523,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--rates: not a list of numbers: {a.rates!r}")
     if a.seconds <= 0 or a.pool < 1 or not rates or any(r <= 0 or math.isnan(r) for r in rates):
         ap.error("--seconds, --pool and --rates must be positive")
-    out = measure(rates, a.seconds, a.warmup, a.pool, a.noise, a.overlay_every)
+    out = measure(
+        rates, a.seconds, a.warmup, a.pool, a.noise, a.overlay_every, recorder=not a.no_recorder
+    )
     out["cpu_count"] = os.cpu_count()
     print(json.dumps(out, indent=2))
     return 0

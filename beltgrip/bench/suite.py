@@ -40,6 +40,11 @@ TARGET_SIM_REALTIME = 50.0
 EVAL_GOAL_DEG = 20.0
 EVAL_OBJECTS = ("square", "rectangle")
 FULL_TRIAL_DEG = 360.0
+# A trial whose controller stops within its goal tolerance short of the goal runs on until
+# the simulator's timeout (120 simulated s in sim.toml): one such trial would be most of
+# this section's time. The bench's copy of sim.toml ends trials after this many simulated
+# seconds instead; outcomes are reported, so a timed-out trial is visible.
+EVAL_TIMEOUT_S = 8.0
 
 
 @dataclass(frozen=True)
@@ -64,7 +69,7 @@ SECTIONS: dict[str, Section] = {
         Section(
             "perception",
             "ms per 848x480 frame, beside plain full-frame OpenCV",
-            lambda k: _py("beltgrip.bench.perception", "--frames", str(_n(400, k, 20))),
+            lambda k: _py("beltgrip.bench.perception", "--frames", str(_n(800, k, 20))),
             60,
         ),
         Section(
@@ -79,7 +84,7 @@ SECTIONS: dict[str, Section] = {
             lambda k: _py(
                 "beltgrip.bench.e2e",
                 "--seconds",
-                f"{max(1.0, 8.0 * k):g}",
+                f"{max(1.0, 12.0 * k):g}",
                 "--warmup",
                 f"{max(0.5, 2.0 * min(k, 1.0)):g}",
                 "--pool",
@@ -105,23 +110,23 @@ SECTIONS: dict[str, Section] = {
             lambda k: _py(
                 "beltgrip.bench.sim",
                 "--frames",
-                str(_n(400, k, 10)),
+                str(_n(1000, k, 10)),
                 "--objects",
-                "circle,square,star",
+                "circle,square,l_angle,star,pear",
             ),
             60,
         ),
         Section(
             "eval",
-            f"trials per minute, --jobs 1 and 2 ({len(EVAL_OBJECTS) * 2} trials to "
+            f"trials per minute, --jobs 1 and 2 ({len(EVAL_OBJECTS) * 4} trials to "
             f"{EVAL_GOAL_DEG:g} deg)",
-            lambda k: _py("beltgrip.bench.suite", "--eval-child", str(_n(2, k, 1))),
+            lambda k: _py("beltgrip.bench.suite", "--eval-child", str(_n(4, k, 1))),
             150,
         ),
         Section(
             "motor_bridge",
             "bridge cycle against the emulator (pty), beside the 4 Mbps wire time",
-            lambda k: _py("beltgrip.bench.motor_bridge", "--cycles", str(_n(2000, k, 50))),
+            lambda k: _py("beltgrip.bench.motor_bridge", "--cycles", str(_n(5000, k, 50))),
             60,
         ),
         Section(
@@ -187,30 +192,42 @@ def eval_rate(trials_per_object: int, jobs_list: tuple[int, ...] = (1, 2)) -> di
     Short trials (goal EVAL_GOAL_DEG) keep this section to seconds; they are not the
     paper's 360-degree trials. What is measured: wall time of the grid, trials and frames.
     The full-trial figure is an EXTRAPOLATION, labelled as such: measured frames per wall
-    second divided by frames per degree of these trials times 360 (a full trial also has
-    the ramp-up once, so it is slightly optimistic for long trials, pessimistic never)."""
-    from beltgrip.eval.experiment import grid, run_grid
+    second (all trials, worker start-up included) divided by 360 times the frames per
+    degree of the successful trials. A short trial's frames include the ramp-up from rest,
+    which a full trial has once, so frames per degree are overstated and the extrapolated
+    rate errs low."""
+    import tomllib
 
+    from beltgrip.eval.experiment import grid, run_grid
+    from beltgrip.pipeline import PIPELINES_DIR
+
+    doc = tomllib.loads((PIPELINES_DIR / "sim.toml").read_text())
+    doc["hand"] = str((PIPELINES_DIR / doc.get("hand", "hand.toml")).resolve())
+    doc["nodes"]["sim"]["params"].setdefault("sim", {})["timeout_s"] = EVAL_TIMEOUT_S
     out: dict[str, Any] = {
         "goal_deg": EVAL_GOAL_DEG,
         "objects": list(EVAL_OBJECTS),
         "trials_per_object": trials_per_object,
+        "trial_timeout_sim_s": EVAL_TIMEOUT_S,
         "jobs": {},
     }
     for jobs in jobs_list:
         specs = grid(["proposed"], list(EVAL_OBJECTS), ["large"], trials_per_object, 0)
         with tempfile.TemporaryDirectory(prefix="beltgrip-bench-eval-") as d:
+            pipeline = Path(d) / "sim.json"
+            pipeline.write_text(json.dumps(doc))
             t0 = time.monotonic()
-            recs = run_grid(specs, Path(d), "sim.toml", jobs=jobs, goal_deg=EVAL_GOAL_DEG)
+            recs = run_grid(specs, Path(d), str(pipeline), jobs=jobs, goal_deg=EVAL_GOAL_DEG)
             wall = time.monotonic() - t0
         frames = sum(r["frames"] for r in recs)
         sim_s = sum(r["duration_s"] for r in recs)
-        turned = sum(abs(r["final_angle_deg"]) for r in recs)
+        ok = [r for r in recs if r["outcome"] == "success"]
+        turned = sum(abs(r["final_angle_deg"]) for r in ok)
         fps = frames / wall
-        frames_per_deg = frames / turned if turned > 0 else math.nan
+        frames_per_deg = sum(r["frames"] for r in ok) / turned if turned > 0 else math.nan
         out["jobs"][str(jobs)] = {
             "trials": len(recs),
-            "outcomes": sorted({r["outcome"] for r in recs}),
+            "outcomes": [r["outcome"] for r in recs],
             "wall_s": round(wall, 2),
             "trials_per_min_short": round(len(recs) / wall * 60, 1),
             "frames": frames,
@@ -300,7 +317,9 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                 (
                     f"e2e {name} ms p50 / p99 / max, lost",
                     f"{f.get('p50_ms')} / {f.get('p99_ms')} / {f.get('max_ms')}, {lost}",
-                    f"in-process floor {fl.get('p50_ms')} / {fl.get('p99_ms')}",
+                    f"in-process floor {fl.get('p50_ms')} / {fl.get('p99_ms')}; "
+                    f"{_get(ph, 'slow_runs', 'frames_over')} frames > 20 ms in "
+                    f"{_get(ph, 'slow_runs', 'episodes')} runs",
                 )
             )
         rows.append(("e2e lost at recorder (all rates)", str(e.get("lost_at_recorder")), ""))

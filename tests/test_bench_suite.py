@@ -1,0 +1,88 @@
+"""`beltgrip bench` smoke tests: it runs with a tiny budget and prints valid JSON.
+
+No timing is asserted: a benchmark measures, a test asserts behaviour (the command runs,
+its output is a JSON document with the sections asked for, errors are clear).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+
+import pytest
+
+from beltgrip.bench import e2e, suite
+
+
+def _bench(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "beltgrip.cli", "bench", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_bench_tiny_budget_prints_json_and_table(tmp_path) -> None:
+    out = tmp_path / "figures.json"
+    p = _bench("--only", "io,sim,motor_bridge", "--scale", "0.02", "--out", str(out))
+    assert p.returncode == 0, p.stderr[-3000:]
+    doc = json.loads(p.stdout)
+    assert json.loads(out.read_text()) == doc
+    assert list(doc["sections"]) == ["io", "sim", "motor_bridge"]
+    for name, sec in doc["sections"].items():
+        assert sec["ok"], (name, sec)
+    assert doc["sections"]["io"]["result"]["write_fsync_MB_s_median"] > 0
+    assert set(doc["sections"]["sim"]["result"]["objects"]) == {
+        "circle",
+        "square",
+        "l_angle",
+        "star",
+        "pear",
+    }
+    assert doc["sections"]["motor_bridge"]["result"]["cycles"] == 100
+    # targets not run are "not measured", never a pass
+    assert doc["targets"]["perception_p50_ms<=1"]["met"] is None
+    assert doc["targets"]["sim_realtime>=50"]["met"] in (True, False)
+    # the readable table on stderr names the figures
+    assert "sim square x real time" in p.stderr
+    assert re.search(r"target perception_p50_ms<=1\s+not measured", p.stderr)
+
+
+def test_bench_unknown_section_is_a_clear_error() -> None:
+    p = _bench("--only", "perception,warp_drive", timeout=30)
+    assert p.returncode == 2
+    assert "warp_drive" in p.stderr and "known:" in p.stderr
+    assert p.stdout == ""
+
+
+def test_failed_section_is_reported_not_fatal(monkeypatch) -> None:
+    bad = suite.Section("io", "a child that fails", lambda k: [sys.executable, "-c", "1/0"], 10)
+    monkeypatch.setitem(suite.SECTIONS, "io", bad)
+    doc = suite.run_suite(["io"], scale=1.0, progress=None)
+    sec = doc["sections"]["io"]
+    assert sec["ok"] is False and "ZeroDivisionError" in sec["error"]
+    assert any(r[0] == "io: FAILED" for r in suite.table_rows(doc))
+
+
+def test_parse_json_output_skips_leading_lines() -> None:
+    assert suite.parse_json_output('log line\n{"a": [1, 2]}\n') == {"a": [1, 2]}
+    assert suite.parse_json_output("[1]") == [1]
+    with pytest.raises(ValueError, match="no JSON"):
+        suite.parse_json_output("nothing here")
+
+
+def test_e2e_plan_and_playback() -> None:
+    phases = e2e.plan([30.0, 90.0], seconds=2.0, warmup_s=1.0)
+    assert [p["name"] for p in phases] == ["warmup", "30fps", "90fps"]
+    assert [p["count"] for p in phases] == [30, 60, 180]
+    assert [p["first_seq"] for p in phases] == [0, 30, 90]  # seq runs on across phases
+    order = e2e.playback_order(4, 10)
+    assert order == [0, 1, 2, 3, 2, 1, 0, 1, 2, 3]  # back and forth, never a jump
+    assert all(abs(a - b) == 1 for a, b in zip(order, order[1:], strict=False))
+    with pytest.raises(ValueError):
+        e2e.plan([0.0], seconds=1.0, warmup_s=0.0)
+    with pytest.raises(ValueError):
+        e2e.playback_order(0, 3)
