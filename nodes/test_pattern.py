@@ -74,15 +74,17 @@ def run(ctx: NodeContext, params: Params) -> int:
                 if ev.msg.header.seq == seq:
                     rtt_ns.append(time.time_ns() - t0)
                     break
+    out: dict[str, object] = {"sent": sent}
+    if params.echo_topic:
+        out.update(echoed=len(rtt_ns), echo_lost=lost_echo)
+    if rtt_ns:
+        ms = np.array(rtt_ns) / 1e6
+        out["rtt_ms"] = {
+            "p50": float(np.percentile(ms, 50)),
+            "p99": float(np.percentile(ms, 99)),
+            "max": float(ms.max()),
+        }
     if params.report:
-        out = {"sent": sent, "echoed": len(rtt_ns), "echo_lost": lost_echo}
-        if rtt_ns:
-            ms = np.array(rtt_ns) / 1e6
-            out["rtt_ms"] = {
-                "p50": float(np.percentile(ms, 50)),
-                "p99": float(np.percentile(ms, 99)),
-                "max": float(ms.max()),
-            }
         (ctx.pipeline_dir / Path(params.report)).write_text(json.dumps(out, indent=2))
-    ctx.log(f"sent {sent} frames")
+    ctx.log(json.dumps(out))
     return 0
