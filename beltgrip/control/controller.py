@@ -252,8 +252,11 @@ class Controller:
             eq.max_displacement_mm(-vf.left, f.max_vel_mm_s, f.max_acc_mm_s2, dt),
             eq.max_displacement_mm(vf.right, f.max_vel_mm_s, f.max_acc_mm_s2, dt),
         )
-        close = min(reach_close[0] - lag[0], reach_close[1] - lag[1])
-        open_ = min(reach_open[0] + lag[0], reach_open[1] + lag[1])
+        # The width is what eq. (1) protects: the fingers' common-mode offset (the
+        # K_f,pos translation term of eq. (7), which a held object resists) is not a lag.
+        w_lag = 0.5 * (lag[0] + lag[1])
+        close = min(reach_close) - w_lag
+        open_ = min(reach_open) + w_lag
         # A rotation in direction s moves the left belt -s*Y and the right belt +s*Y.
         belt = min(
             eq.max_displacement_mm(-self.s * vb.left, b.max_vel_mm_s, b.max_acc_mm_s2, dt),

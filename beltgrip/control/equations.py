@@ -278,8 +278,13 @@ def eq1_finger_lag_mm(
     width the present contacts need, e.g. a finger still opening toward a growing width)
     has used up part of its reachable displacement Delta f_max before any further rotation
     can be followed, so eq. (1) must count from where the finger IS. The controller
-    subtracts this lag from the closing budget and adds it to the opening budget of that
-    finger before `eq1_finger_max_rotation_rad`; with no lag the bound is the geometric one.
+    subtracts the WIDTH part of the lag, the mean of the two, from the closing budget and
+    adds it to the opening budget before `eq1_finger_max_rotation_rad`; with no lag the
+    bound is the geometric one. Only the width counts because eq. (1) exists for the width
+    w_o (section III-A1): a difference of the two lags is a common-mode offset of the
+    finger pair (eq. (7)'s K_f,pos translation term, which the held object resists, or
+    perception noise in the centroid), and counting it per finger blocked the rotation
+    for good (a triangle stalled at 18 deg with one finger 0.6 mm "behind" its target).
     """
     return (P_cl_x_mm + delta_deflect_mm) - f_l_mm, f_r_mm - (P_cr_x_mm - delta_deflect_mm)
 
