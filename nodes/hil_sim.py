@@ -59,7 +59,9 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     bus_clock: bool = True  # stamps on CLOCK_REALTIME (see the module docstring)
     torque_timeout_s: float = 60.0  # the bridge must have torque on by then, else exit 2
     start_delay_s: float = 0.0  # after torque on, before frame 0
-    info_every: int = 100  # republish camera.info every N frames (0: only at start)
+    # camera.info with every frame by default (~300 bytes): a restarted perception node has
+    # the intrinsics with its next frame, and the recorder's seq gaps stay real losses.
+    info_every: int = 1  # republish camera.info every N frames (0: only at start)
     exit_on_end: bool = True
     sim: SimParams = msgspec.field(default_factory=SimParams)
 

@@ -42,7 +42,9 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     first_command_timeout_s: float = 30.0  # lockstep: for frame 0 (pipeline start-up)
     handshake_s: float = 0.5  # lockstep: republish frame 0 this often until answered
     start_delay_s: float = 0.0  # realtime: wait before frame 0
-    info_every: int = 100  # republish camera.info every N frames (0: only at start)
+    # camera.info with every frame by default (~300 bytes): a restarted perception node has
+    # the intrinsics with its next frame, and the recorder's seq gaps stay real losses.
+    info_every: int = 1  # republish camera.info every N frames (0: only at start)
     exit_on_end: bool = True
     sim: SimParams = msgspec.field(default_factory=SimParams)
 
