@@ -66,14 +66,10 @@ SESSIONS: tuple[Session, ...] = (
         "circle",
         "A",
         seed=1,
-        goal_deg=10.0,
-        # The controller counts the goal reached within goal_tolerance_deg (1 deg) and then
-        # holds; the simulator's success needs the full goal_deg turned. So the simulator's
-        # threshold is the controller's goal minus that tolerance, or the run would end in
-        # a timeout a fraction of a degree short. 10 deg instead of a revolution: a full
-        # revolution takes ~80 s with the current code, far too big a file.
-        sim={"goal_deg": 9.0, "timeout_s": 6.0},
-        why="a 10 deg goal reached (success)",
+        # A full revolution (the pipeline's 360 deg goal); the controller and the simulator
+        # share one goal tolerance (beltgrip.control.controller.GOAL_TOLERANCE_DEG).
+        sim={"timeout_s": 40.0},
+        why="one revolution reached (success)",
     ),
     Session(
         "drop",

@@ -30,6 +30,12 @@ def smallest() -> Path:
     return min(SESSIONS, key=lambda p: p.stat().st_size)
 
 
+def predicting() -> Path:
+    """The session whose method uses eq. (1)-(3)'s prediction (Method A's success):
+    Method B (the other two) never calls eq. (1), so a change there cannot show in them."""
+    return RECORDINGS / "success.mcap"
+
+
 def test_reference_sessions_exist_and_are_small() -> None:
     names = {p.stem for p in SESSIONS}
     assert {"success", "drop", "perception_loss"} <= names
@@ -82,7 +88,7 @@ def test_a_changed_equation_is_a_regression(monkeypatch: pytest.MonkeyPatch) -> 
     """A code change (not a parameter): eq. (1)'s radius 1 % larger."""
     orig = equations.eq1_radius_mm
     monkeypatch.setattr(equations, "eq1_radius_mm", lambda *a: 1.01 * orig(*a))
-    rep = regress_file(smallest())
+    rep = regress_file(predicting())
     assert rep.regressed
     assert rep.topics["control.command"].differ > 0
     assert "REGRESSION" in rep.text()
@@ -96,8 +102,8 @@ def test_atol_admits_small_float_differences(monkeypatch: pytest.MonkeyPatch) ->
     monkeypatch.setattr(equations, "eq1_radius_mm", lambda *a: orig(*a) * (1 + 1e-9))
     from beltgrip.recording.regress import Tolerances
 
-    exact = regress_file(smallest())
-    loose = regress_file(smallest(), Tolerances(atol=1e-3))
+    exact = regress_file(predicting())
+    loose = regress_file(predicting(), Tolerances(atol=1e-3))
     assert exact.regressed
     assert not loose.regressed and loose.topics["control.command"].within_tol > 0
 
