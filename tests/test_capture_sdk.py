@@ -11,7 +11,8 @@ import pytest
 
 pytest.importorskip("pyrealsense2")
 
-from beltgrip.capture.frames import Intrinsics, T_hand_camera  # noqa: E402
+from beltgrip.camera_model import T_hand_camera  # noqa: E402
+from beltgrip.capture.frames import Intrinsics  # noqa: E402
 from beltgrip.capture.realsense import (  # noqa: E402
     CaptureError,
     RealSenseCapture,

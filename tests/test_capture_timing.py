@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from beltgrip.capture.frames import FramePairer, Intrinsics, T_hand_camera, camera_info
+from beltgrip.camera_model import T_hand_camera
+from beltgrip.capture.frames import FramePairer, Intrinsics, camera_info
 from beltgrip.capture.settings import CaptureSettings, resolve_mode
 from beltgrip.capture.timing import (
     HW_CLOCK_WRAP_MS,

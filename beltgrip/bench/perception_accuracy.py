@@ -31,6 +31,7 @@ import sys
 
 import numpy as np
 
+from beltgrip.camera_model import nominal_camera_info
 from beltgrip.hand import load_hand
 from beltgrip.perception.pipeline import Perception, PerceptionParams
 from beltgrip.schemas.messages import CameraInfo, Header, Image
@@ -62,21 +63,8 @@ def contact_errors(p: np.ndarray, dense: np.ndarray, side: str, tie_mm: float) -
     )
 
 
-def camera_info(hand, cam: Camera, seq: int) -> CameraInfo:
-    c = hand.camera
-    return CameraInfo(
-        header=Header(seq=seq, stamp_ns=seq),
-        width=c.width,
-        height=c.height,
-        fx=c.fx,
-        fy=c.fy,
-        cx=c.cx,
-        cy=c.cy,
-        distortion=[0.0] * 5,
-        depth_scale_m=DEPTH_SCALE_M,
-        T_hand_camera=cam.T_hand_camera(),
-        plane_distance_mm=c.distance_mm,
-    )
+def camera_info(hand, seq: int) -> CameraInfo:
+    return nominal_camera_info(hand, Header(seq=seq, stamp_ns=seq), DEPTH_SCALE_M)
 
 
 def run_sample(hand, obj, modes, step_deg, noise, blur, seed, depth) -> dict:
@@ -108,7 +96,7 @@ def run_sample(hand, obj, modes, step_deg, noise, blur, seed, depth) -> dict:
         dimg = (
             Image(Header(seq=k, stamp_ns=k), w, h, "z16", w * 2, dep.tobytes()) if depth else None
         )
-        info = camera_info(hand, cam, k)
+        info = camera_info(hand, k)
         dense = densify(world)
         for m in modes:
             o = percs[m].step(color, info, dimg)

@@ -12,6 +12,7 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
+from beltgrip.camera_model import T_hand_camera
 from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import CameraInfo, Header, Image
 
@@ -26,29 +27,6 @@ class Intrinsics:
     cy: float
     model: str = "none"  # the SDK's distortion model name (e.g. "brown_conrady")
     coeffs: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
-
-
-def T_hand_camera(hand: HandConfig) -> list[float]:
-    """The 4x4 row-major camera->hand transform of the hand's fixed camera.
-
-    Camera axes (x right, y down, z forward) in hand axes (X right, Y up, Z toward the
-    camera): x = +X, y = -Y, z = -Z (the camera looks along -Z). Its centre is on the
-    optical axis at hand (X, Y) = (0, axis_y_mm) and `distance_mm` in front of the
-    object's visible face.
-
-    Interpretation (hand.toml gives no Z origin): hand Z = 0 is the mid-plane of the belts
-    (the belts are 30 mm wide along Z and the samples are centred on them), so the visible
-    face is at Z = object_thickness_mm / 2 and the camera at that plus distance_mm. This
-    matches u = cx + fx X / d for points on the face with d = distance_mm.
-    """
-    cam = hand.camera
-    z_cam = hand.geometry.object_thickness_mm / 2.0 + cam.distance_mm
-    return [
-        1.0, 0.0, 0.0, 0.0,
-        0.0, -1.0, 0.0, cam.axis_y_mm,
-        0.0, 0.0, -1.0, z_cam,
-        0.0, 0.0, 0.0, 1.0,
-    ]  # fmt: skip
 
 
 def camera_info(

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from beltgrip.camera_model import nominal_camera_info
 from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import CameraInfo, Header, Image
 
@@ -22,27 +23,6 @@ BACKDROP = (55, 55, 55)
 BELT = (15, 15, 15)
 OBJECT = (40, 40, 210)  # BGR red
 MARKER = (200, 40, 20)  # BGR blue
-
-
-def nominal_camera_info(hand: HandConfig, header: Header | None = None) -> CameraInfo:
-    """CameraInfo of the hand file's camera: looking along -Z at the face from distance_mm,
-    optical axis through (0, axis_y_mm); camera x = hand X, camera y = -hand Y."""
-    c, g = hand.camera, hand.geometry
-    face_z = g.object_thickness_mm / 2
-    T = [1.0, 0, 0, 0, 0, -1.0, 0, c.axis_y_mm, 0, 0, -1.0, face_z + c.distance_mm, 0, 0, 0, 1.0]
-    return CameraInfo(
-        header=header or Header(seq=0, stamp_ns=0),
-        width=c.width,
-        height=c.height,
-        fx=c.fx,
-        fy=c.fy,
-        cx=c.cx,
-        cy=c.cy,
-        distortion=[0.0] * 5,
-        depth_scale_m=1e-4,
-        T_hand_camera=T,
-        plane_distance_mm=c.distance_mm,
-    )
 
 
 def square(side: float = 30.0) -> np.ndarray:

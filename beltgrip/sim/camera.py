@@ -33,6 +33,7 @@ import math
 import cv2
 import numpy as np
 
+from beltgrip.camera_model import D405_DEPTH_SCALE_M, T_hand_camera
 from beltgrip.hand import HandConfig
 from beltgrip.sim.objects import DEFAULT_COLOR_BGR, MARKER_RADIUS_MM
 
@@ -41,7 +42,7 @@ MARKER_BGR = (200, 70, 10)
 BELT_BGR = (30, 30, 30)
 FINGER_BGR = (150, 150, 150)
 BACKGROUND_BGR = (215, 215, 215)
-DEPTH_SCALE_M = 1e-4
+DEPTH_SCALE_M = D405_DEPTH_SCALE_M
 FINGER_UNIT_WIDTH_MM = 8.0  # CHOICE: visible width of each finger unit behind its belt
 FINGER_FRONT_EXTRA_MM = 2.0  # CHOICE: the finger frames stand 2 mm in front of the belt
 _SHIFT = 4  # fixed-point sub-pixel bits for cv2 drawing
@@ -205,15 +206,5 @@ class Camera:
         return img, dep
 
     def T_hand_camera(self) -> list[float]:
-        """Camera (x right, y down, z forward) -> hand, row-major 4x4 (mm).
-
-        The camera sits on the optical axis (X 0, Y axis_y) at Z = object face + distance,
-        looking along -Z: camera x = hand X, camera y = hand -Y, camera z = hand -Z.
-        """
-        z_cam = self.hand.geometry.face_z_mm + self.z_face
-        return [
-            1.0, 0.0, 0.0, 0.0,
-            0.0, -1.0, 0.0, self.axis_y,
-            0.0, 0.0, -1.0, z_cam,
-            0.0, 0.0, 0.0, 1.0,
-        ]  # fmt: skip
+        """Camera -> hand, row-major 4x4 (mm): see beltgrip.camera_model."""
+        return T_hand_camera(self.hand)

@@ -28,6 +28,7 @@ import msgspec
 import mujoco
 import numpy as np
 
+from beltgrip.camera_model import nominal_camera_info
 from beltgrip.control.controller import GOAL_TOLERANCE_DEG
 from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import (
@@ -354,20 +355,7 @@ class Simulator:
         )
 
     def camera_info(self) -> CameraInfo:
-        c = self.hand.camera
-        return CameraInfo(
-            header=self.header(COLOR_FRAME_ID),
-            width=c.width,
-            height=c.height,
-            fx=c.fx,
-            fy=c.fy,
-            cx=c.cx,
-            cy=c.cy,
-            distortion=[0.0] * 5,
-            depth_scale_m=DEPTH_SCALE_M,
-            T_hand_camera=self.camera.T_hand_camera(),
-            plane_distance_mm=c.distance_mm,
-        )
+        return nominal_camera_info(self.hand, self.header(COLOR_FRAME_ID), DEPTH_SCALE_M)
 
     def render_arrays(self) -> tuple[np.ndarray, np.ndarray | None]:
         """The current frame as arrays (internal buffers: copy to keep)."""
