@@ -170,3 +170,10 @@ def test_drop_mode_counts_what_it_drops(tmp_path: Path) -> None:
     st = s.stats[topics.key("camera.color")]
     assert st.received == 200 and st.written + st.dropped == 200
     assert st.lost == st.dropped
+
+
+def test_queued_messages_are_not_counted_as_lost_while_recording() -> None:
+    from beltgrip.recording.writer import TopicStats
+
+    s = TopicStats(received=10, written=7, dropped=1, seq_gaps=2)
+    assert (s.lost, s.pending, s.lost_at_close) == (3, 2, 5)

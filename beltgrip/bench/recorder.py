@@ -101,7 +101,7 @@ def run(kind: str, seconds: float, fps: float, compression: str, paced: bool) ->
         "compression_ratio": round(bytes_in / size, 2),
         "received": sum(s.received for s in st.values()),
         "written": sum(s.written for s in st.values()),
-        "lost": sum(s.lost for s in st.values()),
+        "lost": sum(s.lost_at_close for s in st.values()),
         "producer_late_frames": late,
         "producer_blocked": summary.blocked,
         "max_queue_MB": round(summary.max_queue_bytes / 1e6, 1),

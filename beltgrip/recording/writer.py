@@ -484,7 +484,12 @@ def read_header(data: bytes | memoryview) -> Header:
 
 @dataclass
 class TopicStats:
-    """Counts for one channel (concrete key). `lost = received - written + seq_gaps`."""
+    """Counts for one channel (concrete key).
+
+    While recording, `received - written` includes messages still queued for the writer
+    thread, which are not lost: `lost` counts only what will never be written (dropped
+    when the queue was full, and seq gaps upstream). Once the recorder has closed, any
+    message still unwritten (a write error) is lost too: see `lost_at_close`."""
 
     topic: str = ""
     received: int = 0
@@ -499,7 +504,16 @@ class TopicStats:
 
     @property
     def lost(self) -> int:
-        return self.received - self.written + self.seq_gaps
+        return self.dropped + self.seq_gaps
+
+    @property
+    def pending(self) -> int:
+        """Received, not dropped, not yet written (queued, or unwritten after an error)."""
+        return self.received - self.written - self.dropped
+
+    @property
+    def lost_at_close(self) -> int:
+        return self.lost + self.pending
 
 
 @dataclass(frozen=True)
@@ -546,7 +560,7 @@ class RecordingSummary:
         for key in sorted(self.stats):
             s = self.stats[key]
             out.append(f"{key:<34} {s.received:>9} {s.written:>9} {s.dropped:>8} {s.seq_gaps:>9}")
-        lost = sum(s.lost for s in self.stats.values())
+        lost = sum(s.lost_at_close for s in self.stats.values())
         out.append(f"files: {', '.join(str(f) for f in self.files)}")
         out.append("no losses" if lost == 0 else f"LOST {lost} messages (see table)")
         if self.blocked:
