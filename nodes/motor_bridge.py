@@ -25,7 +25,6 @@ from beltgrip.dynamixel.bridge import MotorBridge, StartupError
 from beltgrip.dynamixel.bus import BusError, SdkBus
 from beltgrip.nodes.runtime import NodeContext
 from beltgrip.schemas.messages import HandCommand
-from beltgrip.security.commands import future_problem
 
 STOP_RANK = 1  # stops with the controller: belts stop and fingers hold before the bus goes
 
@@ -126,10 +125,7 @@ def _loop(ctx: NodeContext, params: Params, bridge: MotorBridge) -> int:
     last_rejection = ""
     for ev in ctx.events(timeout_s=period / 2):
         if isinstance(ev.msg, HandCommand):
-            problem = None
-            if params.check_deadline:  # stamps on this machine's clock: refuse the future
-                problem = future_problem(ev.msg, time.time_ns(), bridge.timeout_ns)
-            problem = problem or bridge.submit(ev.msg)
+            problem = bridge.submit(ev.msg)
             if problem:
                 ctx.count("commands_rejected")
                 if problem != last_rejection:

@@ -76,10 +76,10 @@ def recorder_options(params: Params) -> RecorderOptions:
 def run(ctx: NodeContext, params: Params) -> int:
     out = output_path(ctx.pipeline_dir, params.output)
     out.parent.mkdir(parents=True, exist_ok=True)
-    pipeline_file = getattr(ctx, "pipeline_path", None) or (
-        ctx.pipeline_dir / params.pipeline_file if params.pipeline_file else None
+    pipeline_file = (
+        ctx.pipeline_dir / params.pipeline_file if params.pipeline_file else ctx.pipeline_path
     )
-    hand_file = getattr(ctx, "hand_path", None)
+    hand_file = ctx.hand_path
     try:
         rec = Recorder(
             out,

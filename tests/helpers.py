@@ -21,6 +21,11 @@ import zenoh
 from beltgrip.hand import DEFAULT_HAND_FILE
 from beltgrip.nodes.runtime import BusConfig, zenoh_config
 
+# How long the motor bridge waits for a status packet from an emulator that runs in a
+# test's own process: generous, since on a loaded CI machine a thread may not run for tens
+# of ms, and a missing reply (the fault tests' subject) then costs this long per try.
+RX_TIMEOUT_MS = 50.0
+
 
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that nothing listens on right now."""

@@ -9,6 +9,7 @@ from collections.abc import Iterator
 
 import msgspec
 import pytest
+from helpers import RX_TIMEOUT_MS
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -43,7 +44,7 @@ def emu() -> Iterator[Emulator]:
 
 @pytest.fixture
 def bridge(emu: Emulator) -> Iterator[MotorBridge]:
-    bus = SdkBus(emu.port, HAND.motors.baud, tries=3, rx_timeout_ms=5)
+    bus = SdkBus(emu.port, HAND.motors.baud, tries=3, rx_timeout_ms=RX_TIMEOUT_MS)
     b = MotorBridge(bus, HAND, clock=lambda: T0)
     b.start()
     _SYNC.append(bus)
@@ -149,7 +150,7 @@ def test_startup_configures_every_motor(emu: Emulator, bridge: MotorBridge) -> N
 
 
 def test_missing_or_wrong_motor_is_named(emu: Emulator) -> None:
-    bus = SdkBus(emu.port, HAND.motors.baud, tries=2, rx_timeout_ms=5)
+    bus = SdkBus(emu.port, HAND.motors.baud, tries=2, rx_timeout_ms=RX_TIMEOUT_MS)
     emu.faults[IDS["belt_left"]].absent = True
     with pytest.raises(StartupError, match=rf"belt_left motor \(ID {IDS['belt_left']}\)"):
         MotorBridge(bus, HAND).start()
@@ -255,7 +256,8 @@ def test_persistent_corruption_and_late_replies_are_faults(
     rep = bridge.cycle(T0)
     assert rep.faults["finger_left"] == "corrupt status packet (CRC)"
     emu.faults[IDS["finger_left"]].corrupt_next = 0
-    emu.faults[IDS["belt_left"]].delay_s = 0.02  # later than the 5 ms read timeout
+    # later than every try's timeout together (the bridge fixture's bus makes 3 tries)
+    emu.faults[IDS["belt_left"]].delay_s = 5 * RX_TIMEOUT_MS / 1000
     rep = bridge.cycle(T0 + MS)
     assert "no status packet" in rep.faults["belt_left"]
     emu.faults[IDS["belt_left"]].delay_s = 0.0

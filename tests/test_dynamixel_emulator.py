@@ -15,6 +15,14 @@ from beltgrip.dynamixel.emulator import Emulator
 OK = sdk.COMM_SUCCESS
 
 
+@pytest.fixture(autouse=True)
+def patient_sdk(monkeypatch) -> None:
+    """The SDK waits 2 x its 16 ms USB latency timer for a reply. The emulator is a thread
+    of this process: on a loaded CI machine it may not run within 34 ms, and a late reply
+    is not what these tests are about (the fault tests inject missing replies on purpose)."""
+    monkeypatch.setattr(sdk.port_handler, "LATENCY_TIMER", 100)
+
+
 @pytest.fixture
 def bus() -> Iterator[tuple[Emulator, sdk.PortHandler, sdk.PacketHandler]]:
     emu = Emulator([1, 2, 3]).start()
@@ -156,7 +164,7 @@ def test_injected_faults(bus) -> None:
     assert ph.ping(port, 1)[1] == sdk.COMM_RX_CORRUPT
     emu.faults[2].absent = True
     assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT
-    emu.faults[3].delay_s = 0.1  # longer than the SDK's ~34 ms wait
+    emu.faults[3].delay_s = 0.4  # longer than the SDK's wait (2 x LATENCY_TIMER + 2 ms)
     assert ph.ping(port, 3)[1] == sdk.COMM_RX_TIMEOUT
 
 

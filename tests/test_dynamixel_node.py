@@ -9,7 +9,7 @@ import threading
 import time
 from pathlib import Path
 
-from helpers import client_session, launch, wait_until, write_pipeline
+from helpers import RX_TIMEOUT_MS, client_session, launch, wait_until, write_pipeline
 
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.bridge import MotorBridge
@@ -39,7 +39,7 @@ def in_process() -> tuple[HandState, HandState, HandState]:
     start = {js["finger_left"].dxl_id: js["finger_left"].mm_to_pulses(-20.0),
              js["finger_right"].dxl_id: js["finger_right"].mm_to_pulses(20.0)}  # fmt: skip
     with Emulator([j.dxl_id for j in js.values()], positions=start) as emu:
-        bus = SdkBus(emu.port, HAND.motors.baud, rx_timeout_ms=5)
+        bus = SdkBus(emu.port, HAND.motors.baud, rx_timeout_ms=RX_TIMEOUT_MS)
         bridge = MotorBridge(bus, HAND)
         first = bridge.start()
         t0 = time.monotonic()
@@ -59,7 +59,7 @@ def in_process() -> tuple[HandState, HandState, HandState]:
 
 
 def test_node_matches_in_process(tmp_path: Path) -> None:
-    params = {"emulate": True, "rate_hz": 100.0, "rx_timeout_ms": 5.0}
+    params = {"emulate": True, "rate_hz": 100.0, "rx_timeout_ms": RX_TIMEOUT_MS}
     pipeline, port = write_pipeline(
         tmp_path, {"motors": {"type": "motor_bridge", "params": params}}
     )

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import msgpack
-from helpers import client_session, launch, wait_until, write_pipeline
+from helpers import RX_TIMEOUT_MS, client_session, launch, wait_until, write_pipeline
 
 from beltgrip.hand import load_hand
 from beltgrip.schemas import topics
@@ -32,6 +32,8 @@ SUBSCRIBED = {
     "controller": ("hand.state", "control.goal", "perception.object"),
     "motors": ("control.command",),
 }
+
+EMULATED_MOTORS = {"emulate": True, "rx_timeout_ms": RX_TIMEOUT_MS}
 
 
 def garbage(topic_name: str) -> list[bytes]:
@@ -68,7 +70,10 @@ def test_rogue_publisher_on_every_topic_is_counted_and_survived(tmp_path: Path) 
         {
             "perception": {"type": "perception"},
             "controller": {"type": "controller"},
-            "motors": {"type": "motor_bridge", "params": {"emulate": True, "rx_timeout_ms": 5.0}},
+            "motors": {
+                "type": "motor_bridge",
+                "params": {"emulate": True, "rx_timeout_ms": RX_TIMEOUT_MS},
+            },
             "recorder": {"type": "recorder", "params": {"output": "rogue.mcap"}},
         },
     )
@@ -136,7 +141,12 @@ def nan_command_bytes() -> bytes:
 def test_bad_commands_never_reach_the_motors(tmp_path: Path) -> None:
     pipeline, port = write_pipeline(
         tmp_path,
-        {"motors": {"type": "motor_bridge", "params": {"emulate": True, "rx_timeout_ms": 5.0}}},
+        {
+            "motors": {
+                "type": "motor_bridge",
+                "params": {"emulate": True, "rx_timeout_ms": RX_TIMEOUT_MS},
+            }
+        },
     )
     proc = launch(pipeline)
     lines: list[str] = []

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from helpers import free_port, launch, wait_until
+from helpers import RX_TIMEOUT_MS, free_port, launch, wait_until
 
 from beltgrip.hand import DEFAULT_HAND_FILE, ConfigError
 from beltgrip.nodes.runtime import BusConfig, zenoh_config
@@ -65,7 +65,7 @@ def robot_pipeline(folder: Path, port: int) -> Path:
     router = raw["nodes"]["router"]
     router["params"]["listen"] = [f"tls/127.0.0.1:{port}"]
     motors = raw["nodes"]["motors"]
-    motors["params"] = {"emulate": True, "rate_hz": 100.0, "rx_timeout_ms": 5.0}
+    motors["params"] = {"emulate": True, "rate_hz": 100.0, "rx_timeout_ms": RX_TIMEOUT_MS}
     raw["nodes"] = {"router": router, "motors": motors}
     path = folder / "robot.json"
     path.write_text(json.dumps(raw, indent=2))

@@ -192,13 +192,16 @@ class MotorBridge:
     # -- commands --------------------------------------------------------------------------
     def submit(self, cmd: object, now_ns: int | None = None) -> str | None:
         """Take a command; returns why it was rejected (and counts it), or None."""
+        now = self.clock() if now_ns is None else now_ns
         problem = safety.command_problem(cmd)
+        if not problem and self.check_deadline:  # stamps on this clock: refuse the future
+            problem = safety.future_problem(cmd, now, self.timeout_ns)  # type: ignore[arg-type]
         if problem:
             self.counters["commands_rejected"] += 1
             return problem
         assert isinstance(cmd, HandCommand)
         self.cmd = cmd
-        self.cmd_received_ns = self.clock() if now_ns is None else now_ns
+        self.cmd_received_ns = now
         self.counters["commands_accepted"] += 1
         return None
 

@@ -142,3 +142,25 @@ def finger_hold_mm(side: str, present_mm: float, present_vel_mm_s: float, lim: L
     goal = max(present_mm, stop) if side == "left" else min(present_mm, stop)
     lo, hi = lim.stroke(side)
     return clamp(goal, lo, hi)
+
+
+# A command *from the future* claims to answer a frame captured after now, so its deadline
+# is far ahead too and the bridge would obey it. No honest controller produces one (a
+# command copies the header of the frame it answers, captured before the command was
+# computed); it comes from a clock that jumped, a replayed or forged message, or a bug.
+def future_problem(cmd: HandCommand, now_ns: int, tolerance_ns: int) -> str | None:
+    """Why `cmd` must be refused because it is stamped in the future, or None.
+
+    `now_ns` is the bridge's clock, on the time base of the stamps (the camera's frames are
+    stamped on the robot's wall clock, which the bridge reads); `tolerance_ns` is how far
+    ahead a stamp may be and still be believed. The bridge uses its command timeout
+    (100 ms): far above clock-mapping noise on one machine, and a command that far ahead
+    would otherwise stay in force for a whole timeout. Only meaningful where stamps and
+    `now_ns` share a clock (MotorBridge.check_deadline)."""
+    ahead = cmd.header.stamp_ns - now_ns
+    if ahead > tolerance_ns:
+        return (
+            f"stamped {ahead / 1e6:.1f} ms in the future (more than {tolerance_ns / 1e6:.0f} ms "
+            "ahead of this machine's clock): refused"
+        )
+    return None
