@@ -108,14 +108,15 @@ def test_atol_admits_small_float_differences(monkeypatch: pytest.MonkeyPatch) ->
     assert not loose.regressed and loose.topics["control.command"].within_tol > 0
 
 
-def test_perception_over_the_bus_reproduces_the_observations() -> None:
+def test_the_processes_over_the_bus_reproduce_the_recording() -> None:
     """--bus: the recorded inputs through the perception and controller *processes* and
-    Zenoh (replayer in lock-step). The observations come back with the recorded bytes.
-    The commands are compared too but not asserted: see the report's known issue (the
-    controller node's wall-clock watchdog and the hand-state pairing across processes)."""
+    Zenoh (replayer in lock-step): observations, commands and controller states come back
+    with the recorded bytes (the controller pairs each frame with a hand state at least as
+    new as it, and its watchdog never answers a frame, so the bus adds no freedom)."""
     from beltgrip.recording.regress import regress_over_bus
 
     rep = regress_over_bus(smallest(), timeout_s=60.0)
-    obs = rep.topics["perception.object"]
-    assert obs.identical == obs.recorded > 0, rep.text()
-    assert rep.topics["control.command"].compared == rep.topics["control.command"].recorded
+    assert not rep.regressed, rep.text()
+    for topic in ("perception.object", "control.command", "control.state"):
+        t = rep.topics[topic]
+        assert t.identical == t.recorded > 0, rep.text()
