@@ -124,3 +124,10 @@ def test_bad_files_and_fields(tmp_path: Path) -> None:
         sample("dodecahedron")
     with pytest.raises(ObjectError, match="size"):
         sample("square", "huge")
+
+
+def test_an_outline_too_large_to_measure_is_refused() -> None:
+    from beltgrip.sim.objects import ObjectError, make_object
+
+    with pytest.raises(ObjectError, match="exceeds"):
+        make_object("huge", [(0, 0), (1e308, 0), (0, 1e308)])

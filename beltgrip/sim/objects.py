@@ -369,7 +369,7 @@ def make_object(
     cx, cy = polygon_centroid(clean)
     outline = [(x - cx, y - cy) for x, y in clean]
     dia = diameter_mm(outline)
-    if dia > max_width_mm:
+    if not dia <= max_width_mm:  # (also catches a diameter that overflowed to nan)
         raise ObjectError(
             f"object {name!r}: diameter {dia:.1f} mm exceeds the {max_width_mm:.0f} mm finger "
             "opening, it could not turn a full revolution"
