@@ -27,6 +27,7 @@ class Params(PerceptionParams, forbid_unknown_fields=True):
     """Every PerceptionParams field, plus how often the overlay is drawn."""
 
     overlay_every: int = 1
+    latest_frame_only: bool = True  # skip (and count) frames a newer one has overtaken
 
 
 def run(ctx: NodeContext, params: Params) -> int:
@@ -36,7 +37,10 @@ def run(ctx: NodeContext, params: Params) -> int:
     ctx.subscribe("camera.info")
     ctx.subscribe("camera.depth")
     ctx.subscribe("control.state")
-    ctx.subscribe("camera.color")
+    # The newest frame only: a frame that waited behind a slower one is stale for control
+    # (on the robot, latency matters more than completeness; the recorder keeps them all).
+    # In lock-step only one frame is ever in flight, so nothing is skipped there.
+    ctx.subscribe("camera.color", keep="latest" if params.latest_frame_only else None)
     info: CameraInfo | None = None
     depth: Image | None = None
     ctrl: ControllerState | None = None

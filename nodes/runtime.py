@@ -230,10 +230,16 @@ class NodeContext:
     def publisher(self, topic_name: str) -> Publisher:
         return Publisher(self, topic_name)
 
-    def subscribe(self, topic_name: str, key_expr: str | None = None) -> None:
-        """Deliver decoded messages of `topic_name` through `events()`."""
+    def subscribe(
+        self, topic_name: str, key_expr: str | None = None, keep: str | None = None
+    ) -> None:
+        """Deliver decoded messages of `topic_name` through `events()`.
+
+        `keep` overrides the topic table's policy for this consumer: "latest" for one that
+        only wants the newest sample (what it skips is counted as `superseded:<topic>`)."""
         t = topics.topic(topic_name)
         ke = key_expr or topics.wildcard(topic_name, self.namespace)
+        latest = (keep or t.keep) == "latest"
 
         def on_sample(sample: zenoh.Sample) -> None:
             key = str(sample.key_expr)
@@ -246,7 +252,7 @@ class NodeContext:
                     self.error(f"rejected bad message: {exc} (further rejects only counted)")
                 return
             self.count(f"received:{t.name}")
-            self._push(Event(t.name, key, msg, time.time_ns()), t.keep == "latest")
+            self._push(Event(t.name, key, msg, time.time_ns()), latest)
 
         self._subs.append(self.session.declare_subscriber(ke, on_sample))
 

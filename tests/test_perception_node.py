@@ -14,7 +14,7 @@ from beltgrip.hand import load_hand
 from beltgrip.perception import synthetic as syn
 from beltgrip.perception.pipeline import Perception, PerceptionParams
 from beltgrip.schemas.codec import decode, encode
-from beltgrip.schemas.messages import Image, ObjectObservation
+from beltgrip.schemas.messages import Image, NodeStatus, ObjectObservation
 from beltgrip.schemas.topics import key
 
 
@@ -44,7 +44,12 @@ def test_node_over_zenoh_matches_in_process(tmp_path: Path) -> None:
     p = Perception(PerceptionParams(), hand)
     for d in frames:
         expected.append(p.step(d.image, d.info))
-    pipeline, port = write_pipeline(tmp_path, {"perception": {"type": "perception"}})
+    # Every frame answered (the test sends them in a burst): the node's default, newest
+    # frame only, would rightly skip overtaken ones (tested below).
+    params = {"latest_frame_only": False}
+    pipeline, port = write_pipeline(
+        tmp_path, {"perception": {"type": "perception", "params": params}}
+    )
     proc = launch(pipeline)
     got: list[ObjectObservation] = []
     overlays: list[Image] = []
@@ -88,3 +93,50 @@ def test_node_over_zenoh_matches_in_process(tmp_path: Path) -> None:
     assert got[4].found and not got[4].marker_found and "marker" in got[4].reason
     assert got[4].theta_rad == got[3].theta_rad
     assert overlays[-1].width == 848 and overlays[-1].header == frames[-1].image.header
+
+
+def test_the_newest_frame_wins_and_skipped_frames_are_counted(tmp_path: Path) -> None:
+    """latest_frame_only (the default): a frame overtaken by a newer one while perception
+    was busy is skipped and counted, never answered late; the newest is always answered."""
+    hand = load_hand()
+    frames = [syn.draw(hand, syn.square(), theta=math.radians(2.0 * k), seq=k) for k in range(30)]
+    pipeline, port = write_pipeline(tmp_path, {"perception": {"type": "perception"}})
+    proc = launch(pipeline)
+    got: list[int] = []
+    status: list[NodeStatus] = []
+    try:
+        s = client_session(port)
+        s.declare_subscriber(
+            key("perception.object"),
+            lambda smp: got.append(decode(ObjectObservation, smp.payload.to_bytes()).header.seq),
+        )
+        s.declare_subscriber(
+            key("node.status", node="perception"),
+            lambda smp: status.append(decode(NodeStatus, smp.payload.to_bytes())),
+        )
+        block = {"congestion_control": zenoh.CongestionControl.BLOCK}
+        pub_info = s.declare_publisher(key("camera.info"), **block)
+        pub_col = s.declare_publisher(key("camera.color"), **block)
+        assert wait_until(lambda: any(x.state == "running" for x in status), 30)
+        pub_info.put(encode(frames[0].info))
+        wait_until(lambda: False, 0.5)
+        for d in frames:  # a burst: far faster than perception answers
+            pub_col.put(encode(d.image))
+
+        def settled() -> bool:
+            c = status[-1].counters if status else {}
+            return (
+                c.get("received:camera.color", 0) == len(frames)
+                and bool(got)
+                and (got[-1] == len(frames) - 1)
+            )
+
+        assert wait_until(settled, 30), (got, status[-1].counters if status else None)
+        c = status[-1].counters
+        s.close()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=20)
+    assert got == sorted(set(got))  # in order, none twice
+    skipped = c.get("superseded:camera.color", 0)
+    assert skipped > 0 and skipped + len(got) == len(frames)
