@@ -15,6 +15,13 @@ from beltgrip.pipeline import load_pipeline
 GOAL = 15.0  # a short rotation keeps the test quick; the mechanics are those of 360
 
 
+def _beltgrip(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "beltgrip.cli", *args],
+        capture_output=True, text=True, timeout=timeout,
+    )  # fmt: skip
+
+
 def test_in_process_and_bus_give_the_same_trial(tmp_path: Path) -> None:
     spec = TrialSpec("A", "circle", "large", 0, trial_seed(0, "circle", "large", 0))
     p = trial_pipeline(load_pipeline("sim.toml"), spec, goal_deg=GOAL)
