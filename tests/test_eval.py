@@ -43,27 +43,19 @@ def test_eval_is_resumable(tmp_path: Path) -> None:
 
 def test_eval_command_writes_tables(tmp_path: Path) -> None:
     out = tmp_path / "ev"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "beltgrip.cli",
-            "eval",
-            "--methods",
-            "A",
-            "--objects",
-            "circle",
-            "--sizes",
-            "large",
-            "--quick",
-            "--goal-deg",
-            str(GOAL),
-            "--out",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    r = _beltgrip(
+        "eval",
+        "--methods",
+        "A",
+        "--objects",
+        "circle",
+        "--sizes",
+        "large",
+        "--quick",
+        "--goal-deg",
+        str(GOAL),
+        "--out",
+        str(out),
     )
     assert r.returncode == 0, r.stderr
     res = json.loads((out / "results.json").read_text())
@@ -76,24 +68,8 @@ def test_eval_command_writes_tables(tmp_path: Path) -> None:
 
 def test_demo_writes_its_outputs(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "beltgrip.cli",
-            "demo",
-            "--object",
-            "circle",
-            "--method",
-            "A",
-            "--goal-deg",
-            str(GOAL),
-            "--out",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    r = _beltgrip(
+        "demo", "--object", "circle", "--method", "A", "--goal-deg", str(GOAL), "--out", str(out)
     )
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -104,19 +80,5 @@ def test_demo_writes_its_outputs(tmp_path: Path) -> None:
 
 
 def test_demo_bad_object_is_a_clear_error(tmp_path: Path) -> None:
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "beltgrip.cli",
-            "demo",
-            "--object",
-            "dodecahedron",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = _beltgrip("demo", "--object", "dodecahedron", "--out", str(tmp_path), timeout=60)
     assert r.returncode == 2 and "dodecahedron" in r.stderr
