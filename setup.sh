@@ -12,6 +12,8 @@ verb=${1:-env}; shift || true
 need_apt=()
 # pyrealsense2 loads the system's libusb-1.0 at import time (capture node only).
 ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || need_apt+=(libusb-1.0-0)
+# The security tests and beltgrip.security.certs make certificates with the openssl CLI.
+command -v openssl >/dev/null || need_apt+=(openssl)
 PY=${PYTHON:-python3}
 "$PY" -c 'import sys; assert sys.version_info >= (3, 11)' 2>/dev/null || {
   echo "setup.sh: needs Python >= 3.11 as '$PY' (set PYTHON=...)" >&2; exit 1; }
