@@ -39,8 +39,7 @@ import msgspec
 from beltgrip.dynamixel.hil import HilSim
 from beltgrip.nodes.runtime import NodeContext
 from beltgrip.schemas.messages import Header, Message
-from beltgrip.sim.objects import find_object
-from beltgrip.sim.simulator import SimParams, Simulator
+from beltgrip.sim.simulator import SimParams, simulator_for
 
 # A source (camera frames) and the motors at once: it stops after the motor bridge (rank
 # 1), so the bridge's shutdown writes (belts stop, fingers hold) still reach the motors,
@@ -111,9 +110,8 @@ def run(ctx: NodeContext, params: Params) -> int:
     if ctx.hand is None:
         ctx.error("the hil_sim node needs the hand configuration (pipeline `hand`)")
         return 2
-    shapes = str(ctx.pipeline_dir / params.shapes_file) if params.shapes_file else None
-    obj = find_object(params.object, params.size, shapes)
-    sim = Simulator(ctx.hand, obj, params.sim, params.seed)
+    sim = simulator_for(ctx.hand, params, ctx.pipeline_dir)
+    obj = sim.obj
     link = Path(params.port_link)
     if not link.is_absolute():
         link = ctx.pipeline_dir / link

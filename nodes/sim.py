@@ -28,8 +28,7 @@ import msgspec
 
 from beltgrip.nodes.runtime import NodeContext
 from beltgrip.schemas.messages import HandCommand
-from beltgrip.sim.objects import find_object
-from beltgrip.sim.simulator import SimParams, Simulator
+from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
 
 
 class Params(msgspec.Struct, forbid_unknown_fields=True):
@@ -82,9 +81,8 @@ def run(ctx: NodeContext, params: Params) -> int:
     if ctx.hand is None:
         ctx.error("the sim node needs the hand configuration")
         return 2
-    shapes = str(ctx.pipeline_dir / params.shapes_file) if params.shapes_file else None
-    obj = find_object(params.object, params.size, shapes)
-    sim = Simulator(ctx.hand, obj, params.sim, params.seed)
+    sim = simulator_for(ctx.hand, params, ctx.pipeline_dir)
+    obj = sim.obj
     ctx.subscribe("control.command")
     frames = _Frames(ctx, sim, params)
     ctx.log(

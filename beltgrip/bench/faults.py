@@ -43,8 +43,8 @@ from beltgrip.eval.trial import TrialSpec, node_of_type, trial_pipeline, trial_s
 from beltgrip.perception.pipeline import Perception
 from beltgrip.pipeline import Pipeline, load_pipeline
 from beltgrip.schemas.messages import HandCommand
-from beltgrip.sim.objects import SAMPLE_NAMES, find_object
-from beltgrip.sim.simulator import SimParams, Simulator
+from beltgrip.sim.objects import SAMPLE_NAMES
+from beltgrip.sim.simulator import SimParams, simulator_for
 
 DROP_PROB = 0.1
 LATENCY_S = 0.020
@@ -58,9 +58,7 @@ def run_trial(
     """One trial in-process with `sim_params`; `latency` (base_s, jitter_s) delays each
     command (see the module docstring), None applies it at once (run_in_process's loop)."""
     hand = p.hand()
-    sp = p.params[node_of_type(p, "sim")]
-    obj = find_object(sp.object, sp.size, sp.shapes_file or None)
-    sim = Simulator(hand, obj, sim_params, sp.seed)
+    sim = simulator_for(hand, p.params[node_of_type(p, "sim")], p.dir, sim_params)
     perception = Perception(p.params[node_of_type(p, "perception")], hand)
     controller = Controller(p.params[node_of_type(p, "controller")], hand)
     info = sim.camera_info()

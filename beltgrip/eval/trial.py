@@ -25,8 +25,7 @@ from beltgrip.hand import ConfigError
 from beltgrip.perception.pipeline import Perception
 from beltgrip.pipeline import Pipeline, parse_pipeline
 from beltgrip.schemas.messages import HandCommand
-from beltgrip.sim.objects import find_object
-from beltgrip.sim.simulator import Simulator
+from beltgrip.sim.simulator import simulator_for
 
 # The paper's trial-to-trial variation, as the evaluation issue sets it: the placement
 # of a sample by hand varies by a few degrees and about half a millimetre, friction
@@ -154,10 +153,7 @@ def run_in_process(p: Pipeline, spec: TrialSpec, keep_series: bool = False) -> T
     state, then its image (unless dropped), perception, the controller's answer, the
     ground truth; a dropped frame is answered by the previous command."""
     hand = p.hand()
-    sim_params = p.params[node_of_type(p, "sim")]
-    shapes = sim_params.shapes_file or None
-    obj = find_object(sim_params.object, sim_params.size, shapes)
-    sim = Simulator(hand, obj, sim_params.sim, sim_params.seed)
+    sim = simulator_for(hand, p.params[node_of_type(p, "sim")], p.dir)
     perception = Perception(p.params[node_of_type(p, "perception")], hand)
     controller = Controller(p.params[node_of_type(p, "controller")], hand)
     info = sim.camera_info()

@@ -23,6 +23,7 @@ bit for bit (MuJoCo is deterministic for one build on one machine).
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import msgspec
 import mujoco
@@ -42,7 +43,7 @@ from beltgrip.schemas.messages import (
 )
 from beltgrip.sim.camera import DEPTH_SCALE_M, Camera
 from beltgrip.sim.model import MM, build_xml
-from beltgrip.sim.objects import ObjectSpec
+from beltgrip.sim.objects import ObjectSpec, find_object
 
 COLOR_FRAME_ID = "camera_color"
 DEPTH_FRAME_ID = "camera_depth"
@@ -418,3 +419,14 @@ class Simulator:
 
 def _lr(a: float, b: float) -> LR:
     return LR(float(a), float(b))
+
+
+def simulator_for(
+    hand: HandConfig, params: object, pipeline_dir: Path, sim_params: SimParams | None = None
+) -> Simulator:
+    """The Simulator a sim-type node's params describe (`object`, `size`, `shapes_file`
+    relative to the pipeline's folder, `seed`, `sim`), as the sim and hil_sim nodes and
+    the in-process evaluation all build it; `sim_params` replaces `params.sim`."""
+    shapes = str(pipeline_dir / params.shapes_file) if params.shapes_file else None  # type: ignore[attr-defined]
+    obj = find_object(params.object, params.size, shapes)  # type: ignore[attr-defined]
+    return Simulator(hand, obj, sim_params or params.sim, params.seed)  # type: ignore[attr-defined]
