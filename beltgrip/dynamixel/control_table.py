@@ -12,6 +12,7 @@ position limits in position mode): `dynamic_limit` in the emulator applies those
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -43,7 +44,8 @@ class Item:
         return self.address + self.size
 
 
-def _e(
+def _item(
+    memory: str,
     name: str,
     addr: int,
     size: int,
@@ -53,20 +55,11 @@ def _e(
     default: int,
     signed: bool = False,
 ) -> Item:
-    return Item(name, addr, size, access, "EEPROM", lo, hi, default, signed)  # type: ignore[arg-type]
+    return Item(name, addr, size, access, memory, lo, hi, default, signed)  # type: ignore[arg-type]
 
 
-def _r(
-    name: str,
-    addr: int,
-    size: int,
-    access: Access,
-    lo: int,
-    hi: int,
-    default: int,
-    signed: bool = False,
-) -> Item:
-    return Item(name, addr, size, access, "RAM", lo, hi, default, signed)  # type: ignore[arg-type]
+_e = functools.partial(_item, "EEPROM")  # an EEPROM item: writable only with torque off
+_r = functools.partial(_item, "RAM")
 
 
 MODEL_NUMBER_XL330_M288_T = 1200
