@@ -665,12 +665,12 @@ def regress_over_bus(
     controller (the session's parameters), then `beltgrip replay --lockstep` of the
     recorded inputs; the outputs are collected from the bus by a client session.
 
-    Lock-step answer: perception.object, not control.command. The controller's watchdog
-    publishes `no_observation` holds with the latest hand state's seq while it waits for
-    the first frame, and such a hold would release the replayer before the real answer
-    (the next hand state could then overtake the observation). Waiting for perception's
-    answer keeps the order: the observation reaches the router before the replayer even
-    sees it, so before the next hand state. The last answers are awaited here, on the
+    Lock-step answer: control.command, so the replayer sends frame k+1's hand state only
+    after the controller has answered frame k: the order is causal, as with the simulator
+    (waiting for perception's answer instead let the next hand state race the observation
+    to the controller by another route, and a frame was paired with the next state now
+    and then). The controller's watchdog holds carry the last answered seq, so none can be
+    taken for an answer. The last answers are awaited here, on the
     collected commands, not by the replayer. Overlays are switched off (not compared).
     """
     import signal
@@ -766,7 +766,7 @@ def regress_over_bus(
                         "--namespace",
                         cfg.namespace,
                         "--answer",
-                        "perception.object",
+                        "control.command",
                         "--answer-timeout",
                         "10",
                         *[a for t in INPUTS if t in have for a in ("--topic", t)],
