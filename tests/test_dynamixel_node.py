@@ -9,6 +9,7 @@ import threading
 import time
 from pathlib import Path
 
+import zenoh
 from helpers import RX_TIMEOUT_MS, client_session, launch, wait_until, write_pipeline
 
 from beltgrip.dynamixel import units
@@ -80,7 +81,9 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
                 lambda s: status.append(decode(NodeStatus, s.payload.to_bytes())),
             ),
         ]
-        pub = session.declare_publisher(topics.key("control.command"))
+        pub = session.declare_publisher(
+            topics.key("control.command"), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         assert wait_until(lambda: len(states) > 5, 30), lines
         first = states[0]
         pub.put(b"\x01 not a command")  # the runtime counts and drops it

@@ -19,11 +19,12 @@ import time
 from pathlib import Path
 
 import msgpack
+import zenoh
 from helpers import RX_TIMEOUT_MS, client_session, launch, wait_until, write_pipeline
 
 from beltgrip.hand import load_hand
 from beltgrip.schemas import topics
-from beltgrip.schemas.codec import decode, encode
+from beltgrip.schemas.codec import MessageError, decode, encode
 from beltgrip.schemas.messages import LR, Goal, HandCommand, HandState, Header, NodeStatus
 
 HAND = load_hand()
@@ -57,7 +58,10 @@ def statuses(session) -> dict[str, NodeStatus]:
     got: dict[str, NodeStatus] = {}
 
     def on(sample) -> None:
-        st = decode(NodeStatus, sample.payload.to_bytes())
+        try:
+            st = decode(NodeStatus, sample.payload.to_bytes())
+        except MessageError:
+            return  # the rogue's own garbage on node.status
         got[st.node] = st
 
     session.declare_subscriber(topics.wildcard("node.status"), on)
@@ -90,7 +94,13 @@ def test_rogue_publisher_on_every_topic_is_counted_and_survived(tmp_path: Path) 
         for name in topics.TOPICS:
             key = topics.key(name, node="rogue") if "*" in topics.topic(name).key else None
             for payload in garbage(name):
-                session.put(key or topics.key(name), payload)
+                # BLOCK, as every topic of ours: Zenoh's default for put drops samples
+                # when the link is congested, and 2 MB ones congest a slow machine's
+                session.put(
+                    key or topics.key(name),
+                    payload,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                )
                 sent += 1
         want = {n: {f"rejected:{t}": len(garbage(t)) for t in ts} for n, ts in SUBSCRIBED.items()}
 
@@ -99,7 +109,7 @@ def test_rogue_publisher_on_every_topic_is_counted_and_survived(tmp_path: Path) 
                 all(st[n].counters.get(c, 0) == k for c, k in cs.items()) for n, cs in want.items()
             )
 
-        assert wait_until(counted, 15), ({n: st[n].counters for n in want}, lines[-20:])
+        assert wait_until(counted, 30), ({n: st[n].counters for n in want}, lines[-20:])
         # nothing handled: no garbage reached a node's loop as a message
         for n, ts in SUBSCRIBED.items():
             for t in ts:
@@ -159,7 +169,9 @@ def test_bad_commands_never_reach_the_motors(tmp_path: Path) -> None:
             topics.key("hand.state"),
             lambda s: states.append(decode(HandState, s.payload.to_bytes())),
         )
-        pub = session.declare_publisher(topics.key("control.command"))
+        pub = session.declare_publisher(
+            topics.key("control.command"), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         assert wait_until(lambda: len(states) > 5 and "motors" in st, 30), lines
 
         def stream(make, seconds: float = 0.4) -> None:

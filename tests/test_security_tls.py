@@ -85,7 +85,9 @@ def command(seq: int) -> bytes:
 
 
 def send_commands(s: zenoh.Session, n: int = 30) -> None:
-    pub = s.declare_publisher(topics.key("control.command"))
+    pub = s.declare_publisher(
+        topics.key("control.command"), congestion_control=zenoh.CongestionControl.BLOCK
+    )
     time.sleep(0.3)  # let the declaration reach the router
     for k in range(n):
         pub.put(command(k))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
+import zenoh
 from helpers import client_session, launch, wait_until, write_pipeline
 
 from beltgrip.hand import load_hand
@@ -38,7 +39,9 @@ def test_lockstep_node_matches_in_process(tmp_path: Path) -> None:
     except Exception:
         proc.kill()
         raise AssertionError("".join(lines) or "no output from launch") from None
-    pub = session.declare_publisher(topics.key("control.command"))
+    pub = session.declare_publisher(
+        topics.key("control.command"), congestion_control=zenoh.CongestionControl.BLOCK
+    )
 
     def on_state(s) -> None:
         m = decode(HandState, s.payload.to_bytes())
