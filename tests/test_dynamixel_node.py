@@ -23,6 +23,7 @@ from beltgrip.schemas.messages import LR, HandCommand, HandState, Header, NodeSt
 
 HAND = load_hand()
 STREAM_S = 0.6  # long enough for the fingers to reach their clamped top speed (0.17 s)
+SETTLE_S = 20.0  # the most a loaded machine may take to get there or to hold
 
 
 def command(seq: int, deadline_ns: int | None = None) -> HandCommand:
@@ -36,6 +37,8 @@ def command(seq: int, deadline_ns: int | None = None) -> HandCommand:
 
 
 def in_process() -> tuple[HandState, HandState, HandState]:
+    """The bridge in this process: its first state, its state once the fingers run at
+    their clamped top speed under the command stream, and its state once it holds."""
     js = units.joints(HAND)
     start = {js["finger_left"].dxl_id: js["finger_left"].mm_to_pulses(-20.0),
              js["finger_right"].dxl_id: js["finger_right"].mm_to_pulses(20.0)}  # fmt: skip
@@ -46,17 +49,32 @@ def in_process() -> tuple[HandState, HandState, HandState]:
         t0 = time.monotonic()
         seq = 0
         state = first
-        while time.monotonic() - t0 < STREAM_S:
+        speeds: list[float] = []
+        # stream until the finger speed has stopped changing (top speed reached), however
+        # slowly this machine runs; bounded so a bridge that never gets there fails
+        while time.monotonic() - t0 < STREAM_S or not at_top_speed(speeds):
+            assert time.monotonic() - t0 < SETTLE_S, speeds[-10:]
             seq += 1
             bridge.submit(command(seq))
             state = bridge.cycle().state or state
+            speeds.append(state.finger_vel_mm_s.left)
             time.sleep(0.01)
         streaming = state
-        while time.monotonic() - t0 < STREAM_S + 0.5:
+        t1 = time.monotonic()
+        while not held(state):
+            assert time.monotonic() - t1 < SETTLE_S, state
             state = bridge.cycle().state or state
             time.sleep(0.01)
         bus.close()
     return first, streaming, state
+
+
+def at_top_speed(speeds: list[float]) -> bool:
+    return len(speeds) >= 5 and speeds[-1] > 6.0 and len(set(speeds[-5:])) == 1
+
+
+def held(s: HandState) -> bool:
+    return s.belt_vel_mm_s == LR(0.0, 0.0) and s.finger_vel_mm_s == LR(0.0, 0.0)
 
 
 def test_node_matches_in_process(tmp_path: Path) -> None:
@@ -88,15 +106,18 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
         first = states[0]
         pub.put(b"\x01 not a command")  # the runtime counts and drops it
         pub.put(encode(command(0, deadline_ns=0)))  # well-formed but no deadline: rejected
+        ref_first, ref_streaming, ref_held = in_process()
+        # stream until the node's fingers run at the in-process top speed (exact counts)
         t0 = time.monotonic()
         seq = 0
-        while time.monotonic() - t0 < STREAM_S:
+        while states[-1].finger_vel_mm_s != ref_streaming.finger_vel_mm_s:
+            assert time.monotonic() - t0 < SETTLE_S, (states[-1], ref_streaming, lines)
             seq += 1
             pub.put(encode(command(seq)))
             time.sleep(0.01)
         streaming = states[-1]
-        time.sleep(0.5)
-        held = states[-1]
+        assert wait_until(lambda: held(states[-1]), SETTLE_S), (states[-1], lines)
+        held_state = states[-1]
         assert wait_until(
             lambda: (
                 status
@@ -111,7 +132,6 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
         session.close()
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=20)
-    ref_first, ref_streaming, ref_held = in_process()
     # Start-up state: same positions, torque on, no errors.
     assert first.finger_pos_mm == ref_first.finger_pos_mm == LR(-20.0, 20.0)
     assert first.torque_enabled and ref_first.torque_enabled
@@ -121,6 +141,5 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
     assert streaming.finger_vel_mm_s.left > 6.0 and streaming.finger_vel_mm_s.right < -6.0
     assert streaming.belt_vel_mm_s == ref_streaming.belt_vel_mm_s
     # After the commands stop: belts stopped and fingers held on both paths.
-    for s in (held, ref_held):
-        assert s.belt_vel_mm_s == LR(0.0, 0.0) and s.finger_vel_mm_s == LR(0.0, 0.0)
+    assert held(held_state) and held(ref_held)
     assert proc.returncode == 0, lines
