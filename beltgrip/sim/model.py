@@ -108,6 +108,11 @@ CONTACT_SOLIMP = (0.95, 0.99, 0.0005, 0.5, 2.0)
 # elliptic cones): creep of a held square drops to ~0.005 mm/s.
 IMPRATIO = 30
 GRAVITY_M_S2 = 9.81
+# Sparse constraint Jacobians: MuJoCo picks dense below 60 DOF, but here each contact row
+# touches only the object and one belt segment (4 of 29 DOF), and the Newton solver's
+# factorisations then run ~1.5x faster per frame (square, L shape). The same equations
+# solved in another order: trajectories agree to ~1e-12 m, not bit for bit with dense.
+JACOBIAN = "sparse"
 
 
 def _prism_vertices(piece: tuple[tuple[float, float], ...], half_t_m: float) -> str:
@@ -213,7 +218,7 @@ def build_xml(
     xml = f"""<mujoco model="beltgrip">
 <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
 <option timestep="{physics_dt_s:.9g}" gravity="0 {-GRAVITY_M_S2} 0" integrator="implicitfast"
-        cone="elliptic" impratio="{IMPRATIO}"/>
+        jacobian="{JACOBIAN}" cone="elliptic" impratio="{IMPRATIO}"/>
 <default><geom solref="{solref}" solimp="{solimp}" condim="3"/></default>
 <asset>{assets}</asset>
 <worldbody>
