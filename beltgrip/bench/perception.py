@@ -16,12 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import time
 
 import cv2
 import numpy as np
 
+from beltgrip.bench import pin_to_one_core
 from beltgrip.bench.perception_accuracy import camera_info
 from beltgrip.hand import load_hand
 from beltgrip.perception.pipeline import Perception, PerceptionParams, image_array
@@ -68,13 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise", type=float, default=3.0)
     a = ap.parse_args(argv)
     cv2.setNumThreads(1)
-    pinned = False
-    if hasattr(os, "sched_setaffinity"):
-        try:
-            os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-            pinned = True
-        except OSError:
-            pass
+    pinned = pin_to_one_core()
     hand = load_hand()
     obj = sample(a.sample, a.size, hand.geometry.max_width_mm)
     cam = Camera(hand, seed=1, noise_sigma=a.noise)

@@ -7,8 +7,10 @@ rendering (Simulator.render: colour image message, optional depth) and both, and
 real-time factor (control period / both). One thread (OpenCV limited to 1 thread; MuJoCo is
 single-threaded). Belts turn the object as a controller would (-10 / +10 mm/s with the
 fingers squeezing slightly), so contacts are active as in a trial. Wall-clock (perf_counter)
-and CPU (process_time) figures are both given: on a shared machine the CPU figure is the
-fairer one.
+and CPU figures are both given: on a shared machine the CPU figure is the fairer one. The
+CPU figure is the simulating thread's own (thread_time): the process also holds idle
+OpenBLAS worker threads, whose spin-waiting process_time would add although they do none of
+this work. The process is pinned to one core, as the perception benchmark is.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import time
 
 import cv2
 
+from beltgrip.bench import pin_to_one_core
 from beltgrip.hand import load_hand
 from beltgrip.schemas.messages import LR, HandCommand, Header
 from beltgrip.sim.objects import sample
@@ -34,11 +37,11 @@ def bench_one(name: str, frames: int, params: SimParams) -> dict[str, float]:
         cmd = HandCommand(
             Header(sim.seq, sim.stamp_ns), LR(0.2, -0.2), LR(-10.0, 10.0), sim.stamp_ns + 10**9
         )
-        w0, c0 = time.perf_counter(), time.process_time()
+        w0, c0 = time.perf_counter(), time.thread_time()
         sim.step(cmd)
-        w1, c1 = time.perf_counter(), time.process_time()
+        w1, c1 = time.perf_counter(), time.thread_time()
         sim.render()
-        w2, c2 = time.perf_counter(), time.process_time()
+        w2, c2 = time.perf_counter(), time.thread_time()
         t_phys += w1 - w0
         c_phys += c1 - c0
         t_rend += w2 - w1
@@ -65,12 +68,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise", type=float, default=0.0, help="noise sigma (8-bit levels)")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
+    pinned = pin_to_one_core()
     params = SimParams(depth=args.depth, noise_sigma=args.noise)
     out = {
         "control_period_ms": round(params.control_period_s * 1e3, 3),
         "physics_dt_ms": params.physics_dt_s * 1e3,
         "belt_segments": params.belt_segments,
         "frames": args.frames,
+        "pinned_to_one_core": pinned,
         "depth": args.depth,
         "noise_sigma": args.noise,
         "objects": {n: bench_one(n, args.frames, params) for n in args.objects.split(",")},

@@ -77,7 +77,11 @@ class Camera:
         self.color_drift = color_drift
         self._bg = np.empty((self.h, self.w, 3), np.uint8)
         self._bg[:] = BACKGROUND_BGR
-        self._img = np.empty_like(self._bg)
+        self._img = self._bg.copy()
+        self._dirty: tuple[int, int, int, int] | None = None  # see render()
+        self._band_key: tuple | None = None  # see _scene_polys()
+        self._band_v = np.zeros(0, np.int32)
+        self._unit_v = (0, 0)
         self._depth = np.zeros((self.h, self.w), np.uint16)
         rng = np.random.default_rng([seed, 0xC0FFEE])
         self._noise: list[tuple[np.ndarray, np.ndarray]] = []
@@ -102,41 +106,82 @@ class Camera:
         return np.rint(uv * _SCALE).astype(np.int32)
 
     # ------------------------------------------------------------ drawing
+    def _u_fix(self, x_mm: np.ndarray | float, z_mm: float) -> np.ndarray:
+        """Fixed-point u of hand X at camera depth z (project(), the u half)."""
+        return np.rint((self.cx + self.fx * np.asarray(x_mm) / z_mm) * _SCALE).astype(np.int32)
+
     def _scene_polys(
         self,
         outline_world_mm: np.ndarray,
         finger_x_mm: tuple[float, float],
         seg_defl_mm: tuple[np.ndarray, np.ndarray],
         seg_y_mm: np.ndarray,
-    ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+    ) -> tuple[list[tuple[int, int, int, int]], list[np.ndarray], np.ndarray]:
+        """Finger units as pixel rectangles (u0, v0, u1, v1: the pixels whose centres lie
+        inside, end exclusive), belts and object as fixed-point polygons."""
         g = self.hand.geometry
         top, bot = g.belt_top_y_mm, g.belt_top_y_mm - g.belt_length_mm
         t = g.belt_thickness_mm
         gap = self.hand.belt_rubber.max_deflection_mm
+        key = (top, bot, seg_y_mm.tobytes())
+        if self._band_key != key:
+            # the rows of the band and the finger units do not move: project them once
+            ys = np.concatenate(([top], seg_y_mm, [bot]))
+            vs = self.cy - self.fy * (np.concatenate((ys, ys[::-1])) - self.axis_y) / self.z_belt
+            self._band_v = np.rint(vs * _SCALE).astype(np.int32)
+            vf = [self.cy - self.fy * (y - self.axis_y) / self.z_finger for y in (top + 3, bot - 3)]
+            self._unit_v = (math.ceil(vf[0]), math.floor(vf[1]) + 1)
+            self._band_key = key
         fingers = []
         belts = []
-        for side, sgn in (("l", -1.0), ("r", 1.0)):
-            xf = finger_x_mm[0] if side == "l" else finger_x_mm[1]
-            defl = seg_defl_mm[0] if side == "l" else seg_defl_mm[1]
+        n = len(seg_y_mm)
+        for xf, defl, sgn in (
+            (finger_x_mm[0], seg_defl_mm[0], -1.0),
+            (finger_x_mm[1], seg_defl_mm[1], 1.0),
+        ):
             back = xf + sgn * (t + gap)  # rigid back plate behind the belt
-            unit = np.array(
-                [
-                    (back, top + 3),
-                    (back + sgn * FINGER_UNIT_WIDTH_MM, top + 3),
-                    (back + sgn * FINGER_UNIT_WIDTH_MM, bot - 3),
-                    (back, bot - 3),
-                ]
+            us = [
+                self.cx + self.fx * x / self.z_finger
+                for x in (back, back + sgn * FINGER_UNIT_WIDTH_MM)
+            ]
+            u_lo, u_hi = min(us), max(us)
+            fingers.append(
+                (math.ceil(u_lo), self._unit_v[0], math.floor(u_hi) + 1, self._unit_v[1])
             )
-            fingers.append(self._fix(self.project(unit, self.z_finger)))
-            surf_x = xf + sgn * defl
-            inner = np.stack([surf_x, seg_y_mm], axis=1)
-            inner = np.vstack([[xf, top], inner, [xf, bot]])
-            outer = inner.copy()
-            outer[:, 0] += sgn * t
-            band = np.vstack([inner, outer[::-1]])
-            belts.append(self._fix(self.project(band, self.z_belt)))
+            # the band: inner edge (finger, deflected segments, finger), outer edge reversed
+            inner = np.empty(n + 2)
+            inner[0] = inner[-1] = xf
+            inner[1:-1] = xf + sgn * np.asarray(defl)
+            x = np.concatenate((inner, inner[::-1] + sgn * t))
+            band = np.empty((2 * (n + 2), 2), np.int32)
+            band[:, 0] = self._u_fix(x, self.z_belt)
+            band[:, 1] = self._band_v
+            belts.append(band)
         obj = self._fix(self.project(outline_world_mm, self.z_face))
         return fingers, belts, obj
+
+    def _restore_background(self, img: np.ndarray) -> None:
+        """Background where the last frame drew (all of it after a full-frame effect)."""
+        d = self._dirty
+        if d is None:
+            np.copyto(img, self._bg)
+        else:
+            u0, v0, u1, v1 = d
+            img[v0:v1, u0:u1] = self._bg[v0:v1, u0:u1]
+
+    def _drawn_rect(
+        self, fingers: list[tuple[int, int, int, int]], polys: list[np.ndarray]
+    ) -> tuple[int, int, int, int]:
+        """Pixel rectangle (end exclusive) covering everything drawn, with the
+        anti-aliasing's one-pixel fringe."""
+        pts = np.concatenate(polys)
+        lo = pts.min(axis=0) // _SCALE - 2
+        hi = pts.max(axis=0) // _SCALE + 3
+        u0 = min(int(lo[0]), *(f[0] for f in fingers))
+        u1 = max(int(hi[0]), *(f[2] for f in fingers))
+        v0 = min(int(lo[1]), *(f[1] for f in fingers))
+        v1 = max(int(hi[1]), *(f[3] for f in fingers))
+        return max(0, u0), max(0, v0), min(self.w, u1), min(self.h, v1)
 
     def render(
         self,
@@ -150,13 +195,18 @@ class Camera:
         t_s: float,
         depth: bool,
     ) -> tuple[np.ndarray, np.ndarray | None]:
-        """Draw one frame; returns views of internal buffers (copy before keeping)."""
+        """Draw one frame; returns views of internal buffers (copy before keeping).
+
+        Only the rectangle the last frame drew in is reset to the background (the rest
+        of the buffer still is background), unless a full-frame effect (blur, drift,
+        noise) touched every pixel."""
         fingers, belts, obj = self._scene_polys(
             outline_world_mm, finger_x_mm, seg_defl_mm, seg_y_mm
         )
         img = self._img
-        np.copyto(img, self._bg)
-        cv2.fillPoly(img, fingers, FINGER_BGR, cv2.LINE_8, _SHIFT)
+        self._restore_background(img)
+        for u0, v0, u1, v1 in fingers:
+            cv2.rectangle(img, (u0, v0), (u1 - 1, v1 - 1), FINGER_BGR, cv2.FILLED)
         cv2.fillPoly(img, belts, BELT_BGR, cv2.LINE_AA, _SHIFT)
         cv2.fillPoly(img, [obj], color_bgr, cv2.LINE_AA, _SHIFT)
         muv = self.project(np.asarray(marker_world_mm, float), self.z_face)
@@ -170,8 +220,10 @@ class Camera:
             cv2.LINE_AA,
             _SHIFT,
         )
+        self._dirty = self._drawn_rect(fingers, [*belts, obj])
         if self.blur > 0:
             cv2.GaussianBlur(img, (0, 0), self.blur, dst=img)
+            self._dirty = None
         if self.brightness_drift > 0 or self.color_drift > 0:
             ph = self._drift_phase
             # slow drifts (periods of 7-13 s, like auto-exposure and white-balance hunting)
@@ -181,22 +233,19 @@ class Camera:
                 for i, p in enumerate((11.0, 13.0, 9.0))
             ]
             cv2.multiply(img, (gains[0], gains[1], gains[2], 0.0), dst=img)
+            self._dirty = None
         if self._noise:
             pos, neg = self._noise[seq % len(self._noise)]
             cv2.add(img, pos, dst=img)
             cv2.subtract(img, neg, dst=img)
+            self._dirty = None
         dep = None
         if depth:
             dep = self._depth
             dep[:] = 0
-            for poly in fingers:
-                cv2.fillPoly(
-                    dep,
-                    [poly],
-                    int(round(self.z_finger / 1000 / DEPTH_SCALE_M)),
-                    cv2.LINE_8,
-                    _SHIFT,
-                )
+            z_finger = int(round(self.z_finger / 1000 / DEPTH_SCALE_M))
+            for u0, v0, u1, v1 in fingers:
+                cv2.rectangle(dep, (u0, v0), (u1 - 1, v1 - 1), z_finger, cv2.FILLED)
             cv2.fillPoly(
                 dep, belts, int(round(self.z_belt / 1000 / DEPTH_SCALE_M)), cv2.LINE_8, _SHIFT
             )
