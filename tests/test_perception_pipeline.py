@@ -87,11 +87,26 @@ def test_overlay_draws_fig8_and_the_prediction() -> None:
 
 
 @pytest.mark.parametrize(
-    "name,size", [("square", "large"), ("l_angle", "large"), ("circle", "small"), ("pear", "large")]
+    "name,size,step_deg",
+    [
+        ("square", "large", 10.0),
+        ("l_angle", "large", 10.0),
+        ("circle", "small", 10.0),
+        ("pear", "large", 10.0),
+        # short edges 2 deg off the belt (0.26 mm in X over the 0.1 mm tie): the corner
+        # pixels alone took the wrong corner in automatic mode, 4.7 mm off
+        ("long_rectangle", "small", 2.0),
+        ("low_l_angle", "large", 2.0),
+        # Douglas-Peucker vertices of its curve turning by up to 42.5 deg: read as corners
+        # at a 40 deg threshold, 0.75 mm off
+        ("pear", "small", 2.0),
+    ],
 )
-def test_accuracy_against_the_simulators_truth_over_a_revolution(name: str, size: str) -> None:
+def test_accuracy_against_the_simulators_truth_over_a_revolution(
+    name: str, size: str, step_deg: float
+) -> None:
     obj = sample(name, size, HAND.geometry.max_width_mm)
-    r = run_sample(HAND, obj, ["color", "auto"], 10.0, 0.0, 0.0, 0, False)
+    r = run_sample(HAND, obj, ["color", "auto"], step_deg, 0.0, 0.0, 0, False)
     for mode in ("color", "auto"):
         e = r[mode]
         assert e["lost"] == 0

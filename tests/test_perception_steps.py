@@ -23,6 +23,7 @@ from beltgrip.perception.pipeline import Perception, PerceptionParams
 from beltgrip.perception.polygon import douglas_peucker
 from beltgrip.perception.projection import projection_from_info
 from beltgrip.perception.segmentation import HsvRange, auto_mask, hsv_mask, object_contour
+from beltgrip.perception.subpixel import edge_end_gap_px, edge_line_px
 
 HAND = load_hand()
 DEG = math.pi / 180
@@ -219,3 +220,60 @@ def test_a_full_revolution_reads_360_degrees_across_the_wrap() -> None:
     p.reset()
     d = syn.draw(HAND, syn.square(), theta=200 * DEG)
     assert math.degrees(p.step(d.image, d.info).theta_rad) == pytest.approx(-160, abs=0.5)
+
+
+# ---------------------------------------------------------------- sub-pixel ties
+def _edge_px(d, i: int, j: int) -> tuple[np.ndarray, np.ndarray]:
+    proj = projection_from_info(d.info)
+    uv = proj.mm_to_px(d.outline_mm[[i, j]])
+    return uv[0], uv[1]
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 0.7, 2.0, 4.0])
+def test_subpixel_edge_slope_from_the_antialiasing(tilt_deg: float) -> None:
+    """The slope of a near-vertical edge, read from the area-sampled image (synthetic.draw
+    supersamples 4x4), to a few thousandths; the binary mask's corners cannot."""
+    rect = np.array([[-11.25, -3.75], [11.25, -3.75], [11.25, 3.75], [-11.25, 3.75]])
+    d = syn.draw(HAND, rect, theta=math.pi / 2 + tilt_deg * DEG, marker=(0.0, 0.0), noise=1.0)
+    bgr = np.frombuffer(d.image.data, np.uint8).reshape(d.image.height, d.image.width, 3)
+    xs = d.outline_mm[:, 0]
+    for outward, pair in ((-1.0, np.argsort(xs)[:2]), (1.0, np.argsort(-xs)[:2])):
+        a, b = _edge_px(d, *pair)
+        m, _ = edge_line_px(bgr, a, b, outward)
+        true = (b[0] - a[0]) / (b[1] - a[1])
+        assert m == pytest.approx(true, abs=0.003), (outward, m, true)
+        gap = edge_end_gap_px(bgr, a, b, outward)
+        assert gap == pytest.approx(outward * (a[0] - b[0]), abs=0.15)
+
+
+def test_subpixel_edge_needs_chroma_and_a_steep_edge() -> None:
+    rect = np.array([[-11.25, -3.75], [11.25, -3.75], [11.25, 3.75], [-11.25, 3.75]])
+    grey = syn.draw(HAND, rect, theta=math.pi / 2, object_bgr=(120, 120, 120), marker_r=0.0)
+    bgr = np.frombuffer(grey.image.data, np.uint8).reshape(grey.image.height, grey.image.width, 3)
+    a, b = _edge_px(grey, *np.argsort(grey.outline_mm[:, 0])[:2])
+    assert edge_line_px(bgr, a, b, -1.0) is None  # no chroma: no answer, not a wrong one
+    flat = syn.draw(HAND, rect, theta=0.0)
+    bgr = np.frombuffer(flat.image.data, np.uint8).reshape(flat.image.height, flat.image.width, 3)
+    assert edge_line_px(bgr, np.array([300.0, 200.0]), np.array([340.0, 210.0]), -1.0) is None
+
+
+def test_present_contact_follows_the_finer_edge_measure() -> None:
+    # left edge 0.05 mm off vertical by its vertices (a tie at 0.1 mm) ...
+    hull = np.array([[0.0, 0.0], [10.0, -1.0], [10.0, 9.0], [0.05, 10.0]])
+    assert present_contact_index(hull, "left", "ccw", tie_mm=0.1) == 0  # tie: behind
+    # ... but 0.26 mm by the sub-pixel edge, vertex 3 out: no tie, the extreme one
+    gap = {(3, 0): -0.26, (0, 3): 0.26}
+    pick = present_contact_index(
+        hull, "left", "ccw", 0.1, edge_gap=lambda i, j: gap.get((i, j)), slack_mm=0.35
+    )
+    assert pick == 0  # vertex 0 is 0.26 mm further out than vertex 3
+    gap = {(0, 3): -0.26}
+    pick = present_contact_index(
+        hull, "left", "ccw", 0.1, edge_gap=lambda i, j: gap.get((i, j)), slack_mm=0.35
+    )
+    assert pick == 3  # the pixels said vertex 0, the edge says vertex 3
+    # no finer answer: the vertices' own X decide, as without edge_gap
+    pick = present_contact_index(
+        hull, "left", "ccw", 0.1, edge_gap=lambda i, j: None, slack_mm=0.35
+    )
+    assert pick == 0

@@ -23,6 +23,7 @@ present contact and beta jumps to the next edge's angle.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -38,14 +39,41 @@ def _ahead_sign(side: Side, direction: Direction) -> float:
 
 
 def present_contact_index(
-    hull_mm: np.ndarray, side: Side, direction: Direction = "ccw", tie_mm: float = 0.0
+    hull_mm: np.ndarray,
+    side: Side,
+    direction: Direction = "ccw",
+    tie_mm: float = 0.0,
+    edge_gap: Callable[[int, int], float | None] | None = None,
+    slack_mm: float = 0.0,
 ) -> int:
     """Index in the hull of p_cl (side="left": least X) or p_cr ("right": greatest X).
 
     Vertices within `tie_mm` of the extreme X are tied; of those, the one furthest behind
-    in the rotation is chosen (module docstring)."""
+    in the rotation is chosen (module docstring).
+
+    The vertices' own X is quantised to the pixel grid (1 px ~ 0.16 mm, against a 0.1 mm
+    tie): an edge 2 deg off the belt can read as flat, and the wrong corner, a whole edge
+    away from the true contact, be taken. With `edge_gap(i, j)` (how much further out
+    vertex i lies than vertex j, measured more finely, e.g. perception.subpixel; None if
+    it cannot tell), the tie between the extreme vertex and each hull neighbour within
+    `tie_mm + slack_mm` of it is decided on that measure instead."""
     x = hull_mm[:, 0] if side == "right" else -hull_mm[:, 0]
-    tied = np.flatnonzero(x >= x.max() - tie_mm)
+    if edge_gap is None:
+        tied = np.flatnonzero(x >= x.max() - tie_mm)
+    else:
+        n = len(hull_mm)
+        i = int(np.argmax(x))
+        members = {i}
+        for j in {(i - 1) % n, (i + 1) % n} - {i}:
+            if x[i] - x[j] > tie_mm + slack_mm:
+                continue
+            gap = edge_gap(i, j)
+            gap = float(x[i] - x[j]) if gap is None else gap
+            if gap < -tie_mm:
+                return j  # the neighbour is the extreme one; its corner pixel misled
+            if gap <= tie_mm:
+                members.add(j)
+        tied = np.array(sorted(members))
     if tied.size == 1:
         return int(tied[0])
     behind = -_ahead_sign(side, direction) * hull_mm[tied, 1]
@@ -90,8 +118,9 @@ def refine_contact(
     is the touching corner itself (the paper's answer, kept). On a curved outline (circle,
     ellipse, pear) the point that touches lies between two vertices, up to half a chord
     away along the belt. The two cases differ in the hull's turning angle at the vertex:
-    a real corner of the samples turns by >= 60 deg (hexagon), a Douglas-Peucker vertex of
-    a curve of radius r by about 2 sqrt(2 epsilon / r) (~20-25 deg for the samples). Below
+    a real corner of the samples turns by >= 53 deg (asymmetric trapezoid; the L shapes'
+    obtuse hull corners aside), a Douglas-Peucker vertex of a curve of radius r by about
+    2 sqrt(2 epsilon / r) (~20-25 deg for the samples, up to 42.5 on pixels). Below
     `corner_turn_rad` the contact is the mean of the touching set (contour points within
     `tie_mm` of the extreme X), which is symmetric about the tangent point. Our
     refinement, not the paper's: it makes R(t) and the predicted contacts of a round

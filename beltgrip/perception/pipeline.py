@@ -27,6 +27,7 @@ from beltgrip.hand import HandConfig, load_hand
 from beltgrip.perception import beta as beta_mod
 from beltgrip.perception import contacts as ct
 from beltgrip.perception import orientation as ori
+from beltgrip.perception import subpixel
 from beltgrip.perception.centroid import polygon_centroid
 from beltgrip.perception.hull import ccw_in_hand, convex_hull_indices
 from beltgrip.perception.polygon import douglas_peucker
@@ -94,7 +95,12 @@ class PerceptionParams(msgspec.Struct, forbid_unknown_fields=True):
     # along X by this much; 0 unless a camera's edge profile is measured.
     edge_offset_px: float = 0.0
     # Hull vertices turning by less than this are on a curve, not a corner (contacts.py).
-    corner_turn_deg: float = 40.0
+    # Measured over full turns of the 32 samples: Douglas-Peucker vertices of the curves
+    # turn by up to 42.5 deg (small pear, automatic mode; 40 misread it as a corner and
+    # put its contact 0.75 mm off), the samples' corners by >= 53 deg (asymmetric
+    # trapezoid), except the L shapes' hull corners (18-45 deg), whose touching set is
+    # within a few tenths of a mm of the corner either way. Midway: 48.
+    corner_turn_deg: float = 48.0
     min_area_mm2: float = 25.0  # smaller blobs are noise
     ambiguity_ratio: float = 0.3  # second blob >= this x the largest: refuse the frame
     marker_min_area_mm2: float = 1.0
@@ -123,6 +129,46 @@ class PerceptionParams(msgspec.Struct, forbid_unknown_fields=True):
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.ambiguity_ratio <= 1:
             raise ValueError(f"ambiguity_ratio must be in (0, 1], got {self.ambiguity_ratio}")
+
+
+class _EdgeGaps:
+    """contacts.present_contact_index's `edge_gap` for one frame: how much further out hull
+    vertex i lies than j, mm, on the sub-pixel edge between them (perception.subpixel).
+
+    Only for an edge between two corners (a straight side): between the vertices of a
+    curve the contact is refined on the outline anyway (contacts.refine_contact). Rows
+    near the marker (its mask grown by 1 px for its anti-aliased rim) are left out."""
+
+    def __init__(
+        self,
+        crop: np.ndarray,
+        marker_mask: np.ndarray,
+        offset: tuple[int, int],
+        hull_mm: np.ndarray,
+        hull_px: np.ndarray,
+        mm_px: float,
+        corner_rad: float,
+    ) -> None:
+        self.crop, self.marker_mask, self.offset = crop, marker_mask, np.asarray(offset, float)
+        self.hull_mm, self.hull_px, self.mm_px, self.corner_rad = (
+            hull_mm,
+            hull_px,
+            mm_px,
+            corner_rad,
+        )
+        self._exclude: np.ndarray | None = None
+
+    def gap_mm(self, i: int, j: int, outward_u: float) -> float | None:
+        h = self.hull_mm
+        if min(ct.turning_angle(h, i), ct.turning_angle(h, j)) < self.corner_rad:
+            return None
+        if self._exclude is None:
+            grown = cv2.dilate(self.marker_mask, np.ones((3, 3), np.uint8))
+            self._exclude = grown.astype(bool)
+        a = self.hull_px[i] - self.offset
+        b = self.hull_px[j] - self.offset
+        g = subpixel.edge_end_gap_px(self.crop, a, b, outward_u, self._exclude)
+        return None if g is None else g * self.mm_px
 
 
 class InputError(ValueError):
@@ -289,12 +335,25 @@ class Perception:
         # Contacts: hull vertices at the extreme X, refined onto the touching outline,
         # pushed half a pixel out to the true edge; then next contacts and beta.
         out = {}
+        corner_rad = math.radians(p.corner_turn_deg)
+        # image u along hand +X: the camera x axis' X component (R's first row is the
+        # hand X axis in camera coordinates), exact on the optical axis
+        u_per_x = 1.0 if proj.R[0, 0] >= 0 else -1.0
+        gaps = _EdgeGaps(
+            bgr[y0:y1, x0:x1], marker_mask, (x0, y0), hull_mm, hull_px, mm_px, corner_rad
+        )
         for side, sgn in (("left", -1.0), ("right", 1.0)):
-            i_c = ct.present_contact_index(hull_mm, side, p.direction, p.contact_tie_mm)
-            i_n = ct.next_contact_index(len(hull_mm), i_c, p.direction)
-            pc = ct.refine_contact(
-                hull_mm, i_c, contour_mm, side, p.contact_tie_mm, math.radians(p.corner_turn_deg)
+            outward = sgn * u_per_x
+            i_c = ct.present_contact_index(
+                hull_mm,
+                side,
+                p.direction,
+                p.contact_tie_mm,
+                edge_gap=lambda i, j, o=outward: gaps.gap_mm(i, j, o),
+                slack_mm=2 * mm_px,  # the two corner pixels' quantisation
             )
+            i_n = ct.next_contact_index(len(hull_mm), i_c, p.direction)
+            pc = ct.refine_contact(hull_mm, i_c, contour_mm, side, p.contact_tie_mm, corner_rad)
             pc = pc + np.array([sgn * p.edge_offset_px * mm_px, 0.0])
             pn = hull_mm[i_n]
             out[side] = (pc, pn, hull_px[i_n], beta_mod.beta_angle(pc, pn))
@@ -372,7 +431,7 @@ class Perception:
         x0, y0, x1, y1 = win
         d = image_array(depth, "z16")[y0:y1, x0:x1]
         # Erode: the outline's depth mixes face and background.
-        inner = cv2.erode(mask, np.ones((5, 5), np.uint8))
+        inner = cv2.erode(mask, np.ones((3, 3), np.uint8))
         dist = plane_distance_from_depth(d.astype(np.float32) * (info.depth_scale_m * 1e3), inner)
         if dist is None:
             return nominal
