@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         img, _ = cam.render(world, tuple(mk), ex, zeros, seg_y, obj.color_bgr, k, 0.0, False)
         w, h = img.shape[1], img.shape[0]
         frames.append(Image(Header(seq=k, stamp_ns=k), w, h, "bgr8", w * 3, img.tobytes()))
-    info = camera_info(hand, cam, 0)
+    info = camera_info(hand, 0)
     params = PerceptionParams(mode=a.mode)
     p = Perception(params, hand)
     mm_px = hand.camera.distance_mm / hand.camera.fx
