@@ -63,4 +63,4 @@ def json_schema(cls: type[Message]) -> dict[str, Any]:
 
 def to_builtins(msg: Message) -> Any:
     """Plain dicts/lists (for JSON export and summaries)."""
-    return msgspec.to_builtins(msg)
+    return msgspec.to_builtins(msg, enc_hook=_enc_hook)

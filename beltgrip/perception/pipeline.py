@@ -377,7 +377,7 @@ class Perception:
                 m_mm = proj.px_to_mm(np.array([m_px]))[0]
                 raw = ori.marker_angle(c_mm, (float(m_mm[0]), float(m_mm[1])))
                 self._theta = ori.unwrap_angle(self._theta, raw)
-                marker_found, marker_px = True, m_px
+                marker_found, marker_px = True, _pt(m_px)
         if not marker_found:
             reason = "marker not found: orientation held at its last value"
 

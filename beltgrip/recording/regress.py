@@ -60,7 +60,7 @@ from beltgrip.pipeline import Pipeline, load_pipeline, parse_pipeline
 from beltgrip.recording.reader import McapFile, RecordedMessage, RecordingError, open_recording
 from beltgrip.recording.writer import META_START
 from beltgrip.schemas import topics
-from beltgrip.schemas.codec import MessageError, decode, encode
+from beltgrip.schemas.codec import MessageError, decode, encode, to_builtins
 from beltgrip.schemas.messages import (
     CameraInfo,
     HandCommand,
@@ -394,7 +394,7 @@ class Comparer:
             d.identical += 1
             return
         found: dict[str, float | None] = {}
-        _diff(msgspec.to_builtins(rec), msgspec.to_builtins(prod), "", self.tol.atol, found)
+        _diff(to_builtins(rec), to_builtins(prod), "", self.tol.atol, found)
         if not found:
             d.within_tol += 1
             return
@@ -404,7 +404,7 @@ class Comparer:
             if v is not None:
                 d.max_abs[k] = max(d.max_abs.get(k, 0.0), v)
         if len(d.examples) < MAX_EXAMPLES:
-            rb, pb = msgspec.to_builtins(rec), msgspec.to_builtins(prod)
+            rb, pb = to_builtins(rec), to_builtins(prod)
             parts = []
             for k in list(found)[:3]:
                 name = k.split(" ")[0]
