@@ -119,6 +119,23 @@ def test_finger_goals_stay_in_the_stroke_and_hold_never_opens(pos: float, vel: f
         assert lo <= hold <= hi
         if lo <= pos <= hi:
             assert (hold - pos) * closing >= 0  # never toward open
+        for last in (goal, pos - closing * 0.5, pos + closing * 0.5):
+            held = safety.finger_hold_mm(side, pos, vel, lim, last_goal_mm=last)
+            assert lo <= held <= hi
+            if lo <= pos <= hi:
+                assert (held - pos) * closing >= 0  # never toward open, whatever the goal
+                assert (held - hold) * closing >= 0  # and never less squeeze than without it
+
+
+def test_a_pressing_finger_keeps_its_squeeze_when_commands_lapse() -> None:
+    """A finger stalled on the object 0.3 mm behind its goal (the squeeze in current-based
+    position mode) is held at that goal, not at where it stands (which would release the
+    grasp force); a finger that was opening is held where it is."""
+    lim = safety.Limits.from_hand(HAND)
+    assert safety.finger_hold_mm("left", -10.0, 0.0, lim, last_goal_mm=-9.7) == -9.7
+    assert safety.finger_hold_mm("right", 10.0, 0.0, lim, last_goal_mm=9.7) == 9.7
+    assert safety.finger_hold_mm("left", -10.0, 0.0, lim, last_goal_mm=-10.4) == -10.0
+    assert safety.finger_hold_mm("right", 10.0, 0.0, lim, last_goal_mm=10.4) == 10.0
 
 
 def test_retry_helper_retries_only_what_failed_and_not_permanent_faults() -> None:

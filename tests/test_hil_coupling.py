@@ -16,17 +16,12 @@ from beltgrip.dynamixel.bus import SdkBus
 from beltgrip.dynamixel.hil import HilSim, joint_velocity, present_registers
 from beltgrip.hand import load_hand
 from beltgrip.schemas.messages import LR, HandCommand, HandState, Header
-from beltgrip.sim.model import FINGER_SERVO_ERROR_AT_LIMIT_MM
 from beltgrip.sim.objects import sample
 from beltgrip.sim.simulator import SimParams, Simulator
 
 HAND = load_hand()
 J = units.joints(HAND)
 PULSE_MM = {r: j.mm_per_rev / j.pulses_per_rev for r, j in J.items()}
-# The simulator's finger servo sits this far behind its reference per newton of grip
-# (beltgrip.sim.model: FINGER_SERVO_ERROR_AT_LIMIT_MM at the force limit). The bridge holds
-# a finger at its *measured* position, so a pressing finger relaxes by up to this much.
-SAG_MM_PER_N = FINGER_SERVO_ERROR_AT_LIMIT_MM / HAND.finger.force_limit_n
 
 
 def goals(**kw: int) -> dict[str, int]:
@@ -163,9 +158,7 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
         # commands stop: past the 100 ms arrival timeout the bridge holds
         time.sleep(HAND.motors.command_timeout_ms / 1000 + 0.05)
         width = truth.finger_pos_mm.right - truth.finger_pos_mm.left
-        relax = (
-            sum(abs(f) for f in sim.grasp_force_n()) * SAG_MM_PER_N + 2 * PULSE_MM["finger_left"]
-        )
+        squeeze = sum(abs(f) for f in sim.grasp_force_n())
         for _ in range(20):
             report = bridge.cycle()
             applied = hil.step()
@@ -174,9 +167,16 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
         after = sim.hand_state()
         assert after.belt_vel_mm_s == LR(0.0, 0.0)
         assert applied.finger_vel_mm_s == LR(0.0, 0.0)  # the profile settled: no hunting
-        # not opened: at most by the finger servo's position error at the grip force, which
-        # holding at the measured position gives back (see SAG_MM_PER_N)
-        assert after.finger_pos_mm.right - after.finger_pos_mm.left <= width + relax
+        # not opened, and the squeeze kept: the hold is the last goal, which the pressing
+        # finger sits behind. A hold at the measured position gave that position error
+        # back: the width grew by 0.5 mm and the grip fell from 9.0 to 6.6 N per finger;
+        # now the width stays within 0.06 mm and the grip at 8.0 N (the object settling
+        # once the belts stop)
+        assert after.finger_pos_mm.right - after.finger_pos_mm.left <= width + 0.1
+        assert sum(abs(f) for f in sim.grasp_force_n()) >= 0.8 * squeeze, (
+            sim.grasp_force_n(),
+            squeeze,
+        )
         tr = sim.truth()
         assert tr.status == "running" and tr.contact_left and tr.contact_right
         # the bus vanishing (emulator gone, as an unplugged adapter) is a fault, not a crash

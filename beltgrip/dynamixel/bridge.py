@@ -92,6 +92,7 @@ class MotorBridge:
         self.cmd_received_ns = 0
         self.holding = True
         self.hold_goal_mm: dict[str, float] = {}
+        self.last_goal_mm: dict[str, float] = {}  # the last goal under a command
         self.present: dict[str, tuple[int, int, int]] = {}  # role -> (pos, vel, current) raw
         self.fresh: set[str] = set()  # roles read in the last cycle
         self.hw_error: dict[str, int] = {r: 0 for r in self.joints}
@@ -301,12 +302,15 @@ class MotorBridge:
             pos_mm = j.pulses_to_mm(self.present[role][0])
             if active:
                 goal = safety.finger_goal_mm(side, pos_mm, fv[k], self.horizon_s, self.lim)
+                self.last_goal_mm[role] = goal
                 # ceil() of the clamped speed can land one unit above Velocity Limit
                 speed = min(j.speed_to_profile_units(fv[k]), self._velocity_limit_units(role))
             else:
                 if role not in self.hold_goal_mm:
                     vel = j.vel_units_to_mm_s(self.present[role][1])
-                    self.hold_goal_mm[role] = safety.finger_hold_mm(side, pos_mm, vel, self.lim)
+                    self.hold_goal_mm[role] = safety.finger_hold_mm(
+                        side, pos_mm, vel, self.lim, self.last_goal_mm.get(role)
+                    )
                 goal = self.hold_goal_mm[role]
                 speed = self._velocity_limit_units(role)
             data = p.le(speed, 4) + p.le(j.mm_to_pulses(goal), 4)

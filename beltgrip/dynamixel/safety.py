@@ -128,18 +128,29 @@ def finger_goal_mm(
     return clamp(present_mm + ahead, lo, hi)
 
 
-def finger_hold_mm(side: str, present_mm: float, present_vel_mm_s: float, lim: Limits) -> float:
-    """Where to hold a finger when commands lapse: its stopping point, never more open.
+def finger_hold_mm(
+    side: str,
+    present_mm: float,
+    present_vel_mm_s: float,
+    lim: Limits,
+    last_goal_mm: float | None = None,
+) -> float:
+    """Where to hold a finger when commands lapse: its stopping point or its last goal,
+    whichever is more closed, never more open than where it is.
 
     A finger moving at v with deceleration a stops v^2 / (2a) further on; a goal behind
-    that point would make the motor overshoot and come back. So the hold goal is the
-    stopping point when that is in the closing direction, and the present position when
-    the finger was opening (it must not open further to stop). Closing is +X for the left
-    finger and -X for the right one.
+    that point would make the motor overshoot and come back. A finger pressing on the
+    object sits behind its goal: in current-based position mode the squeeze is the
+    position error (up to Goal Current), so a hold at the present position would release
+    the grasp force, the opposite of holding. The last goal written while commands were
+    in force (at most one horizon ahead of the finger, safety.finger_goal_mm) keeps that
+    force; a last goal on the opening side is not taken (the finger must not open further
+    to stop). Closing is +X for the left finger and -X for the right one.
     """
     a = lim.finger_acc_mm_s2
     stop = present_mm + math.copysign(present_vel_mm_s**2 / (2.0 * a), present_vel_mm_s)
-    goal = max(present_mm, stop) if side == "left" else min(present_mm, stop)
+    candidates = [present_mm, stop] + ([last_goal_mm] if last_goal_mm is not None else [])
+    goal = max(candidates) if side == "left" else min(candidates)
     lo, hi = lim.stroke(side)
     return clamp(goal, lo, hi)
 
