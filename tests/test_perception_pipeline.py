@@ -100,6 +100,9 @@ def test_overlay_draws_fig8_and_the_prediction() -> None:
         # Douglas-Peucker vertices of its curve turning by up to 42.5 deg: read as corners
         # at a 40 deg threshold, 0.75 mm off
         ("pear", "small", 2.0),
+        # marker 3.75 mm from the centroid: 1 deg is 0.065 mm of centroid; the automatic
+        # mode's 12 %-coverage mask moved the centroid of its thin tips by 0.05 mm
+        ("star", "small", 2.0),
     ],
 )
 def test_accuracy_against_the_simulators_truth_over_a_revolution(

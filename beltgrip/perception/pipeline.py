@@ -42,6 +42,8 @@ from beltgrip.perception.segmentation import (
     SegmentationError,
     auto_mask,
     blob_centroid,
+    chroma_value,
+    half_coverage_contour,
     hsv_mask,
     object_contour,
 )
@@ -213,6 +215,8 @@ class Perception:
         self._proj_key: CameraInfo | None = None
         self._proj: Projection | None = None
         self.last_projection: Projection | None = None  # of the last step (the overlay's)
+        # automatic mode: the last window's chroma and half-coverage chroma (see _mask)
+        self._auto_half: tuple[np.ndarray, float | None] = (np.zeros((0, 0), np.uint8), None)
         self.reset()
 
     def reset(self) -> None:
@@ -253,9 +257,15 @@ class Perception:
         if self.params.mode == "color":
             obj = cv2.bitwise_or(hsv_mask(hsv, self.params.object_hsv), marker)
         else:
-            obj, _ = auto_mask(
-                crop, hsv, quantile=self.params.auto_quantile, margin=self.params.auto_margin
+            cv = chroma_value(hsv)
+            obj, th = auto_mask(
+                crop,
+                hsv,
+                quantile=self.params.auto_quantile,
+                margin=self.params.auto_margin,
+                cv=cv,
             )
+            self._auto_half = (cv[0], th.half)
         return obj, marker
 
     # -- the frame -----------------------------------------------------------------------------
@@ -320,6 +330,17 @@ class Perception:
         contour_mm = proj.px_to_mm(contour_px)
         c_mm, _ = polygon_centroid(contour_mm)
         c_px, _ = polygon_centroid(contour_px)
+        if p.mode == "auto" and self._auto_half[1] is not None:
+            # automatic mode: the centroid of the half-covered region (segmentation.
+            # half_coverage_contour), in the object's box plus 2 px
+            chroma_win, half = self._auto_half
+            bx, by, bw, bh = cv2.boundingRect(blob.contour)
+            ox, oy = max(0, bx - 2), max(0, by - 2)
+            c_half = half_coverage_contour(chroma_win[oy : by + bh + 2, ox : bx + bw + 2], half)
+            if c_half is not None and len(c_half) >= 3:
+                c_half = c_half + offset + np.array([ox, oy], dtype=np.int32)
+                c_mm, _ = polygon_centroid(proj.px_to_mm(c_half))
+                c_px, _ = polygon_centroid(c_half)
 
         # Douglas-Peucker in pixels (integer contour, fast), tolerance from mm; hull.
         poly_px = douglas_peucker(contour_px, p.epsilon_mm / mm_px)

@@ -62,10 +62,14 @@ def _ring(a: np.ndarray, w: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class AutoThresholds:
-    """What `auto_mask` decided from the background ring (kept for diagnostics)."""
+    """What `auto_mask` decided from the background ring (kept for diagnostics), and
+    `half`: the chroma half way between the background's and the object's (its mean over
+    the mask), where a pixel is about half covered by a colourful object (None when the
+    object does not stand out by chroma). See `half_coverage_centroid`."""
 
     chroma: float
     value: float
+    half: float | None = None
 
 
 def auto_thresholds(
@@ -93,6 +97,7 @@ def auto_mask(
     ring_px: int = 2,
     quantile: float = 0.99,
     margin: float = 30.0,
+    cv: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, AutoThresholds]:
     """Object mask without per-object colour (see the module docstring).
 
@@ -102,14 +107,41 @@ def auto_mask(
     """
     if bgr.shape[0] <= 2 * ring_px or bgr.shape[1] <= 2 * ring_px:
         raise ValueError(f"window {bgr.shape[1]}x{bgr.shape[0]} too small for the border ring")
-    if hsv is None:
-        hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
-    _, s, v = cv2.split(hsv)
-    chroma = cv2.multiply(s, v, scale=1.0 / 255.0)
+    if cv is None:
+        chroma, v = chroma_value(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV) if hsv is None else hsv)
+    else:
+        chroma, v = cv
     th = auto_thresholds(chroma, v, ring_px, quantile, margin)
     _, m1 = cv2.threshold(chroma, th.chroma, 255, cv2.THRESH_BINARY)
     _, m2 = cv2.threshold(v, th.value, 255, cv2.THRESH_BINARY)
+    if cv2.countNonZero(m1):
+        half = 0.5 * (th.chroma - margin + cv2.mean(chroma, mask=m1)[0])
+        th = AutoThresholds(th.chroma, th.value, half if half > th.chroma else None)
     return cv2.bitwise_or(m1, m2), th
+
+
+def chroma_value(hsv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(chroma, value) 8-bit images of an HSV image: chroma = S * V / 255 (= max - min of
+    B, G, R), value = V."""
+    _, s, v = cv2.split(hsv)
+    return cv2.multiply(s, v, scale=1.0 / 255.0), v
+
+
+def half_coverage_contour(chroma: np.ndarray, half: float) -> np.ndarray | None:
+    """The largest outer contour of the pixels whose chroma is at least `half`
+    (AutoThresholds.half) in a chroma crop around the object, or None.
+
+    auto_mask's own threshold sits just above the background, so its mask takes pixels the
+    object covers to ~12 %: that suits the contacts (the outermost trace of the object is
+    where it touches) but grows the region by an amount that depends on each edge's slant
+    to the pixel grid, which moves the centroid of thin-tipped shapes (0.05 mm on the small
+    star: over 1 deg of orientation with its marker 3.75 mm out). Cut at half coverage,
+    the region keeps the outline's area edge by edge, and its centroid is the object's."""
+    _, m = cv2.threshold(chroma, half, 255, cv2.THRESH_BINARY)
+    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    return max(contours, key=cv2.contourArea).reshape(-1, 2)
 
 
 @dataclass(frozen=True)
