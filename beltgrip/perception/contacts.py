@@ -23,6 +23,7 @@ present contact and beta jumps to the next edge's angle.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Literal
 
@@ -96,12 +97,13 @@ def rotation_center(p_cl: np.ndarray, p_cr: np.ndarray) -> np.ndarray:
 
 def turning_angle(hull: np.ndarray, i: int) -> float:
     """Exterior (turning) angle of the polygon `hull` at vertex i, rad in [0, pi]."""
-    a, b, c = hull[i - 1], hull[i], hull[(i + 1) % len(hull)]
-    u, v = b - a, c - b
-    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+    n = len(hull)
+    (ax, ay), (bx, by), (cx, cy) = hull[i - 1], hull[i], hull[(i + 1) % n]
+    ux, uy, vx, vy = bx - ax, by - ay, cx - bx, cy - by
+    nu, nv = math.hypot(ux, uy), math.hypot(vx, vy)
     if nu == 0 or nv == 0:
         return 0.0
-    return float(np.arccos(np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0)))
+    return math.acos(max(-1.0, min(1.0, (ux * vx + uy * vy) / (nu * nv))))
 
 
 def refine_contact(
