@@ -160,3 +160,19 @@ def test_expired_command_stops_the_belts() -> None:
     for _ in range(20):
         sim.step(old)
     assert sim.hand_state().belt_vel_mm_s.right == 0.0
+
+
+def test_belts_bear_the_objects_weight_and_report_it_as_motor_current() -> None:
+    """Held still, the two belts together carry the object's weight along -Y (the load
+    the belt motors drive against), and the hand state reports it as belt current."""
+    sim = Simulator(HAND, sample("square"), SimParams())
+    sim.step(None)
+    left, right = sim.belt_load_n()
+    weight = sim.obj.mass_g * 1e-3 * 9.81
+    assert left < 0 and right < 0
+    assert left + right == pytest.approx(-weight, rel=0.05)
+    cur = sim.hand_state().current_ma
+    kt = HAND.motor.torque_constant_nm_per_a
+    r = HAND.belt.drive_radius_mm * 1e-3
+    assert cur[2] == pytest.approx(abs(left) * r / kt * 1000)
+    assert cur[3] == pytest.approx(abs(right) * r / kt * 1000)

@@ -337,6 +337,26 @@ class Simulator:
         f = self.data.actuator_force
         return float(f[0]), float(f[1])
 
+    def belt_load_n(self) -> tuple[float, float]:
+        """Force the object exerts on each belt along the belt (N, + toward +Y), summed over
+        that belt's contacts: what the belt motor drives against. From the constraint
+        forces of the last step, in each contact's frame (elliptic cones: normal, then the
+        two tangents), turned into the world frame."""
+        d = self.data
+        load = [0.0, 0.0]
+        for i in range(d.ncon):
+            c = d.contact[i]
+            side = int(self._side[c.geom].max())
+            if side == 0 or c.efc_address < 0:
+                continue
+            f = d.efc_force[c.efc_address : c.efc_address + 3]
+            frame = c.frame.reshape(3, 3)  # rows: normal, tangent 1, tangent 2 (world)
+            fy = float(f @ frame[:, 1])
+            # the contact force acts on geom 2 (the normal points from geom 1 to geom 2);
+            # when geom 2 is the object, the belt bears the reaction
+            load[side - 1] += -fy if self._side[c.geom[1]] == 0 else fy
+        return load[0], load[1]
+
     def hand_state(self) -> HandState:
         d = self.data
         fl, fr = self.finger_pos_mm()
@@ -344,13 +364,17 @@ class Simulator:
         fh, mo = self.hand.finger, self.hand.motor
         k_i = self._lead_m / (2 * math.pi * fh.screw_efficiency) / mo.torque_constant_nm_per_a
         cur_f = [abs(float(d.actuator_force[a])) * k_i * 1000 for a in (0, 1)]
+        # belt motor current from the load along the belt: torque = F r, I = torque / kt
+        # (the belt's own friction on its idlers is not modelled: 0 with no object)
+        k_b = self.hand.belt.drive_radius_mm * MM / mo.torque_constant_nm_per_a
+        cur_b = [abs(f) * k_b * 1000 for f in self.belt_load_n()]
         return HandState(
             header=self.header("hand"),
             finger_pos_mm=_lr(fl, fr),
             finger_vel_mm_s=_lr(d.qvel[self._q_fl] / MM, d.qvel[self._q_fr] / MM),
             belt_pos_mm=_lr(*self._belt_pos),
             belt_vel_mm_s=_lr(*self._v_b),
-            current_ma=[cur_f[0], cur_f[1], 0.0, 0.0],
+            current_ma=[cur_f[0], cur_f[1], cur_b[0], cur_b[1]],
             hw_error=[0, 0, 0, 0],
             torque_enabled=True,
         )
