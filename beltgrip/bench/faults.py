@@ -67,6 +67,7 @@ def run_trial(
     pending: list[tuple[float, int, HandCommand]] = []  # (arrival time, seq, command)
     in_force: HandCommand | None = None
     frames = 0
+    theta0 = sim.truth().theta_rad  # the marker's angle at the start, not 0
     while True:
         state = sim.hand_state()
         t_k = sim.seq * T
@@ -91,7 +92,7 @@ def run_trial(
         frames += 1
     return {
         "outcome": truth.status,
-        "final_deg": round(math.degrees(truth.theta_rad), 1),
+        "final_deg": round(math.degrees(truth.theta_rad - theta0), 1),  # turned since start
         "sim_s": round(truth.sim_time_s, 1),
         "frames": frames,
         "detail": truth.detail,
