@@ -5,6 +5,7 @@ exact and no test depends on how fast the machine is."""
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Iterator
 
 import msgspec
@@ -16,7 +17,7 @@ from hypothesis import strategies as st
 from beltgrip.dynamixel import control_table as ct
 from beltgrip.dynamixel import safety, units
 from beltgrip.dynamixel.bridge import FINGER_MODE, MotorBridge, StartupError
-from beltgrip.dynamixel.bus import SdkBus, with_retries
+from beltgrip.dynamixel.bus import BusError, SdkBus, with_retries
 from beltgrip.dynamixel.emulator import Emulator
 from beltgrip.hand import load_hand
 from beltgrip.schemas.messages import LR, HandCommand, Header
@@ -298,3 +299,37 @@ def test_shutdown_stops_belts_holds_fingers_and_keeps_torque(
     assert reg(emu, "belt_left", "goal_velocity") == reg(emu, "belt_right", "goal_velocity") == 0
     assert HAND.motors.shutdown_torque == "hold"
     assert all(reg(emu, r, "torque_enable") == 1 for r in IDS)
+
+
+def test_the_last_goal_is_only_what_was_written_and_start_forgets_it() -> None:
+    """The hold keeps the last goal *written* under a command: a goal whose bulk write
+    failed is not it, and a new start() holds where the fingers are, not at a goal of an
+    earlier session."""
+    js = units.joints(HAND)
+    start = {js["finger_left"].dxl_id: js["finger_left"].mm_to_pulses(-20.0),
+             js["finger_right"].dxl_id: js["finger_right"].mm_to_pulses(20.0)}  # fmt: skip
+    with Emulator([j.dxl_id for j in js.values()], positions=start) as emu:
+        bus = SdkBus(emu.port, HAND.motors.baud, rx_timeout_ms=RX_TIMEOUT_MS)
+        bridge = MotorBridge(bus, HAND)
+        bridge.start()
+        now = time.time_ns()
+        cmd = HandCommand(Header(1, now), LR(3.0, -3.0), LR(0.0, 0.0), now + 10**9)
+        bridge.submit(cmd, now)
+        bridge.cycle(now)
+        written = dict(bridge.last_goal_mm)
+        assert set(written) == {"finger_left", "finger_right"}
+        assert written["finger_left"] > -20.0 and written["finger_right"] < 20.0  # closing
+        real_write = bus.bulk_write
+
+        def failing(writes):  # the adapter drops out for one cycle
+            raise BusError("bulk write", {1: "no status (test)"})
+
+        bus.bulk_write = failing
+        later = HandCommand(Header(2, now), LR(6.0, -6.0), LR(0.0, 0.0), now + 10**9)
+        bridge.submit(later, now + 10**7)
+        bridge.cycle(now + 10**7)
+        assert bridge.last_goal_mm == written  # the failed goal did not replace it
+        bus.bulk_write = real_write
+        bridge.start()
+        assert bridge.last_goal_mm == {}
+        bus.close()

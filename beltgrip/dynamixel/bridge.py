@@ -92,7 +92,8 @@ class MotorBridge:
         self.cmd_received_ns = 0
         self.holding = True
         self.hold_goal_mm: dict[str, float] = {}
-        self.last_goal_mm: dict[str, float] = {}  # the last goal under a command
+        self.last_goal_mm: dict[str, float] = {}  # the last goal written under a command
+        self._sent_goal_mm: dict[str, float] = {}  # this cycle's, until the write succeeds
         self.present: dict[str, tuple[int, int, int]] = {}  # role -> (pos, vel, current) raw
         self.fresh: set[str] = set()  # roles read in the last cycle
         self.hw_error: dict[str, int] = {r: 0 for r in self.joints}
@@ -144,6 +145,7 @@ class MotorBridge:
 
     def start(self) -> HandState:
         """Ping and check every motor, configure it, read the state, then torque on."""
+        self.last_goal_mm = {}  # a goal of an earlier session must not be held now
         model = self.hand.motor.model_number
         for role, dxl_id in self.ids.items():
             try:
@@ -302,7 +304,7 @@ class MotorBridge:
             pos_mm = j.pulses_to_mm(self.present[role][0])
             if active:
                 goal = safety.finger_goal_mm(side, pos_mm, fv[k], self.horizon_s, self.lim)
-                self.last_goal_mm[role] = goal
+                self._sent_goal_mm[role] = goal  # the last goal once the write succeeds
                 # ceil() of the clamped speed can land one unit above Velocity Limit
                 speed = min(j.speed_to_profile_units(fv[k]), self._velocity_limit_units(role))
             else:
@@ -329,9 +331,11 @@ class MotorBridge:
         t0 = time.perf_counter()
         state, faults = self._read(now)
         t1 = time.perf_counter()
+        self._sent_goal_mm = {}
         writes, holding = self.goals(now)
         try:
             self.bus.bulk_write(writes)
+            self.last_goal_mm.update(self._sent_goal_mm)
         except BusError as exc:
             faults["bus"] = str(exc)
         t2 = time.perf_counter()
@@ -358,6 +362,7 @@ class MotorBridge:
         except BusError as exc:
             faults["bus"] = str(exc)
         if self.hand.motors.shutdown_torque == "release":
+            self.last_goal_mm = {}  # released: the fingers may be moved by hand
             for role, dxl_id in self.ids.items():
                 try:
                     self.bus.write(dxl_id, "torque_enable", 0)
