@@ -87,3 +87,25 @@ def test_frame_drops_follow_the_probability_and_the_seed() -> None:
         sim.seq += 1  # the decision depends on (seed, seq) only
     assert 0.18 < np.mean(drops) < 0.32
     assert not Simulator(HAND, sample("circle"), SimParams(), seed=5).frame_dropped()
+
+
+def test_a_frame_drawn_after_others_equals_a_fresh_cameras() -> None:
+    """Only the rectangle the last frame drew is reset to the background: whatever moved
+    (object, fingers, a marker sticking out of its outline), no pixel of an earlier frame
+    may survive. Each frame of a sequence equals the same frame from a fresh camera."""
+    g = HAND.geometry
+    seg_y = g.belt_top_y_mm - g.belt_length_mm / 12 * (np.arange(12) + 0.5)
+    outline = np.array([[-6.0, -4.0], [6.0, -4.0], [6.0, 4.0], [-6.0, 4.0]])
+    reused = cam.Camera(HAND)
+    poses = [(0.0, g.belt_top_y_mm + 6.0, 0.0), (3.0, g.belt_mid_y_mm, 0.4), (-8.0, -20.0, 1.0)]
+    for k, (x, y, th) in enumerate(poses):
+        c, s = math.cos(th), math.sin(th)
+        world = outline @ np.array([[c, s], [-s, c]]) + (x, y)
+        marker = (x - 4.0 * s, y + 4.0 * c)  # on the top edge: the disc sticks out of it
+        fingers = (world[:, 0].min() - k, world[:, 0].max() + k)
+        defl = (np.linspace(0, 1, 12) * k, np.zeros(12))
+        args = (world, marker, fingers, defl, seg_y, (0, 110, 245), k, 0.0, True)
+        img, dep = reused.render(*args)
+        fresh_img, fresh_dep = cam.Camera(HAND).render(*args)
+        assert np.array_equal(img, fresh_img), k
+        assert np.array_equal(dep, fresh_dep), k

@@ -170,17 +170,22 @@ class Camera:
             img[v0:v1, u0:u1] = self._bg[v0:v1, u0:u1]
 
     def _drawn_rect(
-        self, fingers: list[tuple[int, int, int, int]], polys: list[np.ndarray]
+        self,
+        fingers: list[tuple[int, int, int, int]],
+        polys: list[np.ndarray],
+        disc: tuple[float, float, float],
     ) -> tuple[int, int, int, int]:
-        """Pixel rectangle (end exclusive) covering everything drawn, with the
-        anti-aliasing's one-pixel fringe."""
+        """Pixel rectangle (end exclusive) covering everything drawn: the finger units, the
+        polygons and the marker disc (u, v, radius in px; a custom object's marker may
+        stick out of its outline), with the anti-aliasing's fringe."""
         pts = np.concatenate(polys)
         lo = pts.min(axis=0) // _SCALE - 2
         hi = pts.max(axis=0) // _SCALE + 3
-        u0 = min(int(lo[0]), *(f[0] for f in fingers))
-        u1 = max(int(hi[0]), *(f[2] for f in fingers))
-        v0 = min(int(lo[1]), *(f[1] for f in fingers))
-        v1 = max(int(hi[1]), *(f[3] for f in fingers))
+        du, dv, r = disc
+        u0 = min(int(lo[0]), int(math.floor(du - r)) - 2, *(f[0] for f in fingers))
+        u1 = max(int(hi[0]), int(math.ceil(du + r)) + 3, *(f[2] for f in fingers))
+        v0 = min(int(lo[1]), int(math.floor(dv - r)) - 2, *(f[1] for f in fingers))
+        v1 = max(int(hi[1]), int(math.ceil(dv + r)) + 3, *(f[3] for f in fingers))
         return max(0, u0), max(0, v0), min(self.w, u1), min(self.h, v1)
 
     def render(
@@ -220,7 +225,7 @@ class Camera:
             cv2.LINE_AA,
             _SHIFT,
         )
-        self._dirty = self._drawn_rect(fingers, [*belts, obj])
+        self._dirty = self._drawn_rect(fingers, [*belts, obj], (muv[0], muv[1], r_px))
         if self.blur > 0:
             cv2.GaussianBlur(img, (0, 0), self.blur, dst=img)
             self._dirty = None

@@ -349,9 +349,10 @@ class Simulator:
             side = int(self._side[c.geom].max())
             if side == 0 or c.efc_address < 0:
                 continue
-            f = d.efc_force[c.efc_address : c.efc_address + 3]
+            n = min(int(c.dim), 3)  # normal and up to two tangents (no torsion rows)
+            f = d.efc_force[c.efc_address : c.efc_address + n]
             frame = c.frame.reshape(3, 3)  # rows: normal, tangent 1, tangent 2 (world)
-            fy = float(f @ frame[:, 1])
+            fy = float(f @ frame[:n, 1])
             # the contact force acts on geom 2 (the normal points from geom 1 to geom 2);
             # when geom 2 is the object, the belt bears the reaction
             load[side - 1] += -fy if self._side[c.geom[1]] == 0 else fy
