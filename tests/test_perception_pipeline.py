@@ -55,7 +55,12 @@ def test_two_objects_are_refused_and_a_lost_marker_holds_theta() -> None:
     assert lost.theta_rad == first.theta_rad and "marker" in lost.reason
 
 
-@pytest.mark.parametrize("bgr", [(40, 200, 40), (30, 220, 230), (200, 40, 160)])
+@pytest.mark.parametrize(
+    "bgr",
+    # green, yellow, violet; white and light grey stand out by brightness alone (their
+    # only chroma is the marker's, which must not be taken for the object)
+    [(40, 200, 40), (30, 220, 230), (200, 40, 160), (230, 230, 230), (180, 180, 180)],
+)
 def test_auto_mode_needs_no_object_colour(bgr: tuple[int, int, int]) -> None:
     d = syn.draw(HAND, syn.l_shape(), theta=0.4, object_bgr=bgr, marker=(-6, -6), noise=2.0)
     o = Perception(PerceptionParams(mode="auto"), HAND).step(d.image, d.info)

@@ -23,7 +23,7 @@ from beltgrip.perception.pipeline import Perception, PerceptionParams
 from beltgrip.perception.polygon import douglas_peucker
 from beltgrip.perception.projection import projection_from_info
 from beltgrip.perception.segmentation import HsvRange, auto_mask, hsv_mask, object_contour
-from beltgrip.perception.subpixel import edge_end_gap_px, edge_line_px
+from beltgrip.perception.subpixel import edge_line_px
 
 HAND = load_hand()
 DEG = math.pi / 180
@@ -239,10 +239,11 @@ def test_subpixel_edge_slope_from_the_antialiasing(tilt_deg: float) -> None:
     xs = d.outline_mm[:, 0]
     for outward, pair in ((-1.0, np.argsort(xs)[:2]), (1.0, np.argsort(-xs)[:2])):
         a, b = _edge_px(d, *pair)
-        m, _ = edge_line_px(bgr, a, b, outward)
+        m, c = edge_line_px(bgr, a, b, outward)
         true = (b[0] - a[0]) / (b[1] - a[1])
         assert m == pytest.approx(true, abs=0.003), (outward, m, true)
-        gap = edge_end_gap_px(bgr, a, b, outward)
+        # the line's ends at the two corners' rows: the corners' X gap to ~0.1 px
+        gap = outward * ((m * a[1] + c) - (m * b[1] + c))
         assert gap == pytest.approx(outward * (a[0] - b[0]), abs=0.15)
 
 
@@ -258,22 +259,63 @@ def test_subpixel_edge_needs_chroma_and_a_steep_edge() -> None:
 
 
 def test_present_contact_follows_the_finer_edge_measure() -> None:
-    # left edge 0.05 mm off vertical by its vertices (a tie at 0.1 mm) ...
-    hull = np.array([[0.0, 0.0], [10.0, -1.0], [10.0, 9.0], [0.05, 10.0]])
-    assert present_contact_index(hull, "left", "ccw", tie_mm=0.1) == 0  # tie: behind
-    # ... but 0.26 mm by the sub-pixel edge, vertex 3 out: no tie, the extreme one
-    gap = {(3, 0): -0.26, (0, 3): 0.26}
+    # by its vertices, the left edge's top end (vertex 3) is 0.15 mm further out: no tie
+    hull = np.array([[0.0, 0.0], [10.0, -1.0], [10.0, 9.0], [-0.15, 10.0]])
+    assert present_contact_index(hull, "left", "ccw", tie_mm=0.1) == 3
+    # the sub-pixel edge says 0.05 mm: a tie, and the vertex behind (CCW, left: the
+    # lower one) is taken, as on a flat edge
+    gap = {(3, 0): 0.05, (0, 3): -0.05}
     pick = present_contact_index(
         hull, "left", "ccw", 0.1, edge_gap=lambda i, j: gap.get((i, j)), slack_mm=0.35
-    )
-    assert pick == 0  # vertex 0 is 0.26 mm further out than vertex 3
-    gap = {(0, 3): -0.26}
-    pick = present_contact_index(
-        hull, "left", "ccw", 0.1, edge_gap=lambda i, j: gap.get((i, j)), slack_mm=0.35
-    )
-    assert pick == 3  # the pixels said vertex 0, the edge says vertex 3
-    # no finer answer: the vertices' own X decide, as without edge_gap
-    pick = present_contact_index(
-        hull, "left", "ccw", 0.1, edge_gap=lambda i, j: None, slack_mm=0.35
     )
     assert pick == 0
+    # the vertices say vertex 3; the edge says vertex 0 is 0.26 mm further out
+    gap = {(3, 0): -0.26}
+    pick = present_contact_index(
+        hull, "left", "ccw", 0.1, edge_gap=lambda i, j: gap.get((i, j)), slack_mm=0.35
+    )
+    assert pick == 0
+    # no finer answer: the same as without edge_gap (the vertices' own X)
+    for h in (hull, np.array([[0.0, 0.0], [10.0, -1.0], [10.0, 9.0], [0.05, 10.0]])):
+        pick = present_contact_index(
+            h, "left", "ccw", 0.1, edge_gap=lambda i, j: None, slack_mm=0.35
+        )
+        assert pick == present_contact_index(h, "left", "ccw", 0.1)
+
+
+@pytest.mark.parametrize("roll_deg", [-1.5, 1.0])
+def test_ties_are_decided_in_hand_x_under_a_rolled_camera(roll_deg: float) -> None:
+    """A camera rolled against the hand sees an edge lying flat on the belt slanted in
+    the image (0.13 mm over 7.5 mm per degree, over the 0.1 mm tie): the tie is judged on
+    the edge's ends mapped onto the face plane, so it is still a tie, and the contacts
+    are the ones the unrolled camera gives."""
+    import msgspec
+
+    rect = np.array([[-11.25, -3.75], [11.25, -3.75], [11.25, 3.75], [-11.25, 3.75]])
+    a = roll_deg * DEG
+    ay, y0 = HAND.camera.axis_y_mm, HAND.geometry.belt_mid_y_mm
+    results = {}
+    for roll in (0.0, a):
+        # the scene drawn as the rolled camera sees a rectangle flat in the hand frame
+        d = syn.draw(
+            HAND,
+            rect,
+            x=-math.sin(roll) * (y0 - ay),
+            y=math.cos(roll) * (y0 - ay) + ay,
+            theta=roll,
+            marker=(6.0, 0.0),
+        )
+        T = np.array(d.info.T_hand_camera).reshape(4, 4)
+        Rz = np.array(
+            [[math.cos(roll), -math.sin(roll), 0], [math.sin(roll), math.cos(roll), 0], [0, 0, 1]]
+        )
+        T[:3, :3] = T[:3, :3] @ Rz
+        info = msgspec.structs.replace(d.info, T_hand_camera=T.ravel().tolist())
+        for mode in ("color", "auto"):
+            o = Perception(PerceptionParams(mode=mode), HAND).step(d.image, info)
+            assert o.found, o.reason
+            assert abs(o.theta_rad) < 0.2 * DEG  # flat in the hand frame
+            results[(roll, mode)] = (o.contact_left_mm, o.contact_right_mm)
+    for mode in ("color", "auto"):
+        for got, want in zip(results[(a, mode)], results[(0.0, mode)], strict=True):
+            assert math.dist(got, want) < 0.3, (mode, got, want)

@@ -38,6 +38,7 @@ from beltgrip.perception.projection import (
     projection_from_info,
 )
 from beltgrip.perception.segmentation import (
+    AutoThresholds,
     HsvRange,
     SegmentationError,
     auto_mask,
@@ -135,7 +136,10 @@ class PerceptionParams(msgspec.Struct, forbid_unknown_fields=True):
 
 class _EdgeGaps:
     """contacts.present_contact_index's `edge_gap` for one frame: how much further out hull
-    vertex i lies than j, mm, on the sub-pixel edge between them (perception.subpixel).
+    vertex i lies than j (toward its belt), mm, on the sub-pixel edge between them
+    (perception.subpixel). The edge's line is found in the image; its ends, at the rows of
+    the two vertices, are mapped onto the face plane and compared in hand X, so a camera
+    rolled against the hand (an edge flat on the belt slanted in the image) reads right.
 
     Only for an edge between two corners (a straight side): between the vertices of a
     curve the contact is refined on the outline anyway (contacts.refine_contact). Rows
@@ -148,19 +152,17 @@ class _EdgeGaps:
         offset: tuple[int, int],
         hull_mm: np.ndarray,
         hull_px: np.ndarray,
-        mm_px: float,
+        proj: Projection,
         corner_rad: float,
     ) -> None:
         self.crop, self.marker_mask, self.offset = crop, marker_mask, np.asarray(offset, float)
-        self.hull_mm, self.hull_px, self.mm_px, self.corner_rad = (
-            hull_mm,
-            hull_px,
-            mm_px,
-            corner_rad,
-        )
+        self.hull_mm, self.hull_px, self.proj = hull_mm, hull_px, proj
+        self.corner_rad = corner_rad
         self._exclude: np.ndarray | None = None
 
-    def gap_mm(self, i: int, j: int, outward_u: float) -> float | None:
+    def gap_mm(self, i: int, j: int, outward_u: float, side_x: float) -> float | None:
+        """`outward_u`: the image direction (+-1 in u) away from the object at this side;
+        `side_x`: +1 for the right contact (greatest X), -1 for the left."""
         h = self.hull_mm
         if min(ct.turning_angle(h, i), ct.turning_angle(h, j)) < self.corner_rad:
             return None
@@ -169,8 +171,13 @@ class _EdgeGaps:
             self._exclude = grown.astype(bool)
         a = self.hull_px[i] - self.offset
         b = self.hull_px[j] - self.offset
-        g = subpixel.edge_end_gap_px(self.crop, a, b, outward_u, self._exclude)
-        return None if g is None else g * self.mm_px
+        line = subpixel.edge_line_px(self.crop, a, b, outward_u, self._exclude)
+        if line is None:
+            return None
+        m, c = line
+        ends = np.array([[m * a[1] + c, a[1]], [m * b[1] + c, b[1]]]) + self.offset
+        xa, xb = self.proj.px_to_mm(ends)[:, 0]
+        return float(side_x * (xa - xb))
 
 
 class InputError(ValueError):
@@ -215,8 +222,8 @@ class Perception:
         self._proj_key: CameraInfo | None = None
         self._proj: Projection | None = None
         self.last_projection: Projection | None = None  # of the last step (the overlay's)
-        # automatic mode: the last window's chroma and half-coverage chroma (see _mask)
-        self._auto_half: tuple[np.ndarray, float | None] = (np.zeros((0, 0), np.uint8), None)
+        # automatic mode: the last window's chroma and thresholds (see _mask)
+        self._auto: tuple[np.ndarray, AutoThresholds] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -265,7 +272,7 @@ class Perception:
                 margin=self.params.auto_margin,
                 cv=cv,
             )
-            self._auto_half = (cv[0], th.half)
+            self._auto = (cv[0], th)
         return obj, marker
 
     # -- the frame -----------------------------------------------------------------------------
@@ -330,14 +337,17 @@ class Perception:
         contour_mm = proj.px_to_mm(contour_px)
         c_mm, _ = polygon_centroid(contour_mm)
         c_px, _ = polygon_centroid(contour_px)
-        if p.mode == "auto" and self._auto_half[1] is not None:
+        if p.mode == "auto" and self._auto is not None:
             # automatic mode: the centroid of the half-covered region (segmentation.
             # half_coverage_contour), in the object's box plus 2 px
-            chroma_win, half = self._auto_half
+            chroma_win, th = self._auto
             bx, by, bw, bh = cv2.boundingRect(blob.contour)
             ox, oy = max(0, bx - 2), max(0, by - 2)
-            c_half = half_coverage_contour(chroma_win[oy : by + bh + 2, ox : bx + bw + 2], half)
-            if c_half is not None and len(c_half) >= 3:
+            box = np.s_[oy : by + bh + 2, ox : bx + bw + 2]
+            c_half = half_coverage_contour(
+                chroma_win[box], obj_mask[box], marker_mask[box], th, p.auto_margin, blob.area_px
+            )
+            if c_half is not None:
                 c_half = c_half + offset + np.array([ox, oy], dtype=np.int32)
                 c_mm, _ = polygon_centroid(proj.px_to_mm(c_half))
                 c_px, _ = polygon_centroid(c_half)
@@ -357,11 +367,11 @@ class Perception:
         # pushed half a pixel out to the true edge; then next contacts and beta.
         out = {}
         corner_rad = math.radians(p.corner_turn_deg)
-        # image u along hand +X: the camera x axis' X component (R's first row is the
-        # hand X axis in camera coordinates), exact on the optical axis
+        # the sign of du/dX (R's first row is the hand X axis in camera coordinates): which
+        # way in the image is outward from each contact, for a camera not rolled by 90 deg
         u_per_x = 1.0 if proj.R[0, 0] >= 0 else -1.0
         gaps = _EdgeGaps(
-            bgr[y0:y1, x0:x1], marker_mask, (x0, y0), hull_mm, hull_px, mm_px, corner_rad
+            bgr[y0:y1, x0:x1], marker_mask, (x0, y0), hull_mm, hull_px, proj, corner_rad
         )
         for side, sgn in (("left", -1.0), ("right", 1.0)):
             outward = sgn * u_per_x
@@ -370,7 +380,7 @@ class Perception:
                 side,
                 p.direction,
                 p.contact_tie_mm,
-                edge_gap=lambda i, j, o=outward: gaps.gap_mm(i, j, o),
+                edge_gap=lambda i, j, o=outward, sx=sgn: gaps.gap_mm(i, j, o, sx),
                 slack_mm=2 * mm_px,  # the two corner pixels' quantisation
             )
             i_n = ct.next_contact_index(len(hull_mm), i_c, p.direction)

@@ -62,14 +62,10 @@ def _ring(a: np.ndarray, w: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class AutoThresholds:
-    """What `auto_mask` decided from the background ring (kept for diagnostics), and
-    `half`: the chroma half way between the background's and the object's (its mean over
-    the mask), where a pixel is about half covered by a colourful object (None when the
-    object does not stand out by chroma). See `half_coverage_centroid`."""
+    """What `auto_mask` decided from the background ring (kept for diagnostics)."""
 
     chroma: float
     value: float
-    half: float | None = None
 
 
 def auto_thresholds(
@@ -114,9 +110,6 @@ def auto_mask(
     th = auto_thresholds(chroma, v, ring_px, quantile, margin)
     _, m1 = cv2.threshold(chroma, th.chroma, 255, cv2.THRESH_BINARY)
     _, m2 = cv2.threshold(v, th.value, 255, cv2.THRESH_BINARY)
-    if cv2.countNonZero(m1):
-        half = 0.5 * (th.chroma - margin + cv2.mean(chroma, mask=m1)[0])
-        th = AutoThresholds(th.chroma, th.value, half if half > th.chroma else None)
     return cv2.bitwise_or(m1, m2), th
 
 
@@ -127,21 +120,46 @@ def chroma_value(hsv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cv2.multiply(s, v, scale=1.0 / 255.0), v
 
 
-def half_coverage_contour(chroma: np.ndarray, half: float) -> np.ndarray | None:
-    """The largest outer contour of the pixels whose chroma is at least `half`
-    (AutoThresholds.half) in a chroma crop around the object, or None.
+def half_coverage_contour(
+    chroma: np.ndarray,
+    object_mask: np.ndarray,
+    marker_mask: np.ndarray,
+    th: AutoThresholds,
+    margin: float,
+    area_px: float,
+) -> np.ndarray | None:
+    """The object's outer contour cut at half coverage, in a crop around the object
+    (chroma, auto_mask's mask and the marker's mask of that crop; `area_px` the area of
+    the object's contour on auto_mask's mask), or None.
 
-    auto_mask's own threshold sits just above the background, so its mask takes pixels the
-    object covers to ~12 %: that suits the contacts (the outermost trace of the object is
-    where it touches) but grows the region by an amount that depends on each edge's slant
-    to the pixel grid, which moves the centroid of thin-tipped shapes (0.05 mm on the small
-    star: over 1 deg of orientation with its marker 3.75 mm out). Cut at half coverage,
-    the region keeps the outline's area edge by edge, and its centroid is the object's."""
-    _, m = cv2.threshold(chroma, half, 255, cv2.THRESH_BINARY)
+    auto_mask's own threshold sits just above the background, so its mask takes pixels
+    the object covers to ~12 %: that suits the contacts (the outermost trace of the object
+    is where it touches) but grows the region by an amount that depends on each edge's
+    slant to the pixel grid, which moves the centroid of thin-tipped shapes (0.05 mm on
+    the small star: over 1 deg of orientation with its marker 3.75 mm out). A pixel is
+    half covered where its chroma is half way between the background's and the object's
+    own (the mean over the mask without the marker); the region above that keeps the
+    outline's area edge by edge.
+
+    None where that cannot be trusted: an object that does not stand out by chroma (the
+    half-way level is not above auto_mask's threshold: a white object found by its
+    brightness), or a half-covered region whose area differs from the mask's by more than
+    20 % (then it is not the same object)."""
+    body = cv2.bitwise_and(object_mask, cv2.bitwise_not(marker_mask))
+    if not cv2.countNonZero(body):
+        return None
+    half = 0.5 * (th.chroma - margin + cv2.mean(chroma, mask=body)[0])
+    if half <= th.chroma:
+        return None
+    _, m = cv2.threshold(chroma, half, 255, cv2.THRESH_BINARY)  # chroma > half
+    m = cv2.bitwise_or(m, cv2.bitwise_and(marker_mask, object_mask))  # the marker is object
     contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return None
-    return max(contours, key=cv2.contourArea).reshape(-1, 2)
+    best = max(contours, key=cv2.contourArea)
+    if area_px <= 0 or abs(cv2.contourArea(best) - area_px) > 0.2 * area_px:
+        return None
+    return best.reshape(-1, 2)
 
 
 @dataclass(frozen=True)

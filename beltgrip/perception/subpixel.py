@@ -79,19 +79,3 @@ def edge_line_px(
     edge_u = (u1 - 0.5 - covered) if outward < 0 else (u0 - 0.5 + covered)
     m, c = np.polyfit(rows.astype(np.float64), edge_u, 1)
     return float(m), float(c)
-
-
-def edge_end_gap_px(
-    bgr: np.ndarray,
-    a_px: np.ndarray,
-    b_px: np.ndarray,
-    outward: float,
-    exclude: np.ndarray | None = None,
-) -> float | None:
-    """How much further out (along `outward`) end a of the edge a-b lies than end b, in
-    pixels, on the sub-pixel edge line; None where edge_line_px gives no line."""
-    line = edge_line_px(bgr, a_px, b_px, outward, exclude)
-    if line is None:
-        return None
-    m, _ = line
-    return float(outward * m * (float(a_px[1]) - float(b_px[1])))
