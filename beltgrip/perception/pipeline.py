@@ -200,7 +200,7 @@ def image_array(img: Image, encoding: str) -> np.ndarray:
 
 
 def _pts(a: np.ndarray) -> list[tuple[float, float]]:
-    return [(float(x), float(y)) for x, y in a.tolist()]
+    return list(map(tuple, np.asarray(a, dtype=np.float64).tolist()))
 
 
 def _pt(a) -> tuple[float, float]:
