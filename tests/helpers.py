@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -73,6 +74,27 @@ def client_session(port: int) -> zenoh.Session:
         mode="client", connect=(endpoint(port),), zenoh_config={"connect/timeout_ms": 10000}
     )
     return zenoh.open(zenoh_config(bus))
+
+
+def wait_matched(pub: zenoh.Publisher, timeout_s: float = 30.0) -> bool:
+    """Wait until `pub` has a matching subscriber. A sample put before a new subscriber's
+    declaration has reached the publisher through the router is not delivered, so a test
+    that counts what a node received must not publish earlier."""
+    return wait_until(lambda: pub.matching_status.matching, timeout_s)
+
+
+def stop_launch(proc: subprocess.Popen[str], lines: list[str], timeout_s: float = 60.0) -> int:
+    """SIGINT to a `launch` child and its exit code; on a timeout, kill it and fail with
+    the tail of its output (which node did not stop)."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        raise AssertionError(
+            f"launch did not stop within {timeout_s} s of SIGINT:\n" + "".join(lines[-40:])
+        ) from None
 
 
 def wait_until(pred: Callable[[], bool], timeout_s: float, step_s: float = 0.02) -> bool:

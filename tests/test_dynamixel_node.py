@@ -4,13 +4,20 @@ when the commands stop."""
 
 from __future__ import annotations
 
-import signal
 import threading
 import time
 from pathlib import Path
 
 import zenoh
-from helpers import RX_TIMEOUT_MS, client_session, launch, wait_until, write_pipeline
+from helpers import (
+    RX_TIMEOUT_MS,
+    client_session,
+    launch,
+    stop_launch,
+    wait_matched,
+    wait_until,
+    write_pipeline,
+)
 
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.bridge import MotorBridge
@@ -103,6 +110,7 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
             topics.key("control.command"), congestion_control=zenoh.CongestionControl.BLOCK
         )
         assert wait_until(lambda: len(states) > 5, 30), lines
+        assert wait_matched(pub), lines  # the node's command subscription has reached us
         first = states[0]
         pub.put(b"\x01 not a command")  # the runtime counts and drops it
         pub.put(encode(command(0, deadline_ns=0)))  # well-formed but no deadline: rejected
@@ -130,8 +138,7 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
             s.undeclare()
     finally:
         session.close()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=20)
+        stop_launch(proc, lines)
     # Start-up state: same positions, torque on, no errors.
     assert first.finger_pos_mm == ref_first.finger_pos_mm == LR(-20.0, 20.0)
     assert first.torque_enabled and ref_first.torque_enabled

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import random
-import signal
 import struct
 import threading
 import time
@@ -20,7 +19,15 @@ from pathlib import Path
 
 import msgpack
 import zenoh
-from helpers import RX_TIMEOUT_MS, client_session, launch, wait_until, write_pipeline
+from helpers import (
+    RX_TIMEOUT_MS,
+    client_session,
+    launch,
+    stop_launch,
+    wait_matched,
+    wait_until,
+    write_pipeline,
+)
 
 from beltgrip.hand import load_hand
 from beltgrip.schemas import topics
@@ -124,9 +131,8 @@ def test_rogue_publisher_on_every_topic_is_counted_and_survived(tmp_path: Path) 
         assert proc.poll() is None
     finally:
         session.close()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=30)
-    assert proc.returncode == 0, lines[-30:]
+        rc = stop_launch(proc, lines)
+    assert rc == 0, lines[-30:]
     assert not [x for x in lines if "Traceback" in x], lines
 
 
@@ -173,6 +179,7 @@ def test_bad_commands_never_reach_the_motors(tmp_path: Path) -> None:
             topics.key("control.command"), congestion_control=zenoh.CongestionControl.BLOCK
         )
         assert wait_until(lambda: len(states) > 5 and "motors" in st, 30), lines
+        assert wait_matched(pub), lines
 
         def stream(make, seconds: float = 0.4) -> None:
             t0 = time.monotonic()
@@ -208,6 +215,5 @@ def test_bad_commands_never_reach_the_motors(tmp_path: Path) -> None:
         assert proc.poll() is None
     finally:
         session.close()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=20)
-    assert proc.returncode == 0, lines[-30:]
+        rc = stop_launch(proc, lines)
+    assert rc == 0, lines[-30:]

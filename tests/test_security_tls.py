@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from helpers import RX_TIMEOUT_MS, free_port, launch, wait_until
+from helpers import RX_TIMEOUT_MS, free_port, launch, wait_matched, wait_until
 
 from beltgrip.hand import DEFAULT_HAND_FILE, ConfigError
 from beltgrip.nodes.runtime import BusConfig, zenoh_config
@@ -88,7 +88,9 @@ def send_commands(s: zenoh.Session, n: int = 30) -> None:
     pub = s.declare_publisher(
         topics.key("control.command"), congestion_control=zenoh.CongestionControl.BLOCK
     )
-    time.sleep(0.3)  # let the declaration reach the router
+    # let the declaration reach the router: matched where the identity may publish, a
+    # bounded wait where it may not (then nothing ever matches)
+    wait_matched(pub, 2.0)
     for k in range(n):
         pub.put(command(k))
         time.sleep(0.01)
