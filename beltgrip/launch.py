@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import TextIO
 
 from beltgrip.pipeline import Pipeline, node_module
+from beltgrip.signals import StopSignals
 
 GRACE_S = 3.0
 ROUTER_RANK = 9
@@ -205,22 +206,18 @@ class Launcher:
 
     def run(self, until: threading.Event | None = None) -> int:
         """Start, supervise until a stop is asked (or `until` is set), stop in order."""
-        old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
         is_main = threading.current_thread() is threading.main_thread()
-        if is_main:
-            for s in old:
-                signal.signal(s, lambda *_: self._stop.set())
+        # beltgrip.signals: the handler only stores the signal; this loop polls it
+        signals = StopSignals().install() if is_main else StopSignals()
         try:
             self.start()
-            while not self._stop.is_set() and not (until and until.is_set()):
-                if self.poll() or self._work_done():
+            while not self._stop.is_set() and not signals.received:
+                if (until and until.is_set()) or self.poll() or self._work_done():
                     break
                 self._stop.wait(0.05)
         finally:
             self.stop()
-            if is_main:
-                for s, h in old.items():
-                    signal.signal(s, h)
+            signals.restore()
         failed = {n: c for n, c in self.exit_codes.items() if c not in (0, -signal.SIGINT)}
         if failed:
             self._say("exit codes: " + ", ".join(f"{n}={c}" for n, c in failed.items()))

@@ -39,6 +39,7 @@ from beltgrip.hand import ConfigError, HandConfig
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import MessageError, decode, encode
 from beltgrip.schemas.messages import Header, Message, NodeStatus
+from beltgrip.signals import StopSignals
 
 _ENV_REF = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 
@@ -302,6 +303,18 @@ class NodeContext:
         self._subs.clear()
 
 
+def _stop_on_signal(ctx: NodeContext, signals: StopSignals, poll_s: float = 0.02) -> None:
+    """Turn a caught stop signal into `ctx.stopping`, from this thread (beltgrip.signals:
+    a handler must not set an Event itself)."""
+    while not ctx.stopping.is_set():
+        if signals.received:
+            ctx.log(f"{signal.Signals(signals.received).name}: stopping")
+            ctx.stopping.set()
+            ctx.wake()
+            return
+        time.sleep(poll_s)
+
+
 def run_node(
     name: str,
     node_type: str,
@@ -333,13 +346,8 @@ def run_node(
         hand_path=hand_path,
     )
 
-    def on_signal(signum: int, _frame: Any) -> None:
-        ctx.log(f"{signal.Signals(signum).name}: stopping")
-        ctx.stopping.set()
-        ctx.wake()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    signals = StopSignals().install()
+    threading.Thread(target=_stop_on_signal, args=(ctx, signals), daemon=True).start()
     code = 1
     try:
         code = int(run(ctx, params) or 0)

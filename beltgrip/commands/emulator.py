@@ -14,13 +14,13 @@ Exit status: 0 after Ctrl-C / SIGTERM, 2 for bad arguments or hand file.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-import threading
+import time
 
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.emulator import Emulator
 from beltgrip.hand import ConfigError, load_hand
+from beltgrip.signals import StopSignals
 
 
 def _pair(text: str) -> tuple[int, float]:
@@ -83,13 +83,12 @@ def main(args: argparse.Namespace) -> int:
         print(f"beltgrip emulator: no motor with ID {exc} (IDs: {ids})", file=sys.stderr)
         emu.close()
         return 2
-    done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
+    signals = StopSignals().install()  # a handler must not set an Event (beltgrip.signals)
     emu.start()
     print(emu.port + (f" (linked from {args.link})" if args.link else ""), flush=True)
-    while not done.wait(0.5):
-        pass
+    while not signals.received:
+        time.sleep(0.1)
+    signals.restore()
     emu.close()
     print(f"served {emu.stats.packets} packets, {emu.stats.replies} replies", file=sys.stderr)
     return 0
