@@ -19,7 +19,9 @@ from typing import Any
 
 import zenoh
 
-from beltgrip.hand import DEFAULT_HAND_FILE
+from beltgrip.dynamixel import units
+from beltgrip.dynamixel.emulator import Emulator
+from beltgrip.hand import DEFAULT_HAND_FILE, load_hand
 from beltgrip.nodes.runtime import BusConfig, zenoh_config
 
 # How long the motor bridge waits for a status packet from an emulator that runs in a
@@ -74,6 +76,18 @@ def client_session(port: int) -> zenoh.Session:
         mode="client", connect=(endpoint(port),), zenoh_config={"connect/timeout_ms": 10000}
     )
     return zenoh.open(zenoh_config(bus))
+
+
+def emulated_hand(fingers_mm: tuple[float, float] = (-20.0, 20.0)) -> Emulator:
+    """An emulator of the hand file's four motors, fingers at `fingers_mm` (not started:
+    use it as a context manager)."""
+    hand = load_hand()
+    js = units.joints(hand)
+    start = {
+        js["finger_left"].dxl_id: js["finger_left"].mm_to_pulses(fingers_mm[0]),
+        js["finger_right"].dxl_id: js["finger_right"].mm_to_pulses(fingers_mm[1]),
+    }
+    return Emulator([j.dxl_id for j in js.values()], positions=start)
 
 
 def wait_matched(pub: zenoh.Publisher, timeout_s: float = 30.0) -> bool:

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 
 import msgspec
 import pytest
-from helpers import RX_TIMEOUT_MS
+from helpers import RX_TIMEOUT_MS, emulated_hand
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -305,10 +305,7 @@ def test_the_last_goal_is_only_what_was_written_and_start_forgets_it() -> None:
     """The hold keeps the last goal *written* under a command: a goal whose bulk write
     failed is not it, and a new start() holds where the fingers are, not at a goal of an
     earlier session."""
-    js = units.joints(HAND)
-    start = {js["finger_left"].dxl_id: js["finger_left"].mm_to_pulses(-20.0),
-             js["finger_right"].dxl_id: js["finger_right"].mm_to_pulses(20.0)}  # fmt: skip
-    with Emulator([j.dxl_id for j in js.values()], positions=start) as emu:
+    with emulated_hand((-20.0, 20.0)) as emu:
         bus = SdkBus(emu.port, HAND.motors.baud, rx_timeout_ms=RX_TIMEOUT_MS)
         bridge = MotorBridge(bus, HAND)
         bridge.start()

@@ -12,6 +12,7 @@ import zenoh
 from helpers import (
     RX_TIMEOUT_MS,
     client_session,
+    emulated_hand,
     launch,
     stop_launch,
     wait_matched,
@@ -19,10 +20,8 @@ from helpers import (
     write_pipeline,
 )
 
-from beltgrip.dynamixel import units
 from beltgrip.dynamixel.bridge import MotorBridge
 from beltgrip.dynamixel.bus import SdkBus
-from beltgrip.dynamixel.emulator import Emulator
 from beltgrip.hand import load_hand
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode, encode
@@ -46,10 +45,7 @@ def command(seq: int, deadline_ns: int | None = None) -> HandCommand:
 def in_process() -> tuple[HandState, HandState, HandState]:
     """The bridge in this process: its first state, its state once the fingers run at
     their clamped top speed under the command stream, and its state once it holds."""
-    js = units.joints(HAND)
-    start = {js["finger_left"].dxl_id: js["finger_left"].mm_to_pulses(-20.0),
-             js["finger_right"].dxl_id: js["finger_right"].mm_to_pulses(20.0)}  # fmt: skip
-    with Emulator([j.dxl_id for j in js.values()], positions=start) as emu:
+    with emulated_hand((-20.0, 20.0)) as emu:
         bus = SdkBus(emu.port, HAND.motors.baud, rx_timeout_ms=RX_TIMEOUT_MS)
         bridge = MotorBridge(bus, HAND)
         first = bridge.start()
