@@ -222,8 +222,6 @@ class Perception:
         self._proj_key: CameraInfo | None = None
         self._proj: Projection | None = None
         self.last_projection: Projection | None = None  # of the last step (the overlay's)
-        # automatic mode: the last window's chroma and thresholds (see _mask)
-        self._auto: tuple[np.ndarray, AutoThresholds] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -257,23 +255,20 @@ class Perception:
             )
         return win
 
-    def _mask(self, crop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(object mask, marker mask) of a BGR crop."""
+    def _mask(
+        self, crop: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, AutoThresholds] | None]:
+        """(object mask, marker mask, automatic mode's (chroma, thresholds) or None) of a
+        BGR crop."""
         hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
         marker = hsv_mask(hsv, self.params.marker_hsv)
         if self.params.mode == "color":
-            obj = cv2.bitwise_or(hsv_mask(hsv, self.params.object_hsv), marker)
-        else:
-            cv = chroma_value(hsv)
-            obj, th = auto_mask(
-                crop,
-                hsv,
-                quantile=self.params.auto_quantile,
-                margin=self.params.auto_margin,
-                cv=cv,
-            )
-            self._auto = (cv[0], th)
-        return obj, marker
+            return cv2.bitwise_or(hsv_mask(hsv, self.params.object_hsv), marker), marker, None
+        cv = chroma_value(hsv)
+        obj, th = auto_mask(
+            crop, hsv, quantile=self.params.auto_quantile, margin=self.params.auto_margin, cv=cv
+        )
+        return obj, marker, (cv[0], th)
 
     # -- the frame -----------------------------------------------------------------------------
     def step(
@@ -313,7 +308,7 @@ class Perception:
         win = self._window if (p.track and self._window is not None) else self._roi
         while True:
             x0, y0, x1, y1 = win
-            obj_mask, marker_mask = self._mask(bgr[y0:y1, x0:x1])
+            obj_mask, marker_mask, auto = self._mask(bgr[y0:y1, x0:x1])
             try:
                 blob = object_contour(obj_mask, min_area_px, p.ambiguity_ratio)
                 if blob.touches_border:
@@ -337,10 +332,10 @@ class Perception:
         contour_mm = proj.px_to_mm(contour_px)
         c_mm, _ = polygon_centroid(contour_mm)
         c_px, _ = polygon_centroid(contour_px)
-        if p.mode == "auto" and self._auto is not None:
+        if auto is not None:
             # automatic mode: the centroid of the half-covered region (segmentation.
             # half_coverage_contour), in the object's box plus 2 px
-            chroma_win, th = self._auto
+            chroma_win, th = auto
             bx, by, bw, bh = cv2.boundingRect(blob.contour)
             ox, oy = max(0, bx - 2), max(0, by - 2)
             box = np.s_[oy : by + bh + 2, ox : bx + bw + 2]
