@@ -93,7 +93,6 @@ class MotorBridge:
         self.holding = True
         self.hold_goal_mm: dict[str, float] = {}
         self.last_goal_mm: dict[str, float] = {}  # the last goal written under a command
-        self._sent_goal_mm: dict[str, float] = {}  # this cycle's, until the write succeeds
         self.present: dict[str, tuple[int, int, int]] = {}  # role -> (pos, vel, current) raw
         self.fresh: set[str] = set()  # roles read in the last cycle
         self.hw_error: dict[str, int] = {r: 0 for r in self.joints}
@@ -304,7 +303,6 @@ class MotorBridge:
             pos_mm = j.pulses_to_mm(self.present[role][0])
             if active:
                 goal = safety.finger_goal_mm(side, pos_mm, fv[k], self.horizon_s, self.lim)
-                self._sent_goal_mm[role] = goal  # the last goal once the write succeeds
                 # ceil() of the clamped speed can land one unit above Velocity Limit
                 speed = min(j.speed_to_profile_units(fv[k]), self._velocity_limit_units(role))
             else:
@@ -331,11 +329,14 @@ class MotorBridge:
         t0 = time.perf_counter()
         state, faults = self._read(now)
         t1 = time.perf_counter()
-        self._sent_goal_mm = {}
         writes, holding = self.goals(now)
+        goals = {self._role_of(i): (a, p.from_le(d[-4:], True)) for i, a, d in writes}
         try:
             self.bus.bulk_write(writes)
-            self.last_goal_mm.update(self._sent_goal_mm)
+            if not holding:  # the hold's goal: the last one written under a command
+                for role in ("finger_left", "finger_right"):
+                    if role in goals:
+                        self.last_goal_mm[role] = self.joints[role].pulses_to_mm(goals[role][1])
         except BusError as exc:
             faults["bus"] = str(exc)
         t2 = time.perf_counter()
@@ -344,7 +345,6 @@ class MotorBridge:
             self.counters["cycles_with_faults"] += 1
             for role in faults:
                 self.counters[f"fault:{role}"] += 1
-        goals = {self._role_of(i): (a, p.from_le(d[-4:], True)) for i, a, d in writes}
         return CycleReport(state, faults, t1 - t0, t2 - t1, holding, goals)
 
     def _role_of(self, dxl_id: int) -> str:
