@@ -19,9 +19,8 @@ HAND = load_hand()
 PERIOD_NS = 23_000_000
 
 
-def _circle_obs(r: float = 15.0, n: int = 72) -> ObjectObservation:
-    a = np.linspace(0, 2 * math.pi, n, endpoint=False)
-    pts = [(float(r * math.cos(t)), float(-41.0 + r * math.sin(t))) for t in a]
+def _obs(pts: list[tuple[float, float]]) -> ObjectObservation:
+    """An observation whose contour and hull are `pts`, centroid at (0, -41) mm."""
     return ObjectObservation(
         header=Header(seq=0, stamp_ns=0),
         found=True,
@@ -30,19 +29,16 @@ def _circle_obs(r: float = 15.0, n: int = 72) -> ObjectObservation:
         centroid_mm=(0.0, -41.0),
         theta_rad=0.0,
     )
+
+
+def _circle_obs(r: float = 15.0, n: int = 72) -> ObjectObservation:
+    a = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    return _obs([(float(r * math.cos(t)), float(-41.0 + r * math.sin(t))) for t in a])
 
 
 def _rect_obs(a: float) -> ObjectObservation:
     base = np.array([[-15.0, -10.0], [15.0, -10.0], [15.0, 10.0], [-15.0, 10.0]])
-    pts = [(float(x), float(y)) for x, y in eq.eq3_rotate_points(base, (0, 0), a) + (0, -41)]
-    return ObjectObservation(
-        header=Header(seq=0, stamp_ns=0),
-        found=True,
-        contour_mm=pts,
-        hull_mm=pts,
-        centroid_mm=(0.0, -41.0),
-        theta_rad=0.0,
-    )
+    return _obs([(float(x), float(y)) for x, y in eq.eq3_rotate_points(base, (0, 0), a) + (0, -41)])
 
 
 def _state(fl: float, fr: float) -> HandState:

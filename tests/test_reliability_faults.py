@@ -166,6 +166,19 @@ def test_kill_and_restart_controller_perception_and_router(tmp_path: Path) -> No
 
     session = client_session(port)
     logs = lambda: {n: x.lines[-8:] for n, x in {**nodes, "router": router}.items()}  # noqa: E731
+
+    def held_then_resumed(name: str, last: HandCommand, hold_s: int, wait_s: float) -> None:
+        """After `last`, the hand stops and holds for `hold_s` of simulated time; then
+        the node `name` is restarted and the object turns again."""
+        hold_ns = last.header.stamp_ns + hold_s * 10**9
+        assert wait_until(lambda: w.truth[-1].header.stamp_ns > hold_ns, wait_s), logs()
+        with lock:
+            check_stop_after_lapse(w, last, hold_ns)
+            check_held(w, last.deadline_ns, hold_ns)
+        theta_held = w.theta_deg()
+        nodes[name].start()
+        assert wait_until(lambda: w.rotated_since(theta_held, 3.0), 60), logs()
+
     try:
         session.declare_subscriber(topics.key("sim.truth"), on("truth", SimTruth))
         session.declare_subscriber(topics.key("hand.state"), on("states", HandState))
@@ -183,14 +196,7 @@ def test_kill_and_restart_controller_perception_and_router(tmp_path: Path) -> No
         nodes["controller"].kill()
         with lock:
             last = max((c for c in w.cmds), key=lambda c: c.header.seq)
-        hold_ns = last.header.stamp_ns + 5 * 10**9
-        assert wait_until(lambda: w.truth[-1].header.stamp_ns > hold_ns, 60), logs()
-        with lock:
-            check_stop_after_lapse(w, last, hold_ns)
-            check_held(w, last.deadline_ns, hold_ns)
-        theta_held = w.theta_deg()
-        nodes["controller"].start()
-        assert wait_until(lambda: w.rotated_since(theta_held, 3.0), 60), logs()
+        held_then_resumed("controller", last, hold_s=5, wait_s=60)
 
         # 2. Perception dies: the controller's watchdog holds; restart: it resumes.
         n_cmds = len(w.cmds)
@@ -204,14 +210,7 @@ def test_kill_and_restart_controller_perception_and_router(tmp_path: Path) -> No
                 key=lambda c: c.header.seq,
                 default=w.cmds[n_cmds - 1],
             )
-        hold_ns = last.header.stamp_ns + 2 * 10**9
-        assert wait_until(lambda: w.truth[-1].header.stamp_ns > hold_ns, 30), logs()
-        with lock:
-            check_stop_after_lapse(w, last, hold_ns)
-            check_held(w, last.deadline_ns, hold_ns)
-        theta_held = w.theta_deg()
-        nodes["perception"].start()
-        assert wait_until(lambda: w.rotated_since(theta_held, 3.0), 60), logs()
+        held_then_resumed("perception", last, hold_s=2, wait_s=30)
 
         # 3. The router dies and comes back: every node reconnects on its own.
         router.kill()
