@@ -13,6 +13,10 @@ import signal
 import threading
 import time
 
+import zenoh
+from helpers import endpoint, free_port
+
+from beltgrip.nodes.runtime import BusConfig, NodeContext, _stop_on_signal, zenoh_config
 from beltgrip.signals import StopSignals
 
 
@@ -38,3 +42,27 @@ def test_restore_puts_back_the_previous_handlers() -> None:
     assert signal.getsignal(signal.SIGTERM) != before
     signals.restore()
     assert signal.getsignal(signal.SIGTERM) == before
+
+
+def test_a_node_stops_on_a_signal_that_lands_while_it_holds_its_stopping_lock() -> None:
+    """The node runtime's path: handler -> flag -> watcher thread -> ctx.stopping. The
+    signal lands while the main thread holds ctx.stopping's own lock (as inside
+    `ctx.stopping.wait()`, where nodes' main loops sit); the old handler, which called
+    `ctx.stopping.set()` itself, blocked there for good."""
+    bus = BusConfig(mode="peer", listen=(endpoint(free_port()),))
+    session = zenoh.open(zenoh_config(bus))
+    ctx = NodeContext("sig-test", session, "", None, None)
+    signals = StopSignals().install()
+    try:
+        threading.Thread(target=_stop_on_signal, args=(ctx, signals), daemon=True).start()
+        with ctx.stopping._cond:
+            os.kill(os.getpid(), signal.SIGINT)
+            deadline = time.monotonic() + 5.0
+            while not signals.received and time.monotonic() < deadline:
+                time.sleep(0.01)
+        assert signals.received == signal.SIGINT
+        assert ctx.stopping.wait(5.0)  # set by the watcher once the lock is free
+    finally:
+        signals.restore()
+        ctx.close()
+        session.close()
