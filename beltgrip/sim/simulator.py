@@ -343,20 +343,27 @@ class Simulator:
         forces of the last step, in each contact's frame (elliptic cones: normal, then the
         two tangents), turned into the world frame."""
         d = self.data
-        load = [0.0, 0.0]
-        for i in range(d.ncon):
-            c = d.contact[i]
-            side = int(self._side[c.geom].max())
-            if side == 0 or c.efc_address < 0:
-                continue
-            n = min(int(c.dim), 3)  # normal and up to two tangents (no torsion rows)
-            f = d.efc_force[c.efc_address : c.efc_address + n]
-            frame = c.frame.reshape(3, 3)  # rows: normal, tangent 1, tangent 2 (world)
-            fy = float(f @ frame[:n, 1])
-            # the contact force acts on geom 2 (the normal points from geom 1 to geom 2);
-            # when geom 2 is the object, the belt bears the reaction
-            load[side - 1] += -fy if self._side[c.geom[1]] == 0 else fy
-        return load[0], load[1]
+        if d.ncon == 0:
+            return 0.0, 0.0
+        con = d.contact
+        sides = self._side[con.geom]  # (ncon, 2): 0 object, 1 left belt, 2 right belt
+        side = sides.max(axis=1)
+        adr = con.efc_address
+        use = (side > 0) & (adr >= 0)
+        if not use.any():
+            return 0.0, 0.0
+        # elliptic cones: rows normal, tangent 1, tangent 2 (then torsion, not wanted)
+        n = np.minimum(con.dim[use], 3)
+        rows = adr[use, None] + np.arange(3)
+        valid = np.arange(3) < n[:, None]
+        f = np.where(valid, d.efc_force[np.where(valid, rows, 0)], 0.0)
+        frame_y = con.frame[use].reshape(-1, 3, 3)[:, :, 1]  # world Y of each frame row
+        fy = (f * frame_y).sum(axis=1)
+        # the contact force acts on geom 2 (the normal points from geom 1 to geom 2);
+        # when geom 2 is the object, the belt bears the reaction
+        fy = np.where(sides[use, 1] == 0, -fy, fy)
+        s_use = side[use]
+        return float(fy[s_use == 1].sum()), float(fy[s_use == 2].sum())
 
     def hand_state(self) -> HandState:
         d = self.data
