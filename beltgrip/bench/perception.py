@@ -21,7 +21,7 @@ import time
 import cv2
 import numpy as np
 
-from beltgrip.bench import pin_to_one_core
+from beltgrip.bench import cpu_model, pin_to_one_core
 from beltgrip.bench.perception_accuracy import camera_info
 from beltgrip.hand import load_hand
 from beltgrip.perception.pipeline import Perception, PerceptionParams, image_array
@@ -113,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         "noise_sigma": a.noise,
         "opencv_threads": cv2.getNumThreads(),
         "pinned_to_one_cpu": pinned,
+        "cpu": cpu_model(),
         "perception": ours,
         "baseline_full_frame": base,
         "speedup_p50": round(base["p50_ms"] / ours["p50_ms"], 2),

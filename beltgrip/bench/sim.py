@@ -4,13 +4,17 @@
 
 Prints JSON: per object, milliseconds per control period for physics (Simulator.step),
 rendering (Simulator.render: colour image message, optional depth) and both, and the
-real-time factor (control period / both). One thread (OpenCV limited to 1 thread; MuJoCo is
-single-threaded). Belts turn the object as a controller would (-10 / +10 mm/s with the
-fingers squeezing slightly), so contacts are active as in a trial. Wall-clock (perf_counter)
-and CPU figures are both given: on a shared machine the CPU figure is the fairer one. The
-CPU figure is the simulating thread's own (thread_time): the process also holds idle
-OpenBLAS worker threads, whose spin-waiting process_time would add although they do none of
-this work. The process is pinned to one core, as the perception benchmark is.
+real-time factor (control period / both), the issue's "physics plus rendering". Also the
+hand state and ground truth the sim node builds every frame besides (`state_cpu_ms`, not
+in the factor) and the CPU's model: figures per core compare only on one CPU.
+
+One thread (OpenCV limited to 1 thread; MuJoCo is single-threaded). Belts turn the object
+as a controller would (-10 / +10 mm/s with the fingers squeezing slightly), so contacts
+are active as in a trial. Wall-clock (perf_counter) and CPU figures are both given: on a
+shared machine the CPU figure is the fairer one. The CPU figure is the simulating thread's
+own (thread_time): the process also holds idle OpenBLAS worker threads, whose
+spin-waiting process_time would add although they do none of this work. The process is
+pinned to one core, as the perception benchmark is.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import time
 
 import cv2
 
-from beltgrip.bench import pin_to_one_core
+from beltgrip.bench import cpu_model, pin_to_one_core
 from beltgrip.hand import load_hand
 from beltgrip.schemas.messages import LR, HandCommand, Header
 from beltgrip.sim.objects import sample
@@ -30,7 +34,7 @@ from beltgrip.sim.simulator import SimParams, Simulator
 
 def bench_one(name: str, frames: int, params: SimParams) -> dict[str, float]:
     sim = Simulator(load_hand(), sample(name), params, seed=0)
-    t_phys = c_phys = t_rend = c_rend = 0.0
+    t_phys = c_phys = t_rend = c_rend = c_state = 0.0
     for _ in range(frames):
         if sim.status != "running":
             sim.reset()
@@ -42,6 +46,9 @@ def bench_one(name: str, frames: int, params: SimParams) -> dict[str, float]:
         w1, c1 = time.perf_counter(), time.thread_time()
         sim.render()
         w2, c2 = time.perf_counter(), time.thread_time()
+        sim.hand_state()
+        sim.truth()
+        c_state += time.thread_time() - c2
         t_phys += w1 - w0
         c_phys += c1 - c0
         t_rend += w2 - w1
@@ -57,6 +64,7 @@ def bench_one(name: str, frames: int, params: SimParams) -> dict[str, float]:
         "physics_cpu_ms": round(c_phys / frames * 1e3, 4),
         "render_cpu_ms": round(c_rend / frames * 1e3, 4),
         "realtime_factor_cpu": round(period / both_c, 1),
+        "state_cpu_ms": round(c_state / frames * 1e3, 4),
     }
 
 
@@ -76,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         "belt_segments": params.belt_segments,
         "frames": args.frames,
         "pinned_to_one_core": pinned,
+        "cpu": cpu_model(),
         "depth": args.depth,
         "noise_sigma": args.noise,
         "objects": {n: bench_one(n, args.frames, params) for n in args.objects.split(",")},
