@@ -234,6 +234,29 @@ def test_continuous_mode_never_reaches_a_goal() -> None:
         assert cs.dtheta_goal_rad == pytest.approx(2 * math.pi)
 
 
+def test_belt_rotation_spans_the_frames_interval_whatever_state_is_paired() -> None:
+    """Eqs. (9)-(10) on a live bus: each frame is planned with the newest hand state, which
+    can be several frames newer than the frame, by a different amount each time. Belts at
+    a constant speed turn the object exactly as eq. (9) says, so between two frames the
+    belts' rotation equals the observed one and there is nothing to cancel, whichever
+    states were paired. (Paired as they came, the belts' share read 0 when two frames
+    met the same state, and eq. (10) reversed the belts.)"""
+    v, T = 30.0, PERIOD_NS * 1e-9
+
+    def state_at(k: int) -> HandState:
+        return hand_state(k, b=(-v * k * T, v * k * T), bv=(-v, v))
+
+    c = Controller(ControllerParams(), HAND)
+    R = c.step(observation(0, rect(0.3), 0.0), state_at(0))[1].R_mm
+    newer_by = [2, 2, 0, 3, 1, 1, 0, 2]  # frames between each frame and its paired state
+    for k, j in enumerate(newer_by, start=1):
+        cmd, cs = c.step(observation(k, rect(0.3), k * v * T / R), state_at(k + j))
+        assert cs.phase == "rotating"
+        assert cs.dtheta_obs_rad == pytest.approx(v * T / R)
+        assert cs.dtheta_b_rad == pytest.approx(cs.dtheta_obs_rad), (k, j)
+        assert cs.dtheta_hat_b_left_rad == pytest.approx(cs.dtheta_hat_rad)
+
+
 def test_time_step_comes_from_stamps() -> None:
     def run(period_ns: int) -> list[HandCommand]:
         c = Controller(ControllerParams(), HAND)

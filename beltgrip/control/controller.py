@@ -118,6 +118,26 @@ class _Prev:
     belt_r_mm: float
 
 
+def _belts_at(state: HandState, frame: Header) -> tuple[float, float]:
+    """The belt positions (left, right, mm) when `frame` was taken, from a hand state
+    stamped at another time: b - v (t_state - t_frame).
+
+    Eqs. (9)-(10) compare the belts' displacement with the object's rotation between two
+    frames, so both must span the same interval. The hand state paired with a frame is
+    the newest one at or after it (nodes/controller.py), which on a live bus can be one
+    or several frames newer, and by a different amount for consecutive frames: two
+    frames paired with the same state saw the object turn while the belts "did not
+    move", and eq. (10) then reversed the belts to cancel a rotation by "others" that
+    was the belts' own (seen in the real-time fault test). First order in the state's
+    own belt velocity, exact at constant speed; in lock-step the state is the frame's
+    own (no correction, the same numbers as before)."""
+    b, v = state.belt_pos_mm, state.belt_vel_mm_s
+    lag_s = (state.header.stamp_ns - frame.stamp_ns) * 1e-9
+    if lag_s == 0.0 or not v.finite():
+        return b.left, b.right
+    return b.left - v.left * lag_s, b.right - v.right * lag_s
+
+
 def _finite_point(p: tuple[float, float]) -> bool:
     return math.isfinite(p[0]) and math.isfinite(p[1])
 
@@ -168,7 +188,8 @@ class Controller:
 
     def step(self, obs: ObjectObservation, state: HandState) -> tuple[HandCommand, ControllerState]:
         """The command answering `obs` (its header copied), planned with `state` (the
-        latest hand state at or before the frame)."""
+        newest hand state; eqs. (9)-(10) bring its belt positions back to the frame's
+        stamp)."""
         p = self.params
         if not obs.found:
             return self.hold(obs.header, "lost_object")
@@ -229,9 +250,7 @@ class Controller:
         return self.params.nominal_period_s, None
 
     def _remember(self, obs: ObjectObservation, state: HandState) -> None:
-        self._prev = _Prev(
-            obs.header.stamp_ns, obs.theta_rad, state.belt_pos_mm.left, state.belt_pos_mm.right
-        )
+        self._prev = _Prev(obs.header.stamp_ns, obs.theta_rad, *_belts_at(state, obs.header))
 
     def _eq1(
         self, state: HandState, R: float, psi: float, dt: float, lag: tuple[float, float]
@@ -320,9 +339,8 @@ class Controller:
 
         if prev is not None:
             dtheta_obs = obs.theta_rad - prev.theta_rad
-            dX_l = state.belt_pos_mm.left - prev.belt_l_mm
-            dX_r = state.belt_pos_mm.right - prev.belt_r_mm
-            dtheta_b = eq.eq9_belt_rotation_rad(dX_l, dX_r, R)
+            b_l, b_r = _belts_at(state, obs.header)
+            dtheta_b = eq.eq9_belt_rotation_rad(b_l - prev.belt_l_mm, b_r - prev.belt_r_mm, R)
         else:  # no valid previous frame: nothing to cancel
             dtheta_obs = dtheta_b = 0.0
         if p.method == "proposed":
