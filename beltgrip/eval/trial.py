@@ -104,7 +104,11 @@ def trial_pipeline(
         pert = perturbation(spec.seed)
         sim["sim"]["init_angle_deg"] = sim["sim"].get("init_angle_deg", 0.0) + pert["angle_deg"]
         sim["sim"]["init_offset_mm"] = list(pert["offset_mm"])
-        sim["sim"]["friction_scale"] = pert["friction_scale"]
+        # the trial's spread around the pipeline's own friction (1 unless a sensitivity
+        # study sets it, e.g. pipelines/sensitivity-friction.toml)
+        sim["sim"]["friction_scale"] = (
+            sim["sim"].get("friction_scale", 1.0) * pert["friction_scale"]
+        )
         sim["sim"]["noise_sigma"] = max(sim["sim"].get("noise_sigma", 0.0), IMAGE_NOISE_SIGMA)
     for name, params in (extra or {}).items():
         raw["nodes"][name]["params"].update(params)
