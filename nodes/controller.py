@@ -10,6 +10,9 @@ A thin shell around `beltgrip.control.controller.Controller` (all logic lives th
   k on the next. In lock-step the state of frame k is then always the one used (state k+1
   cannot exist before command k); on the robot the motor state (100 Hz, read after the
   exposure) is normally already newer than the frame, so nothing waits.
+- Eqs. (9)-(10) also get the FIRST state at or after the frame's stamp among the last
+  `state_history` (`Controller.step`'s `frame_state`): the belts' displacement must span
+  the frames' own interval, and on a live bus the latest state can be frames newer.
 - Every observation gets exactly one command and one ControllerState, with the
   observation's header. Before any hand state has arrived the answer is a hold with phase
   `no_hand_state`.
@@ -29,7 +32,7 @@ from __future__ import annotations
 
 import time
 
-from beltgrip.control.controller import Controller, ControllerParams
+from beltgrip.control.controller import Controller, ControllerParams, StateHistory
 from beltgrip.nodes.runtime import NodeContext
 from beltgrip.schemas.messages import Goal, HandState, Header, ObjectObservation
 
@@ -41,6 +44,8 @@ class Params(ControllerParams, forbid_unknown_fields=True):
 
     tick_s: float = 0.05
     state_wait_s: float = 0.05  # longest wait for a hand state as new as the observation
+    # hand states kept to find each frame's own (0.64 s of the motor bridge's 100 Hz)
+    state_history: int = 64
 
 
 def run(ctx: NodeContext, params: Params) -> int:
@@ -55,6 +60,7 @@ def run(ctx: NodeContext, params: Params) -> int:
     ctx.subscribe("perception.object")
 
     latest_state: HandState | None = None
+    recent_states = StateHistory(params.state_history)
     last_header: Header | None = None
     last_obs_wall = time.monotonic()
     last_hold_wall = 0.0
@@ -73,7 +79,7 @@ def run(ctx: NodeContext, params: Params) -> int:
             if latest_state is None:
                 out = controller.hold(obs.header, "no_hand_state")
             else:
-                out = controller.step(obs, latest_state)
+                out = controller.step(obs, latest_state, recent_states.at_frame(obs.header))
         except Exception as exc:  # a bug must cost one frame, not the node
             ctx.error(f"step failed on seq {obs.header.seq}: {type(exc).__name__}: {exc}")
             out = controller.hold(obs.header, "waiting")
@@ -87,6 +93,7 @@ def run(ctx: NodeContext, params: Params) -> int:
         msg = ev.msg
         if isinstance(msg, HandState):
             latest_state = msg
+            recent_states.add(msg)
             if pending is not None and state_is_current(pending):
                 answer(pending)
                 pending = None

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from beltgrip.control import equations as eq
-from beltgrip.control.controller import Controller, ControllerParams
+from beltgrip.control.controller import Controller, ControllerParams, StateHistory
 from beltgrip.hand import load_hand
 from beltgrip.schemas.codec import decode, encode
 from beltgrip.schemas.messages import (
@@ -255,6 +255,42 @@ def test_belt_rotation_spans_the_frames_interval_whatever_state_is_paired() -> N
         assert cs.dtheta_obs_rad == pytest.approx(v * T / R)
         assert cs.dtheta_b_rad == pytest.approx(cs.dtheta_obs_rad), (k, j)
         assert cs.dtheta_hat_b_left_rad == pytest.approx(cs.dtheta_hat_rad)
+
+
+def test_the_frames_own_state_makes_eq9_exact_while_the_belts_accelerate() -> None:
+    """The controller node passes the first hand state at or after each frame as
+    `frame_state`: with it, eq. (9) spans exactly the frames' interval even while the
+    belts accelerate (the newest state, frames later, is only first-order right then)."""
+    a, T = 1600.0, PERIOD_NS * 1e-9  # the belts' acceleration limit, mm/s^2
+
+    def state_at(k: int) -> HandState:
+        t = k * T
+        return hand_state(k, b=(-a * t * t / 2, a * t * t / 2), bv=(-a * t, a * t))
+
+    c = Controller(ControllerParams(), HAND)
+    R = c.step(observation(0, rect(0.3), 0.0), state_at(2), state_at(0))[1].R_mm
+    for k, j in enumerate([0, 3, 1, 2], start=1):  # the newest state, j frames newer
+        turned = a * (k * T) ** 2 / 2 / R  # what the belts turned since frame 0
+        prev = a * ((k - 1) * T) ** 2 / 2 / R
+        _, cs = c.step(observation(k, rect(0.3), turned), state_at(k + j), state_at(k))
+        assert cs.dtheta_b_rad == pytest.approx(turned - prev)
+        assert cs.dtheta_hat_b_left_rad == pytest.approx(cs.dtheta_hat_rad)
+
+
+def test_state_history_finds_each_frames_own_state_and_forgets_a_restarted_source() -> None:
+    h = StateHistory(4)
+    assert h.at_frame(Header(seq=0, stamp_ns=0)) is None
+    for k in range(6):
+        h.add(hand_state(k))
+    # the first state at or after the frame; the oldest ones fell out of the history
+    assert h.at_frame(Header(seq=3, stamp_ns=3 * PERIOD_NS)).header.seq == 3
+    assert h.at_frame(Header(seq=2, stamp_ns=2 * PERIOD_NS + 1)).header.seq == 3
+    assert h.at_frame(Header(seq=0, stamp_ns=0)).header.seq == 2
+    assert h.at_frame(Header(seq=9, stamp_ns=9 * PERIOD_NS)) is None
+    # the source restarted (stamps from 0 again): its old states must not answer
+    h.add(hand_state(1))
+    assert h.at_frame(Header(seq=2, stamp_ns=2 * PERIOD_NS)) is None
+    assert h.at_frame(Header(seq=0, stamp_ns=0)).header.seq == 1
 
 
 def test_time_step_comes_from_stamps() -> None:

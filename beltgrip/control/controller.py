@@ -16,6 +16,7 @@ cancellation, because there is no valid previous frame to compare with.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Literal
 
@@ -123,19 +124,40 @@ def _belts_at(state: HandState, frame: Header) -> tuple[float, float]:
     stamped at another time: b - v (t_state - t_frame).
 
     Eqs. (9)-(10) compare the belts' displacement with the object's rotation between two
-    frames, so both must span the same interval. The hand state paired with a frame is
-    the newest one at or after it (nodes/controller.py), which on a live bus can be one
-    or several frames newer, and by a different amount for consecutive frames: two
-    frames paired with the same state saw the object turn while the belts "did not
-    move", and eq. (10) then reversed the belts to cancel a rotation by "others" that
-    was the belts' own (seen in the real-time fault test). First order in the state's
-    own belt velocity, exact at constant speed; in lock-step the state is the frame's
-    own (no correction, the same numbers as before)."""
+    frames, so both must span the same interval. The newest hand state, which the rest
+    of the plan uses, can be one or several frames newer than the frame on a live bus,
+    by a different amount for consecutive frames: two frames planned with the same state
+    saw the object turn while the belts "did not move", and eq. (10) then reversed the
+    belts to cancel a rotation by "others" that was the belts' own (seen in the
+    real-time fault test). So the controller node also passes the first state at or
+    after the frame's stamp (the frame's own in the simulator; within one motor cycle,
+    10 ms, on the robot), and this brings it back to the stamp: first order in its own
+    belt velocity, exact at constant speed, off by a t^2 / 2 (<= 0.08 mm at the belts'
+    1600 mm/s^2 over 10 ms) while they accelerate. In lock-step the state is the frame's
+    own: no correction, the same numbers as before."""
     b, v = state.belt_pos_mm, state.belt_vel_mm_s
     lag_s = (state.header.stamp_ns - frame.stamp_ns) * 1e-9
     if lag_s == 0.0 or not v.finite():
         return b.left, b.right
     return b.left - v.left * lag_s, b.right - v.right * lag_s
+
+
+class StateHistory:
+    """The last `size` hand states, to find each frame's own for eqs. (9)-(10) (see
+    `_belts_at`): the controller node keeps one, and the replay regression keeps one the
+    same way."""
+
+    def __init__(self, size: int) -> None:
+        self._states: deque[HandState] = deque(maxlen=max(1, size))
+
+    def add(self, state: HandState) -> None:
+        if self._states and state.header.stamp_ns < self._states[-1].header.stamp_ns:
+            self._states.clear()  # the source restarted: its old stamps mean nothing
+        self._states.append(state)
+
+    def at_frame(self, frame: Header) -> HandState | None:
+        """The first state stamped at or after the frame (None if none is)."""
+        return next((s for s in self._states if s.header.stamp_ns >= frame.stamp_ns), None)
 
 
 def _finite_point(p: tuple[float, float]) -> bool:
@@ -186,15 +208,20 @@ class Controller:
         self._prev = None
         return self._hold(header, phase)
 
-    def step(self, obs: ObjectObservation, state: HandState) -> tuple[HandCommand, ControllerState]:
+    def step(
+        self, obs: ObjectObservation, state: HandState, frame_state: HandState | None = None
+    ) -> tuple[HandCommand, ControllerState]:
         """The command answering `obs` (its header copied), planned with `state` (the
-        newest hand state; eqs. (9)-(10) bring its belt positions back to the frame's
-        stamp)."""
+        newest hand state: where the motors are now). Eqs. (9)-(10) take the belts at the
+        frame's stamp from `frame_state`, the hand state nearest the frame (default
+        `state`; see `_belts_at`)."""
         p = self.params
         if not obs.found:
             return self.hold(obs.header, "lost_object")
         if not (state.finger_pos_mm.finite() and state.belt_pos_mm.finite()):
             return self.hold(obs.header, "no_hand_state")
+        if frame_state is None or not frame_state.belt_pos_mm.finite():
+            frame_state = state
         try:
             contacts = self._contacts(obs)
         except GeometryError:
@@ -216,7 +243,7 @@ class Controller:
             dtheta_goal = eq.eq2_goal_rotation_rad(self.theta_goal_rad, theta_rel, self.s)
             if self._goal_reached or dtheta_goal <= math.radians(GOAL_TOLERANCE_DEG):
                 self._goal_reached = True
-                self._remember(obs, state)
+                self._remember(obs, frame_state)
                 cmd, cs = self._hold(obs.header, "goal_reached")
                 cs.dtheta_goal_rad = self.s * dtheta_goal
                 cs.dt_s = dt
@@ -225,8 +252,8 @@ class Controller:
         if p.method == "B":
             out = self._plan_b(obs, state, contacts, R, dt)
         else:
-            out = self._plan_prediction(obs, state, contacts, R, dt, dtheta_goal, prev)
-        self._remember(obs, state)
+            out = self._plan_prediction(obs, state, frame_state, contacts, R, dt, dtheta_goal, prev)
+        self._remember(obs, frame_state)
         return out
 
     # -- internals -----------------------------------------------------------------------
@@ -298,6 +325,7 @@ class Controller:
         self,
         obs: ObjectObservation,
         state: HandState,
+        frame_state: HandState,
         c: Contacts,
         R: float,
         dt: float,
@@ -339,7 +367,7 @@ class Controller:
 
         if prev is not None:
             dtheta_obs = obs.theta_rad - prev.theta_rad
-            b_l, b_r = _belts_at(state, obs.header)
+            b_l, b_r = _belts_at(frame_state, obs.header)
             dtheta_b = eq.eq9_belt_rotation_rad(b_l - prev.belt_l_mm, b_r - prev.belt_r_mm, R)
         else:  # no valid previous frame: nothing to cancel
             dtheta_obs = dtheta_b = 0.0

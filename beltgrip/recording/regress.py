@@ -18,7 +18,8 @@ Lock-step order (the node shells' rules, nodes/perception.py and nodes/controlle
   before the earlier of the recorded observation and command. This reproduces the
   reference sessions exactly; an exact rule needs the hand state's seq in
   ControllerState (asked of the lead). A recording without commands has each step
-  replayed right after perception;
+  replayed right after perception. Eqs. (9)-(10) get the first hand state logged at or
+  after the frame, from a `StateHistory` as the node's;
 - the controller node's watchdog (`no_observation` holds, wall-clock driven) is replayed
   where the recording has one: a hold forgets the previous frame, so leaving it out would
   change the next frame's eq. (10) cancellation.
@@ -53,7 +54,7 @@ from typing import Any
 
 import msgspec
 
-from beltgrip.control.controller import Controller
+from beltgrip.control.controller import Controller, StateHistory
 from beltgrip.hand import ConfigError, HandConfig, load_hand
 from beltgrip.perception.pipeline import Perception
 from beltgrip.pipeline import Pipeline, load_pipeline, parse_pipeline
@@ -451,6 +452,8 @@ class _Lockstep:
         self.by_command = by_command
         self.depth: Image | None = None
         self.state: HandState | None = None
+        # the frames' own states for eqs. (9)-(10), as the node keeps them
+        self.states = StateHistory(getattr(cfg.controller, "state_history", 64))
         self.observations: dict[int, list[ObjectObservation]] = defaultdict(list)
         # recorded controller outputs waiting for their input: (seq, hand state, header
         # of a watchdog hold or None), in the controller's own publishing order
@@ -533,7 +536,7 @@ class _Lockstep:
             if state is None:
                 cmd, cs = self.controller.hold(obs.header, "no_hand_state")
             else:
-                cmd, cs = self.controller.step(obs, state)
+                cmd, cs = self.controller.step(obs, state, self.states.at_frame(obs.header))
         except Exception:
             cmd, cs = self.controller.hold(obs.header, "waiting")
         self.out += [("control.command", cmd), ("control.state", cs)]
@@ -601,6 +604,7 @@ def _regress_open(
                 run.depth = decode(Image, m.data, where)
             elif t == "hand.state":
                 run.state = decode(HandState, m.data, where)
+                run.states.add(run.state)
             elif t in comp:
                 comp[t].add_recorded(m.data, where)
                 if t == "perception.object":
