@@ -222,6 +222,7 @@ class Controller:
             return self.hold(obs.header, "no_hand_state")
         if frame_state is None or not frame_state.belt_pos_mm.finite():
             frame_state = state
+        belts = _belts_at(frame_state, obs.header)  # eqs. (9)-(10): at the frame's stamp
         try:
             contacts = self._contacts(obs)
         except GeometryError:
@@ -243,7 +244,7 @@ class Controller:
             dtheta_goal = eq.eq2_goal_rotation_rad(self.theta_goal_rad, theta_rel, self.s)
             if self._goal_reached or dtheta_goal <= math.radians(GOAL_TOLERANCE_DEG):
                 self._goal_reached = True
-                self._remember(obs, frame_state)
+                self._remember(obs, belts)
                 cmd, cs = self._hold(obs.header, "goal_reached")
                 cs.dtheta_goal_rad = self.s * dtheta_goal
                 cs.dt_s = dt
@@ -252,8 +253,8 @@ class Controller:
         if p.method == "B":
             out = self._plan_b(obs, state, contacts, R, dt)
         else:
-            out = self._plan_prediction(obs, state, frame_state, contacts, R, dt, dtheta_goal, prev)
-        self._remember(obs, frame_state)
+            out = self._plan_prediction(obs, state, belts, contacts, R, dt, dtheta_goal, prev)
+        self._remember(obs, belts)
         return out
 
     # -- internals -----------------------------------------------------------------------
@@ -276,8 +277,8 @@ class Controller:
                 return dt, prev
         return self.params.nominal_period_s, None
 
-    def _remember(self, obs: ObjectObservation, state: HandState) -> None:
-        self._prev = _Prev(obs.header.stamp_ns, obs.theta_rad, *_belts_at(state, obs.header))
+    def _remember(self, obs: ObjectObservation, belts: tuple[float, float]) -> None:
+        self._prev = _Prev(obs.header.stamp_ns, obs.theta_rad, *belts)
 
     def _eq1(
         self, state: HandState, R: float, psi: float, dt: float, lag: tuple[float, float]
@@ -325,7 +326,7 @@ class Controller:
         self,
         obs: ObjectObservation,
         state: HandState,
-        frame_state: HandState,
+        belts: tuple[float, float],
         c: Contacts,
         R: float,
         dt: float,
@@ -367,8 +368,8 @@ class Controller:
 
         if prev is not None:
             dtheta_obs = obs.theta_rad - prev.theta_rad
-            b_l, b_r = _belts_at(frame_state, obs.header)
-            dtheta_b = eq.eq9_belt_rotation_rad(b_l - prev.belt_l_mm, b_r - prev.belt_r_mm, R)
+            dX_l, dX_r = belts[0] - prev.belt_l_mm, belts[1] - prev.belt_r_mm
+            dtheta_b = eq.eq9_belt_rotation_rad(dX_l, dX_r, R)
         else:  # no valid previous frame: nothing to cancel
             dtheta_obs = dtheta_b = 0.0
         if p.method == "proposed":

@@ -453,7 +453,7 @@ class _Lockstep:
         self.depth: Image | None = None
         self.state: HandState | None = None
         # the frames' own states for eqs. (9)-(10), as the node keeps them
-        self.states = StateHistory(getattr(cfg.controller, "state_history", 64))
+        self.states = StateHistory(cfg.controller.state_history)
         self.observations: dict[int, list[ObjectObservation]] = defaultdict(list)
         # recorded controller outputs waiting for their input: (seq, hand state, header
         # of a watchdog hold or None), in the controller's own publishing order
