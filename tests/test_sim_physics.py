@@ -74,18 +74,43 @@ def test_fingers_that_cannot_follow_the_width_drop_or_jam_a_rectangle() -> None:
     assert tr.theta_rad - sample("rectangle").marker_angle_rad < math.radians(180)
 
 
+def _squeezed_square_turn_deg(angle_deg: float, friction_scale: float) -> float:
+    """Rotation (deg, + CCW) of the large square in 1.5 s, pinched at `angle_deg` from
+    flat with the nominal squeeze and the belts stopped."""
+    sim = Simulator(
+        HAND,
+        sample("square"),
+        SimParams(init_angle_deg=angle_deg, friction_scale=friction_scale),
+        seed=0,
+    )
+    th0 = sim.object_pose_mm()[2]
+    run(sim, 1.5)
+    assert sim.status == "running", sim.truth().detail
+    return math.degrees(sim.object_pose_mm()[2] - th0)
+
+
 def test_grasp_force_turns_a_polygon_squeezed_at_an_angle() -> None:
-    """Section III-A2: a square pinched at its corners (phi != 0) with belts stopped turns
-    toward the flat orientation by the grasp force alone; at phi = 0 it does not. The
-    tensioned belt wraps the corners and resists (section V-D: the tension cancels the
-    grasp-force rotation), so the turn is about a degree, not tens."""
-    tilted = Simulator(HAND, sample("square"), SimParams(init_angle_deg=15.0), seed=0)
-    th0 = tilted.object_pose_mm()[2]
-    run(tilted, 1.0)
-    assert tilted.object_pose_mm()[2] - th0 < -math.radians(0.5)
-    flat = Simulator(HAND, sample("square"), SimParams(init_angle_deg=0.0), seed=0)
-    run(flat, 1.0)
-    assert abs(flat.object_pose_mm()[2]) < math.radians(0.2)
+    """Section III-A2: a square pinched at its corners (phi != 0) with belts stopped is
+    turned toward the flat orientation by the grasp force, unless friction holds it.
+
+    Coulomb statics for two horizontal pinch forces N at opposite corners: the couple
+    N h is held by the friction couple F w only while F / N = h / w = tan(phi) <= mu,
+    phi = 45 deg - alpha for a square turned alpha from flat. So the turn arises from the
+    physics only where the friction cone says so: at alpha = 4 deg (tan phi = 0.87) it
+    slips with mu = 0.72 and holds with mu = 1.08, and at alpha = 15 deg (tan phi = 0.58)
+    it holds with the default mu = 0.9. A soft-friction creep (what this test caught
+    before the noslip pass: ~0.5 deg/s at 15 deg) fails the holds."""
+    mu = sample("square").friction
+    alpha = 4.0
+    tan_phi = math.tan(math.radians(45.0 - alpha))
+    assert 0.8 * mu < tan_phi < 1.2 * mu  # the two cases straddle the Coulomb bound
+    slipping = _squeezed_square_turn_deg(alpha, 0.8)
+    assert slipping < -0.5 * alpha  # toward flat, by most of the way
+    assert slipping > -1.5 * alpha  # and not through it
+    assert abs(_squeezed_square_turn_deg(alpha, 1.2)) < 0.1
+    assert abs(_squeezed_square_turn_deg(15.0, 1.0)) < 0.1
+    # flat on the belts (face contact, phi = 0) nothing turns it
+    assert abs(_squeezed_square_turn_deg(0.0, 1.0)) < 0.1
 
 
 def test_belt_compliance_deflects_more_with_a_deeper_squeeze() -> None:
