@@ -117,8 +117,8 @@ def test_a_ccw_belt_pair_turns_the_object_ccw_and_perception_reads_theta_increas
 
 
 def test_the_trial_succeeds_within_the_controllers_goal_tolerance() -> None:
-    """One tolerance for the controller's stop and the simulator's success: a trial the
-    controller ends at goal - 0.9 deg is a success, not a stall."""
+    """The simulator's success band is GOAL_TOLERANCE_DEG: a trial that ends 0.9 deg
+    short of the goal is a success, not a stall (the controller holds inside it)."""
     goal = 20.0
     sim = Simulator(HAND, sample("circle"), SimParams(goal_deg=goal), seed=0)
     th0 = sim.truth().theta_rad

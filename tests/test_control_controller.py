@@ -11,7 +11,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from beltgrip.control import equations as eq
-from beltgrip.control.controller import Controller, ControllerParams, StateHistory
+from beltgrip.control.controller import (
+    GOAL_TOLERANCE_DEG,
+    HOLD_TOLERANCE_DEG,
+    Controller,
+    ControllerParams,
+    StateHistory,
+)
 from beltgrip.hand import load_hand
 from beltgrip.schemas.codec import decode, encode
 from beltgrip.schemas.messages import (
@@ -212,7 +218,7 @@ def test_method_b_turns_belts_at_the_fixed_rate() -> None:
 def test_goal_reached_holds_until_a_new_goal() -> None:
     c = Controller(ControllerParams(theta_goal_deg=90.0), HAND)
     c.step(observation(0, rect(0.0), 1.0), hand_state(0))  # reference: theta 1.0
-    cmd, cs = c.step(observation(1, rect(0.3), 1.0 + math.radians(89.5)), hand_state(1))
+    cmd, cs = c.step(observation(1, rect(0.3), 1.0 + math.radians(89.6)), hand_state(1))
     assert cs.phase == "goal_reached" and cmd.belt_vel_mm_s == LR(0.0, 0.0)
     assert cmd.finger_vel_mm_s == LR(0.0, 0.0)
     # latched: a later frame still holds even if the angle drifts back
@@ -224,6 +230,20 @@ def test_goal_reached_holds_until_a_new_goal() -> None:
     assert cs.dtheta_goal_rad == pytest.approx(math.pi)  # counted from theta 2.0
     with pytest.raises(ValueError, match="finite"):
         c.set_goal(Goal(header=Header(seq=0, stamp_ns=0), x_mm=math.inf, y_mm=0, theta_rad=0))
+
+
+def test_the_controller_stops_inside_the_tolerance_a_trial_is_judged_by() -> None:
+    """The controller's estimate has its own error, so it holds only once the estimate is
+    within HOLD_TOLERANCE_DEG, inside the simulator's GOAL_TOLERANCE_DEG: 0.8 deg short
+    (inside the judge's band) it still turns toward the goal; 0.4 deg short it holds."""
+    assert HOLD_TOLERANCE_DEG < GOAL_TOLERANCE_DEG
+    c = Controller(ControllerParams(theta_goal_deg=90.0), HAND)
+    c.step(observation(0, rect(0.0), 0.0), hand_state(0))
+    _, cs = c.step(observation(1, rect(0.3), math.radians(89.2)), hand_state(1))
+    assert cs.phase == "rotating"
+    assert cs.dtheta_goal_rad == pytest.approx(math.radians(0.8))  # what it still turns
+    _, cs = c.step(observation(2, rect(0.3), math.radians(89.6)), hand_state(2))
+    assert cs.phase == "goal_reached"
 
 
 def test_continuous_mode_never_reaches_a_goal() -> None:

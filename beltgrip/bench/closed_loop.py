@@ -51,8 +51,8 @@ def trial(name: str, size: str, method: str, timeout_s: float, seed: int = 0) ->
     return {
         "object": f"{name}/{size}",
         "method": method,
-        # the controller's goal ends the trial as the paper's experiment does; the sim
-        # judges success with the same GOAL_TOLERANCE_DEG (Table 6 counts 359.x as reached)
+        # the controller's goal ends the trial as the paper's experiment does (it holds
+        # within HOLD_TOLERANCE_DEG, inside the sim's GOAL_TOLERANCE_DEG for success)
         "outcome": "goal_reached" if cmd.phase == "goal_reached" else truth.status,
         "detail": truth.detail,
         "final_deg": round(math.degrees(truth.theta_rad - theta0), 2),

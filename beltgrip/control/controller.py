@@ -39,12 +39,21 @@ from beltgrip.schemas.messages import (
 Method = Literal["proposed", "A", "B"]
 
 GOAL_TOLERANCE_DEG = 1.0
-"""The one tolerance on theta_goal, for the controller (it stops and holds within it) and
-the simulator (its trial succeeds within it): with two different ones a trial the
-controller has finished is judged a stall. 1 deg: one pixel (distance_mm / fx = 0.16 mm)
-seen at a marker ~10 mm from the centroid is ~0.9 deg, the orientation's resolution; a
-smaller tolerance would chase noise forever. The paper's Table 6 counts 359.07 deg as
-the 360 deg goal reached, i.e. within 1 deg."""
+"""The tolerance on theta_goal that a trial is judged by (the simulator's success; the
+paper's Table 6 counts 359.07 deg as the 360 deg goal reached, i.e. within 1 deg). 1 deg:
+one pixel (distance_mm / fx = 0.16 mm) seen at a marker ~10 mm from the centroid is
+~0.9 deg, the orientation's resolution."""
+
+HOLD_TOLERANCE_DEG = GOAL_TOLERANCE_DEG / 2
+"""The controller stops and holds once its estimate of the remaining rotation is within
+this: inside GOAL_TOLERANCE_DEG by a margin for the estimate's own error (perception's
+orientation error: mean 0.09 deg, at most 0.95 deg over the samples; README, Perception).
+With the two equal, the controller stopped at the first frame its estimate entered the
+band, so the true angle sat at the band's edge, on either side of it by the estimate's
+error: with Coulomb friction that holds (the simulator's noslip pass), 2 of 96 trials
+stopped at 358.93 and 358.97 deg and were judged stalls, and an L at a 180 deg goal at
+178.7. Half the tolerance is still several frames' worth of the estimate's noise (~0.1
+deg), so the controller does not chase noise."""
 
 
 class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
@@ -242,7 +251,7 @@ class Controller:
             dtheta_goal = math.radians(p.continuous_dtheta_goal_deg)
         else:
             dtheta_goal = eq.eq2_goal_rotation_rad(self.theta_goal_rad, theta_rel, self.s)
-            if self._goal_reached or dtheta_goal <= math.radians(GOAL_TOLERANCE_DEG):
+            if self._goal_reached or dtheta_goal <= math.radians(HOLD_TOLERANCE_DEG):
                 self._goal_reached = True
                 self._remember(obs, belts)
                 cmd, cs = self._hold(obs.header, "goal_reached")

@@ -71,8 +71,8 @@ class SimParams(msgspec.Struct, forbid_unknown_fields=True):
     settle_s: float = 0.4  # closing the fingers onto the object before frame 0
     friction_scale: float = 1.0  # multiplies the object's friction against the belts
     # trial
-    # cumulative rotation for success (sign = direction), reached within the controller's
-    # GOAL_TOLERANCE_DEG (one tolerance for both, defined there)
+    # cumulative rotation for success (sign = direction), reached within
+    # GOAL_TOLERANCE_DEG (the controller holds inside it: HOLD_TOLERANCE_DEG, both there)
     goal_deg: float = 360.0
     timeout_s: float = 120.0
     stall_deg: float = 2.0  # stall: no more rotation than this ...
