@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from beltgrip.control import equations as eq
-from beltgrip.control.controller import GOAL_TOLERANCE_DEG, Controller, ControllerParams
+from beltgrip.control.controller import Controller, ControllerParams
 from beltgrip.hand import load_hand
 from beltgrip.perception.pipeline import Perception
 from beltgrip.schemas.messages import LR, HandCommand, HandState, Header, ObjectObservation
@@ -114,19 +114,6 @@ def test_a_ccw_belt_pair_turns_the_object_ccw_and_perception_reads_theta_increas
     assert obs.found and obs.marker_found
     assert turned_true > math.radians(15)  # ~ v / r x 1 s = 0.6 rad, less the ramp
     assert abs(turned_obs - turned_true) < math.radians(1.0)
-
-
-def test_the_trial_succeeds_within_the_controllers_goal_tolerance() -> None:
-    """The simulator's success band is GOAL_TOLERANCE_DEG: a trial that ends 0.9 deg
-    short of the goal is a success, not a stall (the controller holds inside it)."""
-    goal = 20.0
-    sim = Simulator(HAND, sample("circle"), SimParams(goal_deg=goal), seed=0)
-    th0 = sim.truth().theta_rad
-    while sim.status == "running" and sim.sim_time_s < 5.0:
-        sim.step(_cmd(sim, (-10.0, 10.0)))
-    turned = math.degrees(sim.truth().theta_rad - th0)
-    assert sim.status == "success"
-    assert goal - GOAL_TOLERANCE_DEG <= turned < goal
 
 
 def test_closed_loop_square_turns_past_the_first_corner_without_dropping() -> None:

@@ -82,3 +82,39 @@ def test_demo_writes_its_outputs(tmp_path: Path) -> None:
 def test_demo_bad_object_is_a_clear_error(tmp_path: Path) -> None:
     r = _beltgrip("demo", "--object", "dodecahedron", "--out", str(tmp_path), timeout=60)
     assert r.returncode == 2 and "dodecahedron" in r.stderr
+
+
+def _rec(method: str, obj: str, trial: int, outcome: str, angle: float) -> dict:
+    return {
+        "method": method, "object": obj, "size": "large", "trial": trial, "seed": 1,
+        "outcome": outcome, "final_angle_deg": angle, "max_angle_deg": angle,
+        "duration_s": 1.0, "frames": int(angle), "loop_fps": 100.0, "detail": "",
+    }  # fmt: skip
+
+
+def test_eval_compare_reports_what_a_change_changed(tmp_path: Path) -> None:
+    """Two runs compared on the trials they share; a finished run (results.json) against
+    one still running (trials.jsonl); a folder without results is exit 2, named."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    ra = [
+        _rec("A", "square", 0, "success", 359.2),
+        _rec("A", "square", 1, "drop", 120.0),
+        _rec("B", "circle", 0, "success", 359.5),
+    ]
+    rb = [
+        _rec("A", "square", 0, "success", 359.2),  # identical
+        _rec("A", "square", 1, "success", 359.1),  # changed outcome
+        _rec("B", "star", 0, "stall", 50.0),  # only in b
+    ]
+    (a / "results.json").write_text(json.dumps({"summary": {}, "trials": ra}))
+    (b / "trials.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rb))
+    r = _beltgrip("eval", "--compare", str(a), str(b))
+    assert r.returncode == 0, r.stderr
+    assert "2 common trials (1 only in" in r.stdout
+    assert "1 with the same outcome, 1 identical" in r.stdout
+    assert "| Success, A | 50.0 | 100.0 |" in r.stdout
+    assert "- A/square/large/1: drop 120.0 -> success 359.1" in r.stdout
+    r = _beltgrip("eval", "--compare", str(a), str(tmp_path / "missing"))
+    assert r.returncode == 2 and "missing: no results.json or trials.jsonl" in r.stderr

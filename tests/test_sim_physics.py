@@ -95,21 +95,24 @@ def test_grasp_force_turns_a_polygon_squeezed_at_an_angle() -> None:
 
     Coulomb statics for two horizontal pinch forces N at opposite corners: the couple
     N h is held by the friction couple F w only while F / N = h / w = tan(phi) <= mu,
-    phi = 45 deg - alpha for a square turned alpha from flat. So the turn arises from the
-    physics only where the friction cone says so: at alpha = 4 deg (tan phi = 0.87) it
-    slips with mu = 0.72 and holds with mu = 1.08, and at alpha = 15 deg (tan phi = 0.58)
-    it holds with the default mu = 0.9. A soft-friction creep (what this test caught
-    before the noslip pass: ~0.5 deg/s at 15 deg) fails the holds."""
+    phi = 45 deg - alpha (the line between the contacts) for a square turned alpha from
+    flat; the weight adds mg / 2N (~0.06) on the belt that carries more of it, and the
+    belt's wrap round the corner gives some back. So the turn arises from the physics
+    only where the friction cone says so: at alpha = 4 deg (tan phi = 0.87, ~0.93 with the
+    weight) it slips with mu = 0.72 and holds with mu = 1.08, and at alpha = 15 deg
+    (tan phi = 0.58) it holds with the default mu = 0.9. A soft-friction creep (what this
+    test caught before the noslip pass: ~0.5 deg/s at 15 deg) fails the holds."""
     mu = sample("square").friction
     alpha = 4.0
     tan_phi = math.tan(math.radians(45.0 - alpha))
-    assert 0.8 * mu < tan_phi < 1.2 * mu  # the two cases straddle the Coulomb bound
+    assert 0.8 * mu < tan_phi < 1.2 * mu  # guard: the two cases straddle the bound
     slipping = _squeezed_square_turn_deg(alpha, 0.8)
     assert slipping < -0.5 * alpha  # toward flat, by most of the way
     assert slipping > -1.5 * alpha  # and not through it
     assert abs(_squeezed_square_turn_deg(alpha, 1.2)) < 0.1
     assert abs(_squeezed_square_turn_deg(15.0, 1.0)) < 0.1
-    # flat on the belts (face contact, phi = 0) nothing turns it
+    # flat on the belts (faces, not corners, on the belts: the pinch forces meet at the
+    # centroid's height, no couple) nothing turns it
     assert abs(_squeezed_square_turn_deg(0.0, 1.0)) < 0.1
 
 
@@ -161,9 +164,9 @@ def test_trial_status_success_stall_timeout() -> None:
     run(sim, 5.0, belt=(-10.0, 10.0))
     tr = sim.truth()
     assert tr.status == "success" and tr.contact_left and tr.contact_right
-    # success within the one goal tolerance the controller stops at (finding: the sim
-    # wanted exactly 20.0 while the controller holds within GOAL_TOLERANCE_DEG)
-    assert 20 - GOAL_TOLERANCE_DEG <= math.degrees(tr.theta_rad - sim._theta0) < 25
+    # success within GOAL_TOLERANCE_DEG, not at exactly 20.0 (the controller holds inside
+    # it, within HOLD_TOLERANCE_DEG of its own estimate)
+    assert 20 - GOAL_TOLERANCE_DEG <= math.degrees(tr.theta_rad - sim._theta0) < 20
     ended_at = tr.header.seq
     sim.step(None)
     assert sim.truth().status == "success" and ended_at + 1 == sim.seq  # latched

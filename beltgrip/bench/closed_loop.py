@@ -51,9 +51,10 @@ def trial(name: str, size: str, method: str, timeout_s: float, seed: int = 0) ->
     return {
         "object": f"{name}/{size}",
         "method": method,
-        # the controller's goal ends the trial as the paper's experiment does (it holds
-        # within HOLD_TOLERANCE_DEG, inside the sim's GOAL_TOLERANCE_DEG for success)
-        "outcome": "goal_reached" if cmd.phase == "goal_reached" else truth.status,
+        # the simulator's verdict; "goal_reached" when the controller ended the trial by
+        # holding at its goal (as the paper's experiment ends) while the true angle was
+        # still short of the simulator's success band (an estimate error)
+        "outcome": truth.status if truth.status != "running" else "goal_reached",
         "detail": truth.detail,
         "final_deg": round(math.degrees(truth.theta_rad - theta0), 2),
         "max_deg": round(max_deg, 2),

@@ -10,6 +10,11 @@ Writes into --out: trials.jsonl (one line per trial, as they finish), results.js
 table5.md and table6.md beside the paper's figures, rates.png and angles.png.
 Exit status: 0 when every trial ran (whatever the outcomes), 1 if a trial errored,
 2 for bad arguments.
+
+`--compare A B` runs nothing: it compares two earlier --out folders on the trials they
+share (after a change of the simulator, perception or controller: what it changed), and
+prints how many end the same, the rates side by side and each trial that differs.
+Exit status 0, or 2 if a folder holds no results.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from pathlib import Path
 
 from beltgrip.eval.experiment import grid, run_grid
 from beltgrip.eval.paper import METHODS
-from beltgrip.eval.report import write_reports
+from beltgrip.eval.report import compare, compare_md, load_records, write_reports
 from beltgrip.hand import ConfigError
 from beltgrip.pipeline import load_pipeline
 from beltgrip.sim.objects import SAMPLE_NAMES, ObjectError, load_custom
@@ -67,9 +72,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--bus", action="store_true", help="run each trial through the Zenoh processes (slow)"
     )
     parser.add_argument("--out", default="", help="output folder (default runs/eval-TIME)")
+    parser.add_argument(
+        "--compare",
+        nargs=2,
+        metavar=("A", "B"),
+        default=None,
+        help="compare two earlier --out folders instead of running trials",
+    )
+
+
+def _compare(a: str, b: str) -> int:
+    try:
+        ra, rb = load_records(Path(a)), load_records(Path(b))
+    except ValueError as exc:
+        print(f"beltgrip eval --compare: {exc}", file=sys.stderr)
+        return 2
+    print(compare_md(compare(ra, rb), a, b), end="")
+    return 0
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.compare:
+        return _compare(*args.compare)
     bad = [m for m in args.methods if m not in METHODS]
     if bad:
         print(f"beltgrip eval: unknown method(s) {bad}; choose from {METHODS}", file=sys.stderr)

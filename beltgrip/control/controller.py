@@ -47,13 +47,14 @@ one pixel (distance_mm / fx = 0.16 mm) seen at a marker ~10 mm from the centroid
 HOLD_TOLERANCE_DEG = GOAL_TOLERANCE_DEG / 2
 """The controller stops and holds once its estimate of the remaining rotation is within
 this: inside GOAL_TOLERANCE_DEG by a margin for the estimate's own error (perception's
-orientation error: mean 0.09 deg, at most 0.95 deg over the samples; README, Perception).
+orientation error against ground truth: mean 0.09 deg, at most 0.95 deg over the
+samples; README, Perception). The margin covers the mean error 5x over, not the worst
+case: a hold at 0.5 deg with the small star's 0.95 deg error can still end short.
 With the two equal, the controller stopped at the first frame its estimate entered the
 band, so the true angle sat at the band's edge, on either side of it by the estimate's
 error: with Coulomb friction that holds (the simulator's noslip pass), 2 of 96 trials
-stopped at 358.93 and 358.97 deg and were judged stalls, and an L at a 180 deg goal at
-178.7. Half the tolerance is still several frames' worth of the estimate's noise (~0.1
-deg), so the controller does not chase noise."""
+(`beltgrip eval --quick`, 2026-12-16, results/quick-noslip-hold-1deg/) stopped at 358.93
+and 358.97 deg and were judged stalls; with this band both succeed."""
 
 
 class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):

@@ -14,7 +14,13 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from beltgrip.eval.trial import TrialSpec, run_in_process, trial_pipeline, trial_seed
+from beltgrip.eval.trial import (
+    TrialSpec,
+    record_key,
+    run_in_process,
+    trial_pipeline,
+    trial_seed,
+)
 from beltgrip.pipeline import Pipeline, load_pipeline
 from beltgrip.progress import Progress
 
@@ -45,7 +51,7 @@ def load_done(path: Path) -> dict[str, dict[str, Any]]:
                 rec = json.loads(line)
             except json.JSONDecodeError:
                 continue
-            done[f"{rec['method']}/{rec['object']}/{rec['size']}/{rec['trial']}"] = rec
+            done[record_key(rec)] = rec
     return done
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from beltgrip.eval.paper import METHODS, TABLE5, TABLE6, TABLE6_TOTAL
+from beltgrip.eval.trial import record_key
 
 CASES = (("success", "Success"), ("stall", "Failure to rotate"), ("drop", "Dropping"))
 
@@ -175,3 +176,73 @@ def write_reports(records: list[dict[str, Any]], out: Path, meta: dict[str, Any]
     (out / "table6.md").write_text(table6_md(records))
     plot_rates(records, out / "rates.png")
     plot_angles(records, out / "angles.png")
+
+
+def load_records(folder: Path) -> list[dict[str, Any]]:
+    """The trials of an earlier `beltgrip eval --out folder`: results.json, or the
+    trials.jsonl of a run that has not finished. ValueError names what is missing."""
+    res, log = folder / "results.json", folder / "trials.jsonl"
+    try:
+        if res.exists():
+            return list(json.loads(res.read_text())["trials"])
+        if log.exists():
+            return [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ValueError(f"{folder}: not an eval result ({type(exc).__name__}: {exc})") from exc
+    raise ValueError(f"{folder}: no results.json or trials.jsonl")
+
+
+def compare(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> dict[str, Any]:
+    """Two runs on the trials they share (same method, object, size, trial number): how
+    many end with the same outcome, how many identically (final angle and frame count),
+    the rates of each run over those trials, and the trials that end differently."""
+    ka = {record_key(r): r for r in a}
+    kb = {record_key(r): r for r in b}
+    keys = sorted(ka.keys() & kb.keys())
+    common_a, common_b = [ka[k] for k in keys], [kb[k] for k in keys]
+    differ = [
+        {
+            "trial": k,
+            "a": f"{ka[k]['outcome']} {ka[k]['final_angle_deg']:.1f}",
+            "b": f"{kb[k]['outcome']} {kb[k]['final_angle_deg']:.1f}",
+        }
+        for k in keys
+        if ka[k]["outcome"] != kb[k]["outcome"]
+    ]
+    identical = sum(
+        ka[k]["final_angle_deg"] == kb[k]["final_angle_deg"] and ka[k]["frames"] == kb[k]["frames"]
+        for k in keys
+    )
+    return {
+        "common": len(keys),
+        "only_a": len(ka) - len(keys),
+        "only_b": len(kb) - len(keys),
+        "same_outcome": len(keys) - len(differ),
+        "identical": identical,
+        "rates_a": rates(common_a) if keys else {},
+        "rates_b": rates(common_b) if keys else {},
+        "differ": differ,
+    }
+
+
+def compare_md(c: dict[str, Any], name_a: str, name_b: str) -> str:
+    """compare()'s result as text: the agreement, the success / dropping rates side by
+    side, and every trial that ends differently."""
+    lines = [
+        f"{c['common']} common trials ({c['only_a']} only in {name_a}, {c['only_b']} only in "
+        f"{name_b}): {c['same_outcome']} with the same outcome, {c['identical']} identical "
+        "(final angle and frames)",
+        "",
+    ]
+    if c["common"]:
+        lines += [f"| % of common trials | {name_a} | {name_b} |", "|---|---|---|"]
+        for case, label in (*CASES, ("other", "Timeout or error")):
+            for m in METHODS:
+                ra = c["rates_a"][case].get("total", {}).get(m)
+                rb = c["rates_b"][case].get("total", {}).get(m)
+                if ra is not None:
+                    lines.append(f"| {label}, {m} | {_fmt(ra)} | {_fmt(rb)} |")
+        lines.append("")
+    for d in c["differ"]:
+        lines.append(f"- {d['trial']}: {d['a']} -> {d['b']}")
+    return "\n".join(lines) + "\n"

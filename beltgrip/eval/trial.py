@@ -49,7 +49,12 @@ class TrialSpec:
 
     @property
     def key(self) -> str:
-        return f"{self.method}/{self.object}/{self.size}/{self.trial}"
+        return record_key(vars(self))
+
+
+def record_key(rec: dict[str, Any]) -> str:
+    """method/object/size/trial: a trial's identity, the same for a spec and its record."""
+    return f"{rec['method']}/{rec['object']}/{rec['size']}/{rec['trial']}"
 
 
 def trial_seed(base_seed: int, obj: str, size: str, trial: int) -> int:

@@ -107,17 +107,21 @@ CONTACT_SOLIMP = (0.95, 0.99, 0.0005, 0.5, 2.0)
 # creep, so the friction rows are made 30x stiffer than the normal ones (MuJoCo impratio,
 # elliptic cones): creep of a held square drops to ~0.005 mm/s.
 IMPRATIO = 30
-# That is not enough where the tangential load is a large part of the cone: a square
-# pinched at its corners at 15 deg (tan phi = 0.58 against mu 0.9, so Coulomb friction
-# holds it) still crept round at ~0.5 deg/s, at 1.0 deg/s with the lighter belt segments
-# of a 0.5 ms step (the soft constraint's regularisation scales with the effective mass),
-# and at mu 1.08, where no angle can slip, as well. MuJoCo's noslip pass (a projected
-# Gauss-Seidel sweep over the friction rows after the main solve, without the soft
-# model's regularisation) removes that creep: the held square then turns < 0.03 deg in
-# 3 s at steps of 1, 2 and 4 ms (each with its own segment mass), and at mu 1.08 no angle
-# turns, while a square at 2-3 deg (tan phi >= 0.9: friction cannot hold it) still slips
-# to flat, as Coulomb statics says. In that test 3 and 10 iterations agree to 1e-3 deg;
-# 5 leaves room. Measured, 2026-12-16: 15-25 % more physics time per frame.
+# That is not enough where the tangential load is a large part of the cone. A square
+# turned alpha from flat and pinched at opposite corners needs F / N = tan(phi) of its
+# friction to hold, phi = 45 deg - alpha the angle of the line between the contacts
+# (plus mg / 2N on the belt that carries more of the weight, ~0.06 here; the belt's wrap
+# round the corner gives some back). At 15 deg (tan phi = 0.58 against mu 0.9: Coulomb
+# friction holds it) the square still crept round at ~0.5 deg/s, at 1.0 deg/s with the
+# lighter belt segments of a 0.5 ms step (the soft constraint's regularisation scales
+# with the inverse effective mass), and at mu 1.08, where no angle can slip, as well.
+# MuJoCo's noslip pass (a projected Gauss-Seidel sweep over the friction rows after the
+# main solve, without the soft model's regularisation) removes that creep: the held
+# square then turns < 0.03 deg in 3 s at steps of 1, 2 and 4 ms (each with its own
+# segment mass), and at mu 1.08 no angle turns, while a square at 2 deg (tan phi = 0.93
+# > mu 0.9: friction cannot hold it) still slips to flat, as Coulomb statics says. In
+# that test 3 and 10 iterations agree to 1e-3 deg; 5 leaves room. Measured 2026-12-16:
+# 15-25 % more physics time per frame.
 NOSLIP_ITERATIONS = 5
 GRAVITY_M_S2 = 9.81
 # Sparse constraint Jacobians: MuJoCo picks dense below 60 DOF, but here each contact row
