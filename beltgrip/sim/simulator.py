@@ -53,7 +53,12 @@ class SimParams(msgspec.Struct, forbid_unknown_fields=True):
     """Everything about a trial that is not the hand or the object. All defaulted."""
 
     control_period_s: float = 1 / 43.6  # the paper's loop rate, Proposed method (VI-C)
-    physics_dt_s: float = 0.002  # stable and converged (1 ms gives the same results)
+    # Physics step: stable, and converged in the rates: at 1 ms (its lighter belt
+    # segments, model.py) 89 of 96 quick-eval trials end as at 2 ms, rates within 3.1
+    # points; at 4 ms (4x heavier segments) only 78 of 96, the proposed method's success
+    # 9 points lower: not converged. results/quick-step-1ms/, -4ms/ against trial 0 of
+    # results/eval-full/ (`beltgrip eval --compare`).
+    physics_dt_s: float = 0.002
     belt_segments: int = 12  # per belt: 4.75 mm each, well under the samples' features
     depth: bool = False  # also render z16 depth
     # image realism (0 = off)
