@@ -103,6 +103,10 @@ def run(ctx: NodeContext, params: Params) -> int:
             rec.receive(key, data, t_ns)
 
     ctx.subscribe_raw(topics.namespace_wildcard(ns), on_raw)
+    # Say so at once (not at the next heartbeat): a lock-step simulator holds frame 0
+    # until every recorder of its pipeline reports `subscribed` (nodes/sim.py).
+    ctx.count("subscribed")
+    ctx.publish_status()
     ctx.log(f"recording {topics.namespace_wildcard(ns)} to {out}")
     shown: dict[str, int] = {}
     last_progress = time.monotonic()

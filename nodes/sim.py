@@ -12,6 +12,11 @@ Clocks
   realism) publishes no image, so nothing will answer it: the last command applies, if
   its deadline allows. Frame 0 is republished every `handshake_s` until the pipeline
   answers it (at most `first_command_timeout_s`), so nodes that connect late miss nothing.
+  Before frame 0 it waits (within the same limit) until every recorder of its pipeline
+  reports `subscribed` in its node.status: the handshake waits only for the controller,
+  and a recorder that subscribed after the answer missed frame 0 of every topic, which
+  no loss counter can see (seen on a loaded machine: a reference session began at seq 1
+  and `beltgrip regress` could not reproduce it).
 - `realtime`: frame k is published at wall time start + k T and the latest command
   received by then applies (if its deadline, in the stamps' time base, has not passed):
   pipeline latency then matters as on the robot.
@@ -27,7 +32,8 @@ from typing import Literal
 import msgspec
 
 from beltgrip.nodes.runtime import NodeContext
-from beltgrip.schemas.messages import HandCommand
+from beltgrip.pipeline import load_pipeline
+from beltgrip.schemas.messages import HandCommand, NodeStatus
 from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
 
 
@@ -84,14 +90,44 @@ def run(ctx: NodeContext, params: Params) -> int:
     sim = simulator_for(ctx.hand, params, ctx.pipeline_dir)
     obj = sim.obj
     ctx.subscribe("control.command")
+    recorders = _recorders(ctx) if params.clock == "lockstep" else set()
+    if recorders:
+        ctx.subscribe("node.status")
     frames = _Frames(ctx, sim, params)
     ctx.log(
         f"{obj.name}/{obj.size} seed {params.seed}, {params.clock} clock, "
         f"period {sim.params.control_period_s * 1000:.2f} ms"
     )
     if params.clock == "lockstep":
-        return _lockstep(ctx, sim, frames, params)
+        return _lockstep(ctx, sim, frames, params, recorders)
     return _realtime(ctx, sim, frames, params)
+
+
+def _recorders(ctx: NodeContext) -> set[str]:
+    """Names of the recorder nodes in this node's pipeline file (none without one)."""
+    if ctx.pipeline_path is None:
+        return set()
+    spec = load_pipeline(ctx.pipeline_path).spec
+    return {name for name, node in spec.nodes.items() if node.type == "recorder"}
+
+
+def _wait_for_recorders(ctx: NodeContext, events, names: set[str], limit_s: float) -> bool:  # noqa: ANN001
+    """Block until each recorder in `names` has reported `subscribed` (at most limit_s)."""
+    waiting = set(names)
+    t0 = time.monotonic()
+    for ev in events:
+        if ev.topic == "node.status":
+            st = ev.msg
+            assert isinstance(st, NodeStatus)
+            if st.counters.get("subscribed", 0) > 0:
+                waiting.discard(st.node)
+        if not waiting:
+            return True
+        if time.monotonic() - t0 >= limit_s:
+            ctx.error(f"recorder(s) {sorted(waiting)} not subscribed after {limit_s} s: "
+                      "starting without them; they miss the first frames")  # fmt: skip
+            return False
+    return False
 
 
 def _ended(ctx: NodeContext, sim: Simulator, params: Params) -> bool:
@@ -102,8 +138,12 @@ def _ended(ctx: NodeContext, sim: Simulator, params: Params) -> bool:
     return False
 
 
-def _lockstep(ctx: NodeContext, sim: Simulator, frames: _Frames, params: Params) -> int:
+def _lockstep(
+    ctx: NodeContext, sim: Simulator, frames: _Frames, params: Params, recorders: set[str]
+) -> int:
     events = ctx.events(timeout_s=0.005)
+    if recorders:
+        _wait_for_recorders(ctx, events, recorders, params.first_command_timeout_s)
     last: HandCommand | None = None
     while not ctx.stopping.is_set():
         shown = frames.publish()

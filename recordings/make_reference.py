@@ -144,6 +144,20 @@ def make(s: Session, folder: Path) -> dict[str, Any]:
     rep = info(out)
     if rep.damaged or rep.losses:
         raise SystemExit(f"{s.name}: {out} is damaged or has losses:\n{rep.text()}")
+    # The code that made it must reproduce it. It does not when the recorder subscribed
+    # after the pipeline had answered frame 0 (seen once on a loaded machine: perception
+    # and controller then carry state from a frame the file lacks; info sees no gap).
+    reg = subprocess.run(
+        [sys.executable, "-m", "beltgrip.cli", "regress", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    if reg.returncode != 0:
+        raise SystemExit(
+            f"{s.name}: beltgrip regress does not reproduce {out} (a late recorder start "
+            f"misses frame 0); make it again:\n{reg.stdout[-3000:]}"
+        )
     ended = [ln for ln in run.stdout.splitlines() if "trial ended" in ln]
     return {
         "session": s.name,

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
 import threading
+import time
 from pathlib import Path
 
+import msgspec
 import zenoh
-from helpers import client_session, launch, wait_until, write_pipeline
+from helpers import client_session, launch, stop_launch, wait_until, write_pipeline
+from mcap.reader import make_reader
 
 from beltgrip.hand import load_hand
 from beltgrip.schemas import topics
@@ -106,3 +110,62 @@ def test_lockstep_node_matches_in_process(tmp_path: Path) -> None:
         session.close()
         if proc.poll() is None:
             proc.kill()
+
+
+def test_lockstep_holds_frame_0_until_the_recorder_has_subscribed(tmp_path: Path) -> None:
+    """The frame-0 handshake waits for the controller only; a recorder that subscribed
+    after it missed frame 0 of every topic, and no loss counter saw it. The sim now holds
+    frame 0 until each recorder of its pipeline reports `subscribed`: started 2 s after
+    the sim (another host group), the recorder still gets every topic from seq 0."""
+    rec_file = tmp_path / "late.mcap"
+    params = {"object": "circle", "size": "small", "sim": {"goal_deg": 4.0},
+              "first_command_timeout_s": 60.0}  # fmt: skip
+    nodes = {
+        "sim": {"type": "sim", "group": "robot", "params": params},
+        "recorder": {"type": "recorder", "params": {"output": str(rec_file)}},
+    }
+    pipeline, port = write_pipeline(tmp_path, nodes)
+    doc = json.loads(pipeline.read_text())
+    doc["nodes"]["router"]["group"] = "robot"
+    pipeline.write_text(json.dumps(doc))
+    sim_proc = launch(pipeline, "--only", "robot")
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(sim_proc.stdout), daemon=True).start()
+    session = client_session(port)
+    pub = session.declare_publisher(
+        topics.key("control.command"), congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    seen: list[int] = []
+
+    def on_color(s) -> None:
+        m = decode(Image, s.payload.to_bytes())
+        if m.header.seq not in seen:
+            seen.append(m.header.seq)
+            pub.put(encode(answer(m.header.seq, m.header.stamp_ns)))
+
+    sub = session.declare_subscriber(topics.key("camera.color"), on_color)
+    rec_proc = None
+    rec_lines: list[str] = []
+    try:
+        time.sleep(2.0)  # the sim is up (or starting); the recorder is not
+        assert seen == [], f"frames before the recorder subscribed: {seen}" + "".join(lines)
+        rec_proc = launch(pipeline, "--only", "workstation")
+        threading.Thread(target=lambda: rec_lines.extend(rec_proc.stdout), daemon=True).start()
+        assert wait_until(lambda: sim_proc.poll() is not None, 90), "".join(lines)
+        assert sim_proc.returncode == 0, "".join(lines)
+        assert stop_launch(rec_proc, rec_lines) == 0, "".join(rec_lines)
+        first: dict[str, int] = {}
+        with rec_file.open("rb") as f:
+            for _, channel, message in make_reader(f).iter_messages():
+                if "/status" in channel.topic:
+                    continue  # heartbeats carry their own node's seq
+                seq = msgspec.msgpack.decode(message.data)["header"]["seq"]
+                first[channel.topic] = min(seq, first.get(channel.topic, seq))
+        assert {"camera/color", "hand/state", "sim/truth"} <= {t.split("/", 1)[1] for t in first}
+        assert all(s == 0 for s in first.values()), first
+    finally:
+        sub.undeclare()
+        session.close()
+        for p in (sim_proc, rec_proc):
+            if p is not None and p.poll() is None:
+                p.kill()

@@ -40,4 +40,6 @@ def main(args: argparse.Namespace) -> int:
         pipeline.spec.namespace,
         hand,
         pipeline.dir,
+        pipeline_path=pipeline.path,
+        hand_path=pipeline.hand_path(),
     )
