@@ -119,6 +119,13 @@ def _w(s: HandState) -> float:
     return s.finger_pos_mm.right - s.finger_pos_mm.left
 
 
+def _extent_mm(sim: Simulator) -> float:
+    """The object's true extent along X (mm): what the fingers must span."""
+    th = sim.object_pose_mm()[2]
+    xs = [x * math.cos(th) - y * math.sin(th) for x, y in sim.obj.outline_mm]
+    return max(xs) - min(xs)
+
+
 def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
     sim = Simulator(HAND, sample("square", "large"), SimParams())
     start = sim.hand_state()
@@ -158,6 +165,7 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
         # commands stop: past the 100 ms arrival timeout the bridge holds
         time.sleep(HAND.motors.command_timeout_ms / 1000 + 0.05)
         width = truth.finger_pos_mm.right - truth.finger_pos_mm.left
+        extent = _extent_mm(sim)
         squeeze = sum(abs(f) for f in sim.grasp_force_n())
         for _ in range(20):
             report = bridge.cycle()
@@ -169,10 +177,12 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
         assert applied.finger_vel_mm_s == LR(0.0, 0.0)  # the profile settled: no hunting
         # not opened, and the squeeze kept: the hold is the last goal, which the pressing
         # finger sits behind. A hold at the measured position gave that position error
-        # back: the width grew by 0.5 mm and the grip fell from 9.0 to 6.6 N per finger;
-        # now the width stays within 0.06 mm and the grip at 8.0 N (the object settling
-        # once the belts stop)
-        assert after.finger_pos_mm.right - after.finger_pos_mm.left <= width + 0.1
+        # back: the width grew by 0.5 mm and the grip fell from 9.0 to 6.6 N per finger.
+        # The belts ramp down at their acceleration limit and turn the square on a little
+        # as they do (held by static friction, it follows them), so its extent across the
+        # grasp grows: the width may grow by as much, not more.
+        grown = max(0.0, _extent_mm(sim) - extent)
+        assert after.finger_pos_mm.right - after.finger_pos_mm.left <= width + grown + 0.1
         assert sum(abs(f) for f in sim.grasp_force_n()) >= 0.8 * squeeze, (
             sim.grasp_force_n(),
             squeeze,
