@@ -5,6 +5,8 @@ namespace wildcard hands each sample's bytes, untouched, to the recorder's queue
 publishes the per-topic counts into the node's status counters (`recorded:<key>`,
 `lost:<key>`) and logs a progress line, so a loss is visible while it happens, not only
 at the end. On stop it drains the queue, closes the file and prints the loss table.
+Right after subscribing it counts `subscribed` and publishes its status: a lock-step
+simulator holds frame 0 until it sees that (nodes/sim.py), so no frame precedes it.
 """
 
 from __future__ import annotations

@@ -159,7 +159,8 @@ class NodeContext:
         self.namespace = namespace
         self.hand = hand
         self.pipeline_dir = pipeline_dir or Path.cwd()
-        self.pipeline_path = pipeline_path  # the files, for provenance (the recorder's metadata)
+        # the files: the recorder's provenance; the lock-step sim finds its recorders
+        self.pipeline_path = pipeline_path
         self.hand_path = hand_path
         self.stopping = threading.Event()
         self.counters: collections.Counter[str] = collections.Counter()

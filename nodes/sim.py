@@ -12,11 +12,11 @@ Clocks
   realism) publishes no image, so nothing will answer it: the last command applies, if
   its deadline allows. Frame 0 is republished every `handshake_s` until the pipeline
   answers it (at most `first_command_timeout_s`), so nodes that connect late miss nothing.
-  Before frame 0 it waits (within the same limit) until every recorder of its pipeline
-  reports `subscribed` in its node.status: the handshake waits only for the controller,
-  and a recorder that subscribed after the answer missed frame 0 of every topic, which
-  no loss counter can see (seen on a loaded machine: a reference session began at seq 1
-  and `beltgrip regress` could not reproduce it).
+  Before frame 0 it waits (a separate wait of the same length) until every recorder of
+  its pipeline file reports `subscribed` in its node.status: the handshake waits only
+  for the controller, and a recorder that subscribed after the answer missed frame 0 of
+  every topic, which no loss counter can see (seen on a loaded machine: a reference
+  session began at seq 1 and `beltgrip regress` could not reproduce it).
 - `realtime`: frame k is published at wall time start + k T and the latest command
   received by then applies (if its deadline, in the stamps' time base, has not passed):
   pipeline latency then matters as on the robot.

@@ -119,8 +119,8 @@ def session_pipeline(s: Session, out: Path, port: int, pipeline_file: Path) -> d
         exclude=["perception.overlay", "node.status"],
         compression="zstd",
         compression_level=9,
-        # `beltgrip node` does not hand the pipeline path to the node context (yet), so
-        # the recorder is told explicitly: regress rebuilds the parameters from this text.
+        # the recorder stores its own pipeline file anyway; named here so that a session
+        # says which file regress rebuilds the parameters from, whoever launches it
         pipeline_file=str(pipeline_file),
     )
     parse_pipeline(raw, out)  # validate here: a bad session definition fails before launch

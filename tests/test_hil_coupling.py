@@ -176,8 +176,10 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
         assert after.belt_vel_mm_s == LR(0.0, 0.0)
         assert applied.finger_vel_mm_s == LR(0.0, 0.0)  # the profile settled: no hunting
         # not opened, and the squeeze kept: the hold is the last goal, which the pressing
-        # finger sits behind. A hold at the measured position gave that position error
-        # back: the width grew by 0.5 mm and the grip fell from 9.0 to 6.6 N per finger.
+        # finger sits behind (a hold at the measured position gave that position error
+        # back and the grip fell).
+        for role in ("finger_left", "finger_right"):
+            assert bridge.hold_goal_mm[role] == pytest.approx(bridge.last_goal_mm[role])
         # The belts ramp down at their acceleration limit and turn the square on a little
         # as they do (held by static friction, it follows them), so its extent across the
         # grasp grows: the width may grow by as much, not more.
