@@ -125,4 +125,6 @@ def main(args: argparse.Namespace) -> int:
         choice.namespace,
         choice.hand,
         choice.pipeline_dir,
+        pipeline_path=choice.pipeline_file,
+        hand_path=choice.hand_file,
     )

@@ -6,7 +6,7 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-from beltgrip.hand import HandConfig, load_hand
+from beltgrip.hand import DEFAULT_HAND_FILE, HandConfig, load_hand
 from beltgrip.nodes.runtime import BusConfig
 from beltgrip.schemas import topics
 
@@ -42,6 +42,7 @@ class BusChoice:
     hand: HandConfig | None
     pipeline_dir: Path
     pipeline_file: Path | None
+    hand_file: Path  # the file `hand` was read from (the recorder's provenance)
 
 
 def bus_from_args(args: argparse.Namespace) -> BusChoice:
@@ -57,11 +58,11 @@ def bus_from_args(args: argparse.Namespace) -> BusChoice:
         connect = tuple(args.connect) or tuple(b.connect)
         bus = BusConfig(mode=b.mode, connect=connect, zenoh_config=extra)
         ns = args.namespace if args.namespace is not None else p.spec.namespace
-        return BusChoice(bus, ns, p.hand(), p.dir, p.path)
+        return BusChoice(bus, ns, p.hand(), p.dir, p.path, p.hand_path())
     bus = BusConfig(
         mode=args.mode,
         connect=tuple(args.connect),
         zenoh_config={"connect/timeout_ms": 10000} if args.mode == "client" else {},
     )
     ns = args.namespace if args.namespace is not None else topics.DEFAULT_NAMESPACE
-    return BusChoice(bus, ns, load_hand(), Path.cwd(), None)
+    return BusChoice(bus, ns, load_hand(), Path.cwd(), None, DEFAULT_HAND_FILE)
