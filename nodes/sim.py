@@ -27,11 +27,12 @@ Exits 0 after publishing the final truth when the trial ends (if `exit_on_end`).
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 from typing import Literal
 
 import msgspec
 
-from beltgrip.nodes.runtime import NodeContext
+from beltgrip.nodes.runtime import Event, NodeContext
 from beltgrip.pipeline import load_pipeline
 from beltgrip.schemas.messages import HandCommand, NodeStatus
 from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
@@ -111,8 +112,11 @@ def _recorders(ctx: NodeContext) -> set[str]:
     return {name for name, node in spec.nodes.items() if node.type == "recorder"}
 
 
-def _wait_for_recorders(ctx: NodeContext, events, names: set[str], limit_s: float) -> bool:  # noqa: ANN001
-    """Block until each recorder in `names` has reported `subscribed` (at most limit_s)."""
+def _wait_for_recorders(
+    ctx: NodeContext, events: Iterator[Event], names: set[str], limit_s: float
+) -> None:
+    """Block until each recorder in `names` has reported `subscribed` (at most limit_s;
+    then an error names the ones missing), or until the node is asked to stop."""
     waiting = set(names)
     t0 = time.monotonic()
     for ev in events:
@@ -122,12 +126,11 @@ def _wait_for_recorders(ctx: NodeContext, events, names: set[str], limit_s: floa
             if st.counters.get("subscribed", 0) > 0:
                 waiting.discard(st.node)
         if not waiting:
-            return True
+            return
         if time.monotonic() - t0 >= limit_s:
             ctx.error(f"recorder(s) {sorted(waiting)} not subscribed after {limit_s} s: "
                       "starting without them; they miss the first frames")  # fmt: skip
-            return False
-    return False
+            return
 
 
 def _ended(ctx: NodeContext, sim: Simulator, params: Params) -> bool:

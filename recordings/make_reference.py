@@ -155,8 +155,9 @@ def make(s: Session, folder: Path) -> dict[str, Any]:
     )
     if reg.returncode != 0:
         raise SystemExit(
-            f"{s.name}: beltgrip regress does not reproduce {out} (a late recorder start "
-            f"misses frame 0); make it again:\n{reg.stdout[-3000:]}"
+            f"{s.name}: beltgrip regress does not reproduce {out} (a session that lacks its "
+            "first frames cannot be; the cause is in regress's output below); make it "
+            f"again:\n{reg.stdout[-3000:]}"
         )
     ended = [ln for ln in run.stdout.splitlines() if "trial ended" in ln]
     return {
