@@ -124,11 +124,13 @@ IMPRATIO = 30
 # 15-25 % more physics time per frame.
 NOSLIP_ITERATIONS = 5
 GRAVITY_M_S2 = 9.81
-# Sparse constraint Jacobians: MuJoCo picks dense below 60 DOF, but here each contact row
-# touches only the object and one belt segment (4 of 29 DOF), and the Newton solver's
-# factorisations then run ~1.5x faster per frame (square, L shape). The same equations
-# solved in another order: trajectories agree to ~1e-12 m, not bit for bit with dense.
-JACOBIAN = "sparse"
+# Dense constraint Jacobians (MuJoCo's own choice below 60 DOF; here 29). Sparse ones were
+# ~1.5x faster before the belt's tension tendons and the noslip pass; measured again
+# 2026-12-16 (2.0 GHz EPYC, 11 steps a frame from a settled grasp, belts turning), dense
+# is 10-13 % faster on the circle, square, L shape, star and pear, and 3-5 % without
+# noslip. The same equations solved in another order: after 300 frames the angles agree
+# to 2e-3 deg or better (bit for bit on the polygons), not bit for bit in general.
+JACOBIAN = "dense"
 
 
 def _prism_vertices(piece: tuple[tuple[float, float], ...], half_t_m: float) -> str:
