@@ -28,7 +28,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -153,15 +153,19 @@ class NodeContext:
         heartbeat_s: float = 1.0,
         pipeline_path: Path | None = None,
         hand_path: Path | None = None,
+        pipeline_nodes: Mapping[str, str] | None = None,
     ) -> None:
         self.name = name
         self.session = session
         self.namespace = namespace
         self.hand = hand
         self.pipeline_dir = pipeline_dir or Path.cwd()
-        # the files: the recorder's provenance; the lock-step sim finds its recorders
+        # the files, for the recorder's provenance
         self.pipeline_path = pipeline_path
         self.hand_path = hand_path
+        # every node of the pipeline file as loaded at launch, name -> type (the lock-step
+        # sim finds its recorders here, without reading the file again)
+        self.pipeline_nodes: dict[str, str] = dict(pipeline_nodes or {})
         self.stopping = threading.Event()
         self.counters: collections.Counter[str] = collections.Counter()
         self.gauges: dict[str, float] = {}
@@ -170,6 +174,7 @@ class NodeContext:
         self._queue: collections.deque[Event] = collections.deque()
         self._cv = threading.Condition()
         self._subs: list[Any] = []
+        self._subs_by_topic: dict[str, list[Any]] = {}  # subscribe()'s, for unsubscribe()
         self._warned: set[str] = set()
         self._lock = threading.Lock()
         self._status_seq = 0
@@ -256,7 +261,20 @@ class NodeContext:
             self.count(f"received:{t.name}")
             self._push(Event(t.name, key, msg, time.time_ns()), latest)
 
-        self._subs.append(self.session.declare_subscriber(ke, on_sample))
+        sub = self.session.declare_subscriber(ke, on_sample)
+        self._subs.append(sub)
+        self._subs_by_topic.setdefault(t.name, []).append(sub)
+
+    def unsubscribe(self, topic_name: str) -> None:
+        """Stop delivering `topic_name` (every subscribe() of it) and drop its queued
+        events: for a node that needed a topic only for a while (the lock-step sim waits
+        on node.status for its recorders, then has no more use for the heartbeats)."""
+        for sub in self._subs_by_topic.pop(topic_name, []):
+            with contextlib.suppress(Exception):
+                sub.undeclare()
+            self._subs.remove(sub)
+        with self._cv:
+            self._queue = collections.deque(e for e in self._queue if e.topic != topic_name)
 
     def subscribe_raw(self, key_expr: str, callback: Callable[[str, bytes, int], None]) -> None:
         """Raw bytes of every sample on `key_expr`, on Zenoh's thread (for the recorder,
@@ -302,6 +320,7 @@ class NodeContext:
             with contextlib.suppress(Exception):
                 s.undeclare()
         self._subs.clear()
+        self._subs_by_topic.clear()
 
 
 def _stop_on_signal(ctx: NodeContext, signals: StopSignals, poll_s: float = 0.02) -> None:
@@ -327,6 +346,7 @@ def run_node(
     pipeline_dir: Path | None,
     pipeline_path: Path | None = None,
     hand_path: Path | None = None,
+    pipeline_nodes: Mapping[str, str] | None = None,
 ) -> int:
     """Open the session, run the node until it returns or a signal stops it, close cleanly.
 
@@ -345,6 +365,7 @@ def run_node(
         pipeline_dir,
         pipeline_path=pipeline_path,
         hand_path=hand_path,
+        pipeline_nodes=pipeline_nodes,
     )
 
     signals = StopSignals().install()

@@ -3,7 +3,7 @@ applies the controller's commands (beltgrip.sim.simulator does all the work).
 
 Publishes `camera.info` (at start and every `info_every` frames), `hand.state`,
 `camera.color`, `camera.depth` (if `sim.depth`), `sim.truth`; subscribes
-`control.command`.
+`control.command`, and `node.status` only until its recorders have subscribed (below).
 
 Clocks
 - `lockstep` (deterministic): publish frame k (hand.state before camera.color), wait for
@@ -33,7 +33,6 @@ from typing import Literal
 import msgspec
 
 from beltgrip.nodes.runtime import Event, NodeContext
-from beltgrip.pipeline import load_pipeline
 from beltgrip.schemas.messages import HandCommand, NodeStatus
 from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
 
@@ -106,10 +105,7 @@ def run(ctx: NodeContext, params: Params) -> int:
 
 def _recorders(ctx: NodeContext) -> set[str]:
     """Names of the recorder nodes in this node's pipeline file (none without one)."""
-    if ctx.pipeline_path is None:
-        return set()
-    spec = load_pipeline(ctx.pipeline_path).spec
-    return {name for name, node in spec.nodes.items() if node.type == "recorder"}
+    return {name for name, typ in ctx.pipeline_nodes.items() if typ == "recorder"}
 
 
 def _wait_for_recorders(
@@ -147,6 +143,7 @@ def _lockstep(
     events = ctx.events(timeout_s=0.005)
     if recorders:
         _wait_for_recorders(ctx, events, recorders, params.first_command_timeout_s)
+        ctx.unsubscribe("node.status")
     last: HandCommand | None = None
     while not ctx.stopping.is_set():
         shown = frames.publish()

@@ -1,0 +1,53 @@
+"""The node runtime's subscriptions (beltgrip.nodes.runtime.NodeContext), on a real
+Zenoh session (peer, loopback, its own port)."""
+
+from __future__ import annotations
+
+import time
+
+import zenoh
+from helpers import endpoint, free_port, wait_until
+
+from beltgrip.nodes.runtime import BusConfig, NodeContext, zenoh_config
+from beltgrip.schemas.messages import LR, HandCommand, Header
+
+
+def _drain(ctx: NodeContext, quiet_s: float = 0.3) -> list[str]:
+    """Topics of the events queued now and arriving until `quiet_s` of silence."""
+    got = []
+    for ev in ctx.events(timeout_s=quiet_s):
+        if ev.topic == "tick":
+            return got
+        got.append(ev.topic)
+    return got
+
+
+def test_unsubscribe_stops_a_topic_and_drops_what_is_queued() -> None:
+    """The lock-step sim needs node.status only until its recorders have subscribed;
+    after unsubscribe() it must see no more heartbeats, queued or new, while its other
+    topics still arrive."""
+    bus = BusConfig(mode="peer", listen=(endpoint(free_port()),))
+    session = zenoh.open(zenoh_config(bus))
+    ctx = NodeContext("runtime-test", session, "", None, None)
+    try:
+        ctx.subscribe("node.status")
+        ctx.subscribe("control.command")
+        cmd_pub = ctx.publisher("control.command")
+        cmd = HandCommand(Header(0, 0), LR(0.0, 0.0), LR(0.0, 0.0), 10**9)
+        ctx.publish_status("running")
+        assert wait_until(lambda: ctx.counters.get("received:node.status", 0) >= 1, 10.0)
+        ctx.publish_status("running")  # queued, not yet read
+        assert wait_until(lambda: ctx.counters.get("received:node.status", 0) >= 2, 10.0)
+
+        ctx.unsubscribe("node.status")
+        received = ctx.counters["received:node.status"]
+        ctx.publish_status("running")
+        cmd_pub.put(cmd)
+        assert wait_until(lambda: ctx.counters.get("received:control.command", 0) >= 1, 10.0)
+        time.sleep(0.2)  # a status sample still in flight would land by now
+        topics_seen = _drain(ctx)
+        assert topics_seen == ["control.command"]
+        assert ctx.counters["received:node.status"] == received
+    finally:
+        ctx.close()
+        session.close()
