@@ -3,7 +3,7 @@
 One row per item: address, size, access, memory area, value range, default. The emulator
 builds its memory from this table and validates writes against it; the bridge names items
 by these rows instead of spelling addresses. Source: the ROBOTIS e-manual page for the
-XL330-M288-T (and ../shared/reference/hardware.md for the items the bridge relies on).
+XL330-M288-T.
 
 Ranges are the static ranges of the e-manual. Some items are bounded at run time by other
 items (Goal Velocity by Velocity Limit, Goal Current by Current Limit, Goal Position by the
