@@ -6,8 +6,8 @@ A thin shell around `beltgrip.perception.pipeline.Perception` (all logic lives t
 - every colour frame gets exactly one ObjectObservation with the frame's header; before
   any CameraInfo it is found=False with the reason ("no camera info received yet");
 - depth is used when a depth frame with the colour frame's seq has arrived (the camera
-  and the simulator publish depth before or right after colour; a depth frame that is not
-  the colour frame's is not used, so a late depth never mixes two instants);
+  and the simulator publish depth before colour; a depth frame that is not the colour
+  frame's is not used, so a late depth never mixes two instants);
 - the overlay (the paper's Fig. 8) is drawn on every `overlay_every`-th frame with the
   latest ControllerState, if any (0 = no overlay);
 - a frame the pipeline cannot use is answered found=False, never an exception; a failure

@@ -6,17 +6,18 @@ Publishes `camera.info` (at start and every `info_every` frames), `hand.state`,
 `control.command`, and `node.status` only until its recorders have subscribed (below).
 
 Clocks
-- `lockstep` (deterministic): publish frame k (hand.state before camera.color), wait for
-  the command whose header.seq == k (or `command_timeout_s`, then the frame is answered by
-  None: belts stop, fingers hold), step one control period. A dropped frame (image
-  realism) publishes no image, so nothing will answer it: the last command applies, if
-  its deadline allows. Frame 0 is republished every `handshake_s` until the pipeline
-  answers it (at most `first_command_timeout_s`), so nodes that connect late miss nothing.
-  Before frame 0 it waits (a separate wait of the same length) until every recorder of
-  its pipeline file reports `subscribed` in its node.status: the handshake waits only
-  for the controller, and a recorder that subscribed after the answer missed frame 0 of
-  every topic, which no loss counter can see (seen on a loaded machine: a reference
-  session began at seq 1 and `beltgrip regress` could not reproduce it).
+- `lockstep` (deterministic): publish frame k (hand.state, camera.depth, then
+  camera.color), wait for the command whose header.seq == k (or `command_timeout_s`,
+  then the frame is answered by None: belts stop, fingers hold), step one control
+  period. A dropped frame (image realism) publishes no image, so nothing will answer it:
+  the last command applies, if its deadline allows. Frame 0 is republished every
+  `handshake_s` until the pipeline answers it (at most `first_command_timeout_s`), so
+  nodes that connect late miss nothing. Before frame 0 it waits (a separate wait of the
+  same length) until every recorder of its pipeline file reports `subscribed` in its
+  node.status: the handshake waits only for the controller, and a recorder that
+  subscribed after the answer missed frame 0 of every topic, which no loss counter can
+  see (seen on a loaded machine: a reference session began at seq 1 and `beltgrip
+  regress` could not reproduce it).
 - `realtime`: frame k is published at wall time start + k T and the latest command
   received by then applies (if its deadline, in the stamps' time base, has not passed):
   pipeline latency then matters as on the robot.
@@ -76,9 +77,11 @@ class _Frames:
             self.ctx.count("frames_dropped")
         else:
             color, depth = sim.render()
-            self.color.put(color)
+            # depth first: perception uses a depth frame only if it has arrived by the time
+            # the colour frame with its seq does (as the camera and hil_sim publish)
             if self.depth is not None and depth is not None:
                 self.depth.put(depth)
+            self.color.put(color)
         self.truth.put(sim.truth())
         return not dropped
 

@@ -26,7 +26,7 @@ def answer(seq: int, stamp_ns: int) -> HandCommand:
 
 
 def test_lockstep_node_matches_in_process(tmp_path: Path) -> None:
-    sim_params = {"goal_deg": 6.0, "noise_sigma": 2.0}
+    sim_params = {"goal_deg": 6.0, "noise_sigma": 2.0, "depth": True}
     params = {"object": "circle", "size": "small", "seed": 7, "sim": sim_params,
               "command_timeout_s": 5.0}  # fmt: skip
     pipeline, port = write_pipeline(tmp_path, {"sim": {"type": "sim", "params": params}})
@@ -65,16 +65,22 @@ def test_lockstep_node_matches_in_process(tmp_path: Path) -> None:
         with lock:
             truths.setdefault(m.header.seq, m)
 
-    state_key, color_key = topics.key("hand.state"), topics.key("camera.color")
+    names = {
+        topics.key("hand.state"): "state",
+        topics.key("camera.color"): "color",
+        topics.key("camera.depth"): "depth",
+    }
+    depths: dict[int, bytes] = {}
 
     def on_any(s) -> None:
         # one subscriber sees samples in arrival order (separate ones may run concurrently)
-        k = str(s.key_expr)
-        if k in (state_key, color_key):
-            cls = HandState if k == state_key else Image
-            m = decode(cls, s.payload.to_bytes())
+        name = names.get(str(s.key_expr))
+        if name is not None:
+            m = decode(HandState if name == "state" else Image, s.payload.to_bytes())
             with lock:
-                order.append(f"{'state' if k == state_key else 'color'}{m.header.seq}")
+                order.append(f"{name}{m.header.seq}")
+                if name == "depth":
+                    depths.setdefault(m.header.seq, m.data)
 
     subs = [
         session.declare_subscriber(topics.namespace_wildcard(), on_any),
@@ -86,11 +92,14 @@ def test_lockstep_node_matches_in_process(tmp_path: Path) -> None:
         assert wait_until(lambda: proc.poll() is not None, 60), lines
         assert proc.returncode == 0, lines
         ref = Simulator(load_hand(), sample("circle", "small"), SimParams(**sim_params), seed=7)
-        want_t, want_s, want_i = [], [], []
+        want_t, want_s, want_i, want_d = [], [], [], []
         while True:
             want_t.append(ref.truth())
             want_s.append(ref.hand_state())
-            want_i.append(ref.render()[0].data)
+            color, depth = ref.render()
+            assert depth is not None
+            want_i.append(color.data)
+            want_d.append(depth.data)
             if ref.status != "running":
                 break
             ref.step(answer(ref.seq, ref.stamp_ns))
@@ -101,9 +110,13 @@ def test_lockstep_node_matches_in_process(tmp_path: Path) -> None:
             assert [truths[k] for k in range(n)] == want_t
             assert [states[k] for k in range(n)] == want_s
             assert all(images[k] == want_i[k] for k in range(n))
-            # hand.state is published before camera.color for every frame
+            assert all(depths[k] == want_d[k] for k in range(n))
+            # hand.state, then camera.depth, then camera.color for every frame: the
+            # perception node uses a depth frame only if it is there when the colour
+            # frame with its seq arrives
             for k in range(n):
-                assert order.index(f"state{k}") < order.index(f"color{k}")
+                assert order.index(f"state{k}") < order.index(f"depth{k}")
+                assert order.index(f"depth{k}") < order.index(f"color{k}")
     finally:
         for s in subs:
             s.undeclare()
