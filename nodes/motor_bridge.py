@@ -5,9 +5,8 @@ lives there): it cycles the bus at `rate_hz` (one sync read, one bulk write), pu
 each HandState read, hands every command to the bridge (which rejects and counts bad
 ones), and reports faults by motor through ctx.error and the NodeStatus counters.
 
-Timing figures go into the NodeStatus counters as integer gauges (the runtime has no
-gauge or rate API yet): `read_us`, `write_us` (last cycle), `cycle_hz_x100` (cycles per
-second over the last second, times 100).
+Timing figures go into NodeStatus: gauges `read_us`, `write_us` (the last cycle's sync
+read and bulk write), and the rate `cycles` (cycles per second over the last second).
 
 `emulate = true` runs an emulated bus (beltgrip.dynamixel.emulator) on a pty inside the
 node and drives it through the real SDK: a pipeline without hardware, and the node test.
@@ -44,10 +43,6 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     # hardware-in-the-loop simulator's pty, started alongside) or a USB adapter being
     # plugged in. 0: the port must exist at start.
     port_wait_s: float = 0.0
-
-
-def _set_gauge(ctx: NodeContext, name: str, value: int) -> None:
-    ctx.counters[name] = value  # one dict store: atomic under the GIL
 
 
 def _wait_for_port(ctx: NodeContext, port: str, timeout_s: float) -> bool:
@@ -137,11 +132,11 @@ def _loop(ctx: NodeContext, params: Params, bridge: MotorBridge) -> int:
         next_t = max(next_t + period, now)
         report = bridge.cycle()
         ctx.count("cycles")
-        _set_gauge(ctx, "read_us", int(report.read_s * 1e6))
-        _set_gauge(ctx, "write_us", int(report.write_s * 1e6))
+        ctx.gauge("read_us", report.read_s * 1e6)
+        ctx.gauge("write_us", report.write_s * 1e6)
         window_n += 1
         if now - window_t >= 1.0:
-            _set_gauge(ctx, "cycle_hz_x100", int(100 * window_n / (now - window_t)))
+            ctx.rate("cycles", window_n / (now - window_t))
             window_t, window_n = now, 0
         if report.state is not None:
             pub.put(report.state)

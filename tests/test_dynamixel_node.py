@@ -130,6 +130,12 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
             ),
             5,
         ), (status[-1:], lines)
+        # the bus timings are gauges and the cycle rate a rate, not counters
+        assert wait_until(lambda: "cycles" in status[-1].rates_hz, 5), (status[-1:], lines)
+        last_status = status[-1]
+        assert last_status.rates_hz["cycles"] > 0
+        assert last_status.gauges["read_us"] > 0 and last_status.gauges["write_us"] > 0
+        assert not {"read_us", "write_us"} & set(last_status.counters)
         for s in subs:
             s.undeclare()
     finally:

@@ -156,7 +156,7 @@ def run(
             "frame_ms": round(hil.gauges.get("frame_ms", math.nan), 2) if hil else None,
             "bridge": {
                 "cycles": br.counters.get("cycles"),
-                "cycle_hz": br.counters.get("cycle_hz_x100", 0) / 100,
+                "cycle_hz": br.rates_hz.get("cycles", 0.0),
                 "commands_received": br.counters.get("received:control.command", 0),
                 "commands_rejected": br.counters.get("commands_rejected", 0),
                 "cycles_holding": br.counters.get("cycles_holding", 0),
