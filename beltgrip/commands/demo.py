@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from beltgrip.commands._args import check_goal_deg, trial_seed_arg
 from beltgrip.eval.bus_trial import Progress, run_over_bus
 from beltgrip.eval.paper import METHODS
 from beltgrip.eval.plots import plot_run
@@ -39,7 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="pace the simulator by the wall clock (default lock-step)",
     )
-    parser.add_argument("--seed", type=int, default=0)
+    # demo's seed is the trial's own seed (eval's --seed is a base seed hashed into
+    # 0..2**31-1 per trial), so demo accepts exactly that range and rejects a negative one
+    parser.add_argument(
+        "--seed", type=trial_seed_arg, default=0, help="the trial's seed, 0..2147483647"
+    )
     parser.add_argument("--pipeline", default="sim.toml", help="pipeline file to run")
     parser.add_argument("--no-video", action="store_true", help="skip camera.mp4")
     parser.add_argument("--out", default="", help="output folder (default runs/demo-TIME)")
@@ -58,16 +63,17 @@ def _line(p: Progress, t0: float, tty: bool, last: list[float]) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    size = args.size if not args.shapes_file else "custom"
     try:
         base = load_pipeline(args.pipeline)
+        check_goal_deg(base, args.goal_deg)
         obj = find_object(args.object, args.size, args.shapes_file or None)
+        spec = TrialSpec(args.method, obj.name, size, 0, args.seed, args.shapes_file)
+        pipeline = trial_pipeline(base, spec, args.goal_deg, perturb=False)
     except (ConfigError, ObjectError) as exc:
         print(f"beltgrip demo: {exc}", file=sys.stderr)
         return 2
-    size = args.size if not args.shapes_file else "custom"
-    spec = TrialSpec(args.method, obj.name, size, 0, args.seed, args.shapes_file)
     out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}").resolve()
-    pipeline = trial_pipeline(base, spec, args.goal_deg, perturb=False)
     clock = "real time" if args.realtime else "lock-step"
     print(
         f"beltgrip demo: {obj.name} ({size}), method {args.method}, {clock} -> {out}",

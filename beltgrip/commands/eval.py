@@ -4,10 +4,12 @@ Defaults are the paper's: the three methods, all 16 shapes, both sizes, 10 trial
 sample and method (960 trials). Trials differ by seed (start angle +-3 deg, position
 +-0.5 mm, friction +-10 %, image noise); every method meets the same seeds. Runs the
 nodes' logic in-process by default (`--bus`: each trial through the Zenoh processes).
-Resumable: rerun with the same --out to finish an interrupted run.
+Resumable: rerun with the same --out to finish an interrupted run. The run's settings
+(goal, seed, pipeline parameters, shapes) go into --out/settings.json; a rerun into a
+folder whose trials were run with other settings is refused (exit 2), never mixed.
 
-Writes into --out: trials.jsonl (one line per trial, as they finish), results.json,
-table5.md and table6.md beside the paper's figures, rates.png and angles.png.
+Writes into --out: settings.json, trials.jsonl (one line per trial, as they finish),
+results.json, table5.md and table6.md beside the paper's figures, rates.png and angles.png.
 Exit status: 0 when every trial ran (whatever the outcomes), 1 if a trial errored,
 2 for bad arguments.
 
@@ -24,7 +26,8 @@ import sys
 import time
 from pathlib import Path
 
-from beltgrip.eval.experiment import grid, run_grid
+from beltgrip.commands._args import check_goal_deg, positive_int
+from beltgrip.eval.experiment import SettingsError, grid, run_grid
 from beltgrip.eval.paper import METHODS
 from beltgrip.eval.report import compare, compare_md, load_records, write_reports
 from beltgrip.hand import ConfigError
@@ -55,7 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=["large", "small"],
         help="comma-separated: large,small (ignored with --shapes-file)",
     )
-    parser.add_argument("--trials", type=int, default=10, help="trials per sample and method")
+    parser.add_argument(
+        "--trials", type=positive_int, default=10, help="trials per sample and method"
+    )
     parser.add_argument("--quick", action="store_true", help="1 trial each")
     parser.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
     parser.add_argument("--shapes-file", default="", help="custom objects (simulator JSON)")
@@ -99,7 +104,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"beltgrip eval: unknown method(s) {bad}; choose from {METHODS}", file=sys.stderr)
         return 2
     try:
-        load_pipeline(args.pipeline)
+        check_goal_deg(load_pipeline(args.pipeline), args.goal_deg)
         if args.shapes_file:
             custom = [o.name for o in load_custom(args.shapes_file)]
             objects = args.objects or custom
@@ -123,7 +128,11 @@ def main(args: argparse.Namespace) -> int:
     specs = grid(args.methods, objects, sizes, trials, args.seed, args.shapes_file)
     print(f"beltgrip eval: {len(specs)} trials -> {out}", file=sys.stderr)
     t0 = time.monotonic()
-    records = run_grid(specs, out, args.pipeline, args.jobs, args.goal_deg, args.bus)
+    try:
+        records = run_grid(specs, out, args.pipeline, args.jobs, args.goal_deg, args.bus, args.seed)
+    except SettingsError as exc:
+        print(f"beltgrip eval: {exc}", file=sys.stderr)
+        return 2
     write_reports(
         records,
         out,

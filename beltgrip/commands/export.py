@@ -7,7 +7,8 @@
   has none, the colour camera with the recorded observation (contour, hull, contacts,
   centroid) drawn on it; frame rate from the recorded stamps unless --fps.
 
-Exit status: 0 written, 1 unreadable input or nothing to export.
+Exit status: 0 written, 1 unreadable input or nothing to export, 2 for bad arguments
+(an IN that does not exist).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from beltgrip.commands._args import inputs_exist
 from beltgrip.recording.reader import RecordingError, TopicFilter
 from beltgrip.recording.tools import export_foxglove, export_mp4
 from beltgrip.recording.writer import WriterError
@@ -43,6 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if not inputs_exist("export", [args.input]):
+        return 2
     try:
         if args.format == "foxglove":
             counts = export_foxglove(

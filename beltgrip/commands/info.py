@@ -6,7 +6,8 @@ received/written counts come from the file's metadata. Damage (truncation, unrea
 chunks) is listed with byte offsets.
 
 Exit status: 0 for a complete file with no losses, 1 when the file is unreadable (empty,
-not MCAP), 3 when it is damaged or records losses (what is readable is still shown).
+not MCAP), 2 for bad arguments (a FILE that does not exist; nothing is read then), 3 when
+it is damaged or records losses (what is readable is still shown).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import argparse
 import json
 import sys
 
+from beltgrip.commands._args import inputs_exist
 from beltgrip.recording.reader import RecordingError
 from beltgrip.recording.tools import info
 
@@ -25,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if not inputs_exist("info", args.files):
+        return 2
     worst = 0
     for path in args.files:
         try:

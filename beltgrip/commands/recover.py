@@ -6,7 +6,8 @@ reading resumes at the next good one. Writes OUT with the source's channels, sch
 metadata plus a `beltgrip.recover` record, and prints what was lost.
 
 Exit status: 0 when OUT was written (even if data was lost: the report says what), 1 when
-nothing in IN is readable (empty, not MCAP, no complete chunk), 2 for bad arguments.
+nothing in IN is readable (empty, not MCAP, no complete chunk), 2 for bad arguments (an
+IN that does not exist).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from beltgrip.commands._args import inputs_exist
 from beltgrip.recording.reader import RecordingError
 from beltgrip.recording.tools import recover
 from beltgrip.recording.writer import WriterError, WriterOptions
@@ -26,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if not inputs_exist("recover", [args.input]):
+        return 2
     try:
         rep = recover(args.input, args.output, WriterOptions(compression=args.compression))
     except (RecordingError, WriterError) as exc:

@@ -25,8 +25,9 @@ Examples:
   beltgrip regress recordings/drop.mcap --bus
 
 Exit status: 0 every file reproduced, 1 a regression (a difference, or a recorded output
-not reproduced), 2 a file that cannot be regressed (unreadable, damaged without
---allow-damaged, no pipeline text, no inputs) or bad options.
+not reproduced), 2 a file that cannot be regressed (unreadable, undecodable messages such
+as a `beltgrip export` copy's, damaged without --allow-damaged, no pipeline text, no
+inputs) or bad options; the other files of a folder are still regressed.
 """
 
 from __future__ import annotations
@@ -106,6 +107,7 @@ def main(args: argparse.Namespace) -> int:
         recording_files,
         regress_file,
     )
+    from beltgrip.schemas.codec import MessageError
 
     try:
         tol = Tolerances(atol=args.atol)
@@ -130,6 +132,10 @@ def main(args: argparse.Namespace) -> int:
                 rep = regress_file(path, tol, args.pipeline, overrides, args.allow_damaged)
         except (RecordingError, RegressError) as exc:
             print(f"beltgrip regress: {exc}", file=sys.stderr)
+            worst = 2
+            continue
+        except MessageError as exc:  # not ours to decode (an export, another version)
+            print(f"beltgrip regress: {exc} (not a beltgrip recording?)", file=sys.stderr)
             worst = 2
             continue
         reports.append(rep.to_dict())

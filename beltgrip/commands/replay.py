@@ -84,11 +84,24 @@ def main(args: argparse.Namespace) -> int:
     from beltgrip.nodes import replayer
     from beltgrip.nodes.runtime import run_node
     from beltgrip.recording.reader import RecordingError, open_recording
+    from beltgrip.recording.replay import ReplayError, ReplayOptions
 
-    try:  # check the file before touching the bus: a bad file is a quick, clear error
+    mode = "fast" if args.fast else "lockstep" if args.lockstep else "pace"
+    # check the file and the options before touching the bus: with no router there, a
+    # bad value would otherwise show as a connect timeout, not as what is wrong
+    try:
         open_recording(args.file, allow_damaged=args.allow_damaged).close()
-    except RecordingError as exc:
-        print(f"beltgrip replay: {exc}", file=sys.stderr)
+        ReplayOptions(
+            mode=mode,
+            rate=args.rate,
+            start_offset_s=args.start_offset,
+            duration_s=args.duration,
+            trigger=args.trigger,
+            answer=args.answer,
+        )
+    except (RecordingError, ReplayError, KeyError) as exc:
+        msg = str(exc).strip('"')  # a KeyError's text comes quoted
+        print(f"beltgrip replay: {msg}", file=sys.stderr)
         return 2
     try:
         choice = bus_from_args(args)
@@ -97,7 +110,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     params = replayer.Params(
         file=str(Path(args.file).absolute()),
-        mode="fast" if args.fast else "lockstep" if args.lockstep else "pace",
+        mode=mode,
         rate=args.rate,
         include=args.include,
         exclude=["node.status"] if args.exclude is None else args.exclude,

@@ -3,19 +3,27 @@
 Results go to `<out>/trials.jsonl` one line per finished trial (appended as each ends,
 so an interrupted run loses nothing and a rerun with the same --out skips what is done),
 then `results.json`, `table5.md`, `table6.md` and the plots (beltgrip.eval.report).
+A trial is known there by method/object/size/trial only, so `<out>/settings.json` holds
+what else decides its result (goal, base seed, parameters, shapes): a rerun with other
+settings is refused rather than mixing two experiments in one table.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing as mp
+import sys
 from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from beltgrip.eval.trial import (
     TrialSpec,
+    node_of_type,
     record_key,
     run_in_process,
     trial_pipeline,
@@ -55,6 +63,99 @@ def load_done(path: Path) -> dict[str, dict[str, Any]]:
     return done
 
 
+SETTINGS_FILE = "settings.json"
+
+# The compared settings, each named in an error by the option that sets it. The pipeline's
+# and the shapes file's paths are recorded too but not compared: the same parameters from
+# another path (a copy, another working directory) give the same trials.
+_SETTING_NAMES = {
+    "goal_deg": "--goal-deg",
+    "seed": "--seed",
+    "params": "the pipeline's parameters",
+    "hand": "the hand file",
+    "shapes_sha256": "the --shapes-file content",
+}
+
+
+class SettingsError(ValueError):
+    """An --out folder whose finished trials were run with other settings."""
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def run_settings(
+    pipeline_file: str, goal_deg: float | None, base_seed: int, shapes_file: str = ""
+) -> dict[str, Any]:
+    """What decides a trial's result besides its spec, as JSON: the effective goal, the
+    base seed, the simulator's, perception's and controller's parameters, the hand, the
+    shapes file's content. (The pipeline's other nodes, --jobs and --bus do not.)"""
+    base = load_pipeline(pipeline_file)
+    types = ("sim", "perception", "controller")
+    params = {t: msgspec.to_builtins(base.params[node_of_type(base, t)]) for t in types}
+    shapes = Path(shapes_file).resolve() if shapes_file else None
+    settings = {
+        "goal_deg": params["sim"]["sim"]["goal_deg"] if goal_deg is None else goal_deg,
+        "seed": base_seed,
+        "pipeline": str(base.path),
+        "params": params,
+        "hand": msgspec.to_builtins(base.hand()),
+        "shapes_file": str(shapes) if shapes else "",
+        "shapes_sha256": _sha256(shapes) if shapes else "",
+    }
+    result: dict[str, Any] = json.loads(json.dumps(settings))  # as it reads back
+    return result
+
+
+def _diff(a: Any, b: Any, where: str = "") -> list[str]:
+    """`path: A there, B now` for each leaf where two JSON values differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out: list[str] = []
+        for k in sorted(a.keys() | b.keys(), key=str):
+            out += _diff(a.get(k), b.get(k), f"{where}.{k}" if where else str(k))
+        return out
+    return [] if a == b else [f"{where + ': ' if where else ''}{a!r} there, {b!r} now"]
+
+
+def settings_differences(earlier: dict[str, Any], now: dict[str, Any]) -> list[str]:
+    """Each compared setting that differs, named by its option, with both values."""
+    found = []
+    for key, name in _SETTING_NAMES.items():
+        leaves = _diff(earlier.get(key), now.get(key))
+        if leaves:
+            more = f" and {len(leaves) - 3} more" if len(leaves) > 3 else ""
+            found.append(f"{name} ({', '.join(leaves[:3])}{more})")
+    return found
+
+
+def claim_out(out: Path, settings: dict[str, Any], n_done: int) -> str | None:
+    """Record the run's settings in `out`, or SettingsError if its `n_done` finished trials
+    were run with other ones. A folder of an older beltgrip (trials, no settings file) has
+    unknown settings: resumed, with the warning returned, and left without the file."""
+    path = out / SETTINGS_FILE
+    if n_done and path.exists():
+        try:
+            earlier = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise SettingsError(f"{path}: unreadable ({exc})") from None
+        if not isinstance(earlier, dict):
+            raise SettingsError(f"{path}: not a settings object")
+        differ = settings_differences(earlier, settings)
+        if differ:
+            raise SettingsError(
+                f"{out} holds {n_done} trial(s) run with other settings: "
+                f"{'; '.join(differ)}. Use another --out, or the same settings to resume"
+            )
+    elif n_done:
+        return (
+            f"{out} holds {n_done} trial(s) but no {SETTINGS_FILE} (an older beltgrip): "
+            "their settings are unknown, resuming as if they were these"
+        )
+    path.write_text(json.dumps(settings, indent=2) + "\n")
+    return None
+
+
 # Worker state: each process loads the pipeline once.
 _BASE: Pipeline | None = None
 _GOAL: float | None = None
@@ -91,10 +192,18 @@ def run_grid(
     jobs: int = 1,
     goal_deg: float | None = None,
     bus: bool = False,
+    base_seed: int = 0,
 ) -> list[dict[str, Any]]:
+    """Run what `out` does not hold yet. SettingsError, before any trial runs, if its
+    finished trials were run with other settings (`claim_out`)."""
     out.mkdir(parents=True, exist_ok=True)
     log = out / "trials.jsonl"
     done = load_done(log)
+    shapes_file = specs[0].shapes_file if specs else ""
+    settings = run_settings(pipeline_file, goal_deg, base_seed, shapes_file)
+    warning = claim_out(out, settings, len(done))
+    if warning:
+        print(f"beltgrip eval: warning: {warning}", file=sys.stderr)
     todo = [s for s in specs if s.key not in done]
     bar = Progress(len(specs), "eval")
     bar.done = len(specs) - len(todo)

@@ -1,0 +1,86 @@
+"""Argument checks that several verbs share, so that they agree on what is valid.
+
+Each check runs before any work starts (no pipeline, no bus, no trial), so a bad value
+is one clear line naming the option and exit status 2, not a failure deep inside a run.
+(The leading underscore keeps this module out of the verb list: beltgrip/cli.py.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from beltgrip.hand import ConfigError
+
+if TYPE_CHECKING:  # imported where used: info, export and recover need no simulator
+    from beltgrip.pipeline import Pipeline
+
+# The range of the trial seeds `beltgrip eval` derives (trial.trial_seed: a CRC32 masked
+# to 31 bits); a seed given directly (demo --seed) is a trial seed, so it is held to it.
+MAX_TRIAL_SEED = 0x7FFFFFFF
+
+
+def positive_int(text: str) -> int:
+    """argparse type for counts where 0 or less would run nothing yet look like success."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
+    return n
+
+
+def trial_seed_arg(text: str) -> int:
+    """argparse type for a trial's own seed (not eval's base seed, which is hashed into
+    this range): numpy's generators refuse a negative one deep inside the simulator."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if not 0 <= n <= MAX_TRIAL_SEED:
+        raise argparse.ArgumentTypeError(
+            f"a trial seed is in 0..{MAX_TRIAL_SEED} (as eval derives them), got {n}"
+        )
+    return n
+
+
+def check_goal_deg(base: Pipeline, goal_deg: float | None) -> None:
+    """ConfigError naming --goal-deg unless the goal is one the trial can reach: finite,
+    beyond the goal tolerance (else the trial is judged won at its start) and in the
+    direction the pipeline's controller turns. None (the pipeline's own goal) passes."""
+    if goal_deg is None:
+        return
+    from beltgrip.control.controller import GOAL_TOLERANCE_DEG
+    from beltgrip.eval.trial import node_of_type
+
+    direction = base.params[node_of_type(base, "controller")].direction
+    sign = 1.0 if direction == "ccw" else -1.0
+    if not (math.isfinite(goal_deg) and sign * goal_deg > GOAL_TOLERANCE_DEG):
+        want = "above" if sign > 0 else "below"
+        bound = sign * GOAL_TOLERANCE_DEG
+        raise ConfigError(
+            f"--goal-deg must be a finite angle {want} {bound:g} deg (the goal tolerance, "
+            f"in the controller's direction {direction!r}), got {goal_deg:g}"
+        )
+
+
+def inputs_exist(verb: str, paths: Iterable[str]) -> bool:
+    """Print one line per input file that is missing (or a folder); False if any is.
+
+    A missing input is a bad argument (exit 2), told apart from a file that exists but
+    cannot be read (exit 1 in info, export and recover)."""
+    ok = True
+    for p in paths:
+        path = Path(p)
+        if not path.exists():
+            print(f"beltgrip {verb}: {p}: no such file", file=sys.stderr)
+            ok = False
+        elif not path.is_file():
+            print(f"beltgrip {verb}: {p}: not a file", file=sys.stderr)
+            ok = False
+    return ok
