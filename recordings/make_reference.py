@@ -91,6 +91,21 @@ SESSIONS: tuple[Session, ...] = (
         sim={"brightness_drift": 0.95, "timeout_s": 5.0},
         why="perception loses the object for ~1.4 s in the middle (dark frames), then finds it",
     ),
+    Session(
+        "proposed_flat_edge",
+        "l_angle",
+        "proposed",
+        # the seed of `beltgrip eval`'s trial 0 of the small L (trial_seed(0, ...))
+        seed=1078739065,
+        size="small",
+        # The proposed method (eqs. (4)-(5), (9)-(10)) through the L's half turn, where an
+        # edge lies flat on the left belt: the contact tie and its hysteresis
+        # (beltgrip.control.geometry); without it (contact_keep_factor = 1) the same run
+        # times out at 178 deg, the contact flipping between the flat edge's two ends.
+        goal_deg=200.0,
+        sim={"timeout_s": 15.0},
+        why="the proposed method turns the small L past the flat edge at 180 deg",
+    ),
 )
 
 

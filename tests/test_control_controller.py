@@ -205,6 +205,31 @@ def test_proposed_deflection_follows_phi() -> None:
     assert cs2.delta_deflect_mm <= HAND.belt_rubber.max_deflection_mm
 
 
+@pytest.mark.parametrize("keep_factor", [1.0, 3.0])
+def test_noise_on_a_flat_edge_does_not_flip_the_contact(keep_factor: float) -> None:
+    """A right triangle whose 20 mm leg lies on the left belt within a pixel of flat, its
+    bottom corner 0.10 mm and 0.25 mm further out on alternate frames (hull noise).
+    Without the tie hysteresis (factor 1) the left contact jumps between the leg's ends
+    every frame, and phi and delta_deflect with it: the limit cycle that stalled L shapes.
+    With it the contact stays on the tie's vertex, the one the rotation swings out."""
+    legs = np.array([[-10.0, -10.0], [10.0, -10.0], [-10.0, 10.0]])
+    c = Controller(ControllerParams(contact_tol_mm=0.16, contact_keep_factor=keep_factor), HAND)
+    lefts, deflects = [], []
+    for k in range(6):
+        a = -math.asin((0.10 if k % 2 == 0 else 0.25) / 20.0)
+        poly = eq.eq3_rotate_points(legs, (0.0, 0.0), a) + (0.0, -41.0)
+        _, cs = c.step(observation(k, poly, a), hand_state(k))
+        lefts.append(cs.contact_left_mm)
+        deflects.append(cs.delta_deflect_mm)
+    assert lefts[0][1] == pytest.approx(-31.0, abs=0.2)  # tied: the top corner
+    if keep_factor == 1.0:
+        assert all(p[1] == pytest.approx(-51.0, abs=0.2) for p in lefts[1::2])
+        assert max(deflects) - min(deflects) > 1.0
+    else:
+        assert all(p[1] == pytest.approx(-31.0, abs=0.2) for p in lefts)
+        assert max(deflects) - min(deflects) < 0.1
+
+
 def test_method_b_turns_belts_at_the_fixed_rate() -> None:
     c = Controller(ControllerParams(method="B"), HAND)
     cmd, cs = c.step(observation(0, rect(0.3), 0.0), hand_state())

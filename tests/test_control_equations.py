@@ -197,6 +197,39 @@ def test_an_edge_within_the_tolerance_counts_as_switched() -> None:
     assert tight.beta_left_rad == approx(0.001)  # with no tolerance: the paper's tiny beta
 
 
+def test_a_tie_is_held_until_the_vertex_stands_out_past_the_wider_band() -> None:
+    """Hysteresis: 0.01 rad short of flat the bottom-left corner is 0.3 mm further left
+    than the top-left one, outside the 0.16 mm tie but inside a 0.48 mm keep band."""
+    sq = _square(-0.01)
+    bottom_left, top_left = tuple(sq[0]), tuple(sq[3])
+    assert contacts_and_betas(sq, 1, 0.16).left == approx(bottom_left)  # nothing kept
+    held = contacts_and_betas(sq, 1, 0.16, keep=(top_left, None), keep_tol_mm=0.48)
+    assert held.left == approx(top_left)
+    assert held.beta_left_rad == approx(math.pi / 2 + 0.01)  # measured to the next edge
+    # past the wider band (0.6 mm) the tie is left
+    sq2 = _square(-0.02)
+    gone = contacts_and_betas(sq2, 1, 0.16, keep=(tuple(sq2[3]), None), keep_tol_mm=0.48)
+    assert gone.left == approx(tuple(sq2[0]))
+    # keeping never delays a switch: inside the narrow tie the rotation's vertex wins
+    sq3 = _square(-0.001)
+    early = contacts_and_betas(sq3, 1, 0.16, keep=(tuple(sq3[0]), None), keep_tol_mm=0.48)
+    assert early.left == approx(tuple(sq3[3]))
+    # a kept point that is no vertex of this hull changes nothing
+    far = contacts_and_betas(sq, 1, 0.16, keep=((-30.0, 0.0), None), keep_tol_mm=0.48)
+    assert far.left == approx(bottom_left)
+
+
+def test_the_tie_hysteresis_keeps_corners_only() -> None:
+    """A circle's hull (a vertex every 10 deg, turning 10 deg each): the vertex 10 deg above
+    the leftmost one is 0.23 mm further in, inside a 0.48 mm keep band and the rotation's
+    choice within it, but it is no corner, so last frame's choice of it is not kept."""
+    ang = np.radians(np.arange(0.0, 360.0, 10.0))
+    circle = np.c_[15.0 * np.cos(ang), 15.0 * np.sin(ang) - 41.0]
+    leftmost, above = tuple(circle[18]), tuple(circle[17])
+    c = contacts_and_betas(circle, 1, 0.16, keep=(above, None), keep_tol_mm=0.48)
+    assert c.left == approx(leftmost)
+
+
 def test_mirrored_scene_mirrors_contacts_and_keeps_betas() -> None:
     tri = np.array([[-9.0, -50.0], [12.0, -46.0], [1.0, -30.0]])
     ccw = contacts_and_betas(tri, 1, 0.16)

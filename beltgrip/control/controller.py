@@ -24,7 +24,7 @@ import msgspec
 import numpy as np
 
 from beltgrip.control import equations as eq
-from beltgrip.control.geometry import Contacts, GeometryError, contacts_and_betas
+from beltgrip.control.geometry import Contacts, GeometryError, Point, contacts_and_betas
 from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import (
     LR,
@@ -89,6 +89,11 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     # Contact tie tolerance (geometry.py); 0 means one pixel at the object plane,
     # camera.distance_mm / camera.fx.
     contact_tol_mm: float = 0.0
+    # A tie is left only when the vertex stands out by this many tie tolerances
+    # (geometry.py, hysteresis): a hull vertex jitters by about a pixel from frame to
+    # frame, so the difference of two, which decides a tie, by up to two; three keeps
+    # noise from flipping a flat edge's contact. 1 turns the hysteresis off. CHOICE.
+    contact_keep_factor: float = 3.0
     # Below this rotational radius the contact pair is degenerate (a point, a failed
     # segmentation): hold rather than divide by ~0.
     min_radius_mm: float = 1.0
@@ -101,7 +106,7 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
             "K_theta", "K_f_pos", "K_b_pos", "X_goal_mm", "Y_goal_mm", "theta_goal_deg",
             "delta_w_mm", "X_m_mm", "method_b_belt_mm_s", "continuous_dtheta_goal_deg",
             "nominal_period_s", "observation_timeout_s",
-            "command_validity_s", "contact_tol_mm", "min_radius_mm",
+            "command_validity_s", "contact_tol_mm", "contact_keep_factor", "min_radius_mm",
         ):  # fmt: skip
             v = getattr(self, name)
             if not math.isfinite(v):
@@ -109,6 +114,10 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
         for name in ("K_theta", "K_f_pos", "K_b_pos", "delta_w_mm", "X_m_mm"):
             if getattr(self, name) < 0:
                 raise ValueError(f"controller param {name} must be >= 0")
+        if self.contact_keep_factor < 1:
+            raise ValueError(
+                f"controller param contact_keep_factor must be >= 1, got {self.contact_keep_factor}"
+            )
         if self.nominal_period_s <= 0 or self.observation_timeout_s <= 0:
             raise ValueError("nominal_period_s and observation_timeout_s must be > 0")
         s = 1 if self.direction == "ccw" else -1
@@ -121,12 +130,30 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
 
 @dataclass
 class _Prev:
-    """What the last planned frame left for eq. (10)."""
+    """What the last planned frame left: for eq. (10), and its contacts for the tie
+    hysteresis (geometry.py) in the object's frame (centroid origin, unrotated), so that
+    the next frame can carry them along with the object's observed motion."""
 
     stamp_ns: int
     theta_rad: float
     belt_l_mm: float
     belt_r_mm: float
+    contacts_obj_mm: tuple[Point | None, Point | None] = (None, None)
+
+
+def _to_object(p: Point, obs: ObjectObservation) -> Point:
+    """Hand mm -> the object's frame of `obs` (centroid origin, rotated back by theta)."""
+    c, s = math.cos(obs.theta_rad), math.sin(obs.theta_rad)
+    dx, dy = p[0] - obs.centroid_mm[0], p[1] - obs.centroid_mm[1]
+    return (c * dx + s * dy, -s * dx + c * dy)
+
+
+def _from_object(q: Point | None, obs: ObjectObservation) -> Point | None:
+    """The object's frame of `obs` -> hand mm (the inverse of `_to_object`)."""
+    if q is None:
+        return None
+    c, s = math.cos(obs.theta_rad), math.sin(obs.theta_rad)
+    return (obs.centroid_mm[0] + c * q[0] - s * q[1], obs.centroid_mm[1] + s * q[0] + c * q[1])
 
 
 def _belts_at(state: HandState, frame: Header) -> tuple[float, float]:
@@ -233,18 +260,18 @@ class Controller:
         if frame_state is None or not frame_state.belt_pos_mm.finite():
             frame_state = state
         belts = _belts_at(frame_state, obs.header)  # eqs. (9)-(10): at the frame's stamp
-        try:
-            contacts = self._contacts(obs)
-        except GeometryError:
-            return self.hold(obs.header, "lost_object")
         theta = obs.theta_rad
         if not math.isfinite(theta) or not _finite_point(obs.centroid_mm):
+            return self.hold(obs.header, "lost_object")
+        dt, prev = self._dt_and_prev(obs.header.stamp_ns)
+        try:
+            contacts = self._contacts(obs, prev)
+        except GeometryError:
             return self.hold(obs.header, "lost_object")
         R = eq.eq1_radius_mm(contacts.left, contacts.right)
         if R < p.min_radius_mm:
             return self.hold(obs.header, "lost_object")
 
-        dt, prev = self._dt_and_prev(obs.header.stamp_ns)
         if self._theta0 is None:
             self._theta0 = theta if p.theta_reference == "start" else 0.0
         theta_rel = theta - self._theta0
@@ -254,7 +281,7 @@ class Controller:
             dtheta_goal = eq.eq2_goal_rotation_rad(self.theta_goal_rad, theta_rel, self.s)
             if self._goal_reached or dtheta_goal <= math.radians(HOLD_TOLERANCE_DEG):
                 self._goal_reached = True
-                self._remember(obs, belts)
+                self._remember(obs, belts, contacts)
                 cmd, cs = self._hold(obs.header, "goal_reached")
                 cs.dtheta_goal_rad = self.s * dtheta_goal
                 cs.dt_s = dt
@@ -264,13 +291,25 @@ class Controller:
             out = self._plan_b(obs, state, contacts, R, dt)
         else:
             out = self._plan_prediction(obs, state, belts, contacts, R, dt, dtheta_goal, prev)
-        self._remember(obs, belts)
+        self._remember(obs, belts, contacts)
         return out
 
     # -- internals -----------------------------------------------------------------------
-    def _contacts(self, obs: ObjectObservation) -> Contacts:
+    def _contacts(self, obs: ObjectObservation, prev: _Prev | None) -> Contacts:
         if len(obs.hull_mm) >= 3:
-            return contacts_and_betas(obs.hull_mm, self.s, self.tol_mm)
+            keep = (None, None)
+            if prev is not None:  # last frame's contacts, moved as the object moved
+                keep = (
+                    _from_object(prev.contacts_obj_mm[0], obs),
+                    _from_object(prev.contacts_obj_mm[1], obs),
+                )
+            return contacts_and_betas(
+                obs.hull_mm,
+                self.s,
+                self.tol_mm,
+                keep=keep,
+                keep_tol_mm=self.params.contact_keep_factor * self.tol_mm,
+            )
         # No hull: fall back on perception's own contacts and betas.
         pts = (obs.contact_left_mm, obs.contact_right_mm, obs.next_left_mm, obs.next_right_mm)
         if not all(_finite_point(q) for q in pts):
@@ -287,8 +326,15 @@ class Controller:
                 return dt, prev
         return self.params.nominal_period_s, None
 
-    def _remember(self, obs: ObjectObservation, belts: tuple[float, float]) -> None:
-        self._prev = _Prev(obs.header.stamp_ns, obs.theta_rad, *belts)
+    def _remember(
+        self, obs: ObjectObservation, belts: tuple[float, float], contacts: Contacts
+    ) -> None:
+        self._prev = _Prev(
+            obs.header.stamp_ns,
+            obs.theta_rad,
+            *belts,
+            contacts_obj_mm=(_to_object(contacts.left, obs), _to_object(contacts.right, obs)),
+        )
 
     def _eq1(
         self, state: HandState, R: float, psi: float, dt: float, lag: tuple[float, float]
@@ -396,6 +442,12 @@ class Controller:
             phase="rotating",
             dt_s=dt,
             R_mm=R,
+            beta_left_rad=c.beta_left_rad,
+            beta_right_rad=c.beta_right_rad,
+            contact_left_mm=c.left,
+            contact_right_mm=c.right,
+            rot_center_mm=c_rot,
+            psi_rad=psi,
             dtheta_f_max_rad=dth_f,
             dtheta_b_max_rad=dth_b,
             dtheta_max_rad=dth_max,
@@ -437,6 +489,11 @@ class Controller:
             phase="rotating",
             dt_s=dt,
             R_mm=R,
+            beta_left_rad=c.beta_left_rad,
+            beta_right_rad=c.beta_right_rad,
+            contact_left_mm=c.left,
+            contact_right_mm=c.right,
+            rot_center_mm=c.rot_center,
             delta_deflect_mm=self._clamp_deflection(p.X_m_mm),
             finger_disp_mm=fdisp,
             belt_disp_mm=bdisp,

@@ -9,6 +9,20 @@ completes the switch. Here vertices within `tol_mm` of the extreme X count as to
 (the perception cannot tell them apart; the default tolerance is one pixel at the object
 plane), and among them the one the rotation will make extreme is the contact, so beta is
 measured to the edge after the flat one.
+
+A tie is entered at `tol_mm` and left only past a wider `keep_tol_mm` (hysteresis): the
+caller passes the contacts it chose last frame (`keep`, carried along with the object's
+observed motion) and, if such a vertex is still the one the rotation makes extreme
+within the wider band, it stays the contact. Without that, an edge lying within ~one
+pixel of flat sat on the tie boundary and perception noise (a hull vertex jitters by
+1-2 px from frame to frame) flipped the contact between the edge's two ends every few
+frames. Each flip moves R, c_rot and phi (eq. (4)), so delta_deflect (eq. (5)) jumped by
+over a millimetre and eq. (7) reversed the fingers; a finger needs 80 ms to turn round
+(hand.toml), so eq. (1) found no budget in either state, allowed no rotation, and the
+object stayed on the boundary: a limit cycle, seen as the proposed method's stalls of L
+shapes at 177-181 deg. Keeping never picks another vertex than last frame's, so it
+cannot make a switch early, and it keeps only a corner (CORNER_MIN_TURN_RAD): on a curved
+outline the narrow rule decides as before.
 """
 
 from __future__ import annotations
@@ -18,7 +32,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from beltgrip.perception.contacts import CORNER_TURN_DEG, turning_angle
+
 Point = tuple[float, float]
+
+# The tie hysteresis keeps only a corner: a hull vertex where the outline turns by at least
+# CORNER_TURN_DEG (perception's measured bound between the samples' corners and the
+# vertices of a curve). A corner is a point of the object and comes back in the next
+# frame's hull where the object's motion puts it; the hull vertices of a curved outline are
+# resampled every frame, sliding along it, so keeping one kept a point that was no longer
+# the contact (with a 1-pixel match only, a pear stalled at 139 deg with Method A in a
+# quick evaluation).
+CORNER_MIN_TURN_RAD = math.radians(CORNER_TURN_DEG)
 
 
 class GeometryError(ValueError):
@@ -69,7 +94,7 @@ def _angle_to(vec: np.ndarray, target_rad: float, s: int) -> float:
     return (s * (target_rad - a)) % (2.0 * math.pi)
 
 
-def _side(pts: np.ndarray, left: bool, s: int, tol_mm: float) -> tuple[int, int, float]:
+def _pick(pts: np.ndarray, left: bool, s: int, tol_mm: float) -> tuple[int, int, float]:
     """(contact index, next-contact index, beta) for one side.
 
     Under a CCW rotation points on the left move down and points above the left contact
@@ -101,18 +126,44 @@ def _side(pts: np.ndarray, left: bool, s: int, tol_mm: float) -> tuple[int, int,
     return i, j, beta
 
 
-def contacts_and_betas(hull_mm: np.ndarray | list[Point], s: int, tol_mm: float) -> Contacts:
+def _side(
+    pts: np.ndarray, left: bool, s: int, tol_mm: float, keep: Point | None, keep_tol_mm: float
+) -> tuple[int, int, float]:
+    """`_pick` with the tie hysteresis of the module docstring: last frame's contact
+    `keep` (None: none) stays while it is the pick within `keep_tol_mm`."""
+    picked = _pick(pts, left, s, tol_mm)
+    if keep is None or keep_tol_mm <= tol_mm:
+        return picked
+    d = np.hypot(pts[:, 0] - keep[0], pts[:, 1] - keep[1])
+    k = int(np.argmin(d))
+    if d[k] > 2.0 * keep_tol_mm:  # last frame's vertex is not on this hull
+        return picked
+    if turning_angle(pts, k) < CORNER_MIN_TURN_RAD:  # not a corner (see CORNER_MIN_TURN_RAD)
+        return picked
+    wide = _pick(pts, left, s, keep_tol_mm)
+    return wide if wide[0] == k else picked
+
+
+def contacts_and_betas(
+    hull_mm: np.ndarray | list[Point],
+    s: int,
+    tol_mm: float,
+    keep: tuple[Point | None, Point | None] = (None, None),
+    keep_tol_mm: float = 0.0,
+) -> Contacts:
     """Present contacts p_cl, p_cr, next contacts p_nl, p_nr and beta_l, beta_r (V-B).
 
-    `s` is +1 for a CCW rotation, -1 for CW; `tol_mm` the tie tolerance (see the module
-    docstring). beta is the angle between the edge present->next contact and the belt:
+    `s` is +1 for a CCW rotation, -1 for CW; `tol_mm` the tie tolerance, `keep` last
+    frame's (left, right) contacts where the object has since moved them and
+    `keep_tol_mm` the band a tie is held in (see the module docstring; the defaults keep
+    nothing). beta is the angle between the edge present->next contact and the belt:
     the rotation left before the contact switches to the next vertex.
     """
     if s not in (1, -1):
         raise ValueError(f"direction sign must be +1 or -1, got {s}")
     pts = _ccw_hull_vertices(np.asarray(hull_mm, dtype=float), tol_mm)
-    il, jl, bl = _side(pts, True, s, tol_mm)
-    ir, jr, br = _side(pts, False, s, tol_mm)
+    il, jl, bl = _side(pts, True, s, tol_mm, keep[0], keep_tol_mm)
+    ir, jr, br = _side(pts, False, s, tol_mm, keep[1], keep_tol_mm)
 
     def p(k: int) -> Point:
         return (float(pts[k, 0]), float(pts[k, 1]))

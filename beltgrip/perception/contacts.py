@@ -95,6 +95,16 @@ def rotation_center(p_cl: np.ndarray, p_cr: np.ndarray) -> np.ndarray:
     return 0.5 * (np.asarray(p_cl, dtype=np.float64) + np.asarray(p_cr, dtype=np.float64))
 
 
+# Hull vertices turning by less than this are on a curve, not a corner (perception's
+# `corner_turn_deg`, and the controller's contact tie hysteresis, control/geometry.py).
+# Measured over full turns of the 32 samples: Douglas-Peucker vertices of the curves turn
+# by up to 42.5 deg (small pear, automatic mode; 40 misread it as a corner and put its
+# contact 0.75 mm off), the samples' corners by >= 53 deg (asymmetric trapezoid), except
+# the L shapes' hull corners (18-45 deg), whose touching set is within a few tenths of a
+# mm of the corner either way. Midway: 48.
+CORNER_TURN_DEG = 48.0
+
+
 def turning_angle(hull: np.ndarray, i: int) -> float:
     """Exterior (turning) angle of the polygon `hull` at vertex i, rad in [0, pi]."""
     n = len(hull)

@@ -97,13 +97,9 @@ class PerceptionParams(msgspec.Struct, forbid_unknown_fields=True):
     # partly covered pixels (a saturation threshold does). The contacts are pushed out
     # along X by this much; 0 unless a camera's edge profile is measured.
     edge_offset_px: float = 0.0
-    # Hull vertices turning by less than this are on a curve, not a corner (contacts.py).
-    # Measured over full turns of the 32 samples: Douglas-Peucker vertices of the curves
-    # turn by up to 42.5 deg (small pear, automatic mode; 40 misread it as a corner and
-    # put its contact 0.75 mm off), the samples' corners by >= 53 deg (asymmetric
-    # trapezoid), except the L shapes' hull corners (18-45 deg), whose touching set is
-    # within a few tenths of a mm of the corner either way. Midway: 48.
-    corner_turn_deg: float = 48.0
+    # Hull vertices turning by less than this are on a curve, not a corner (contacts.py,
+    # CORNER_TURN_DEG: where it was measured).
+    corner_turn_deg: float = ct.CORNER_TURN_DEG
     min_area_mm2: float = 25.0  # smaller blobs are noise
     ambiguity_ratio: float = 0.3  # second blob >= this x the largest: refuse the frame
     marker_min_area_mm2: float = 1.0
