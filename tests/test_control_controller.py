@@ -17,6 +17,8 @@ from beltgrip.control.controller import (
     Controller,
     ControllerParams,
     StateHistory,
+    _from_object,
+    _to_object,
 )
 from beltgrip.hand import load_hand
 from beltgrip.schemas.codec import decode, encode
@@ -228,6 +230,19 @@ def test_noise_on_a_flat_edge_does_not_flip_the_contact(keep_factor: float) -> N
     else:
         assert all(p[1] == pytest.approx(-31.0, abs=0.2) for p in lefts)
         assert max(deflects) - min(deflects) < 0.1
+
+
+def test_kept_contacts_move_with_the_object() -> None:
+    """The tie hysteresis carries last frame's contacts in the object's frame: a point
+    taken into it and back out after the object has turned by 30 deg (theta unwrapped
+    past 2 pi) and moved lands where the same material point now is."""
+    before = observation(0, rect(0.0), 2 * math.pi + 0.1)
+    moved = eq.eq3_rotate_points(np.asarray(rect(0.0)), (0.0, -41.0), math.radians(30.0))
+    after = observation(1, moved + (1.5, -2.0), 2 * math.pi + 0.1 + math.radians(30.0))
+    corner = rect(0.0)[3]
+    want = eq.eq3_rotate_point(corner, (0.0, -41.0), math.radians(30.0))
+    got = _from_object(_to_object(corner, before), after)
+    assert got == pytest.approx((want[0] + 1.5, want[1] - 2.0), abs=1e-9)
 
 
 def test_method_b_turns_belts_at_the_fixed_rate() -> None:

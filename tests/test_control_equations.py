@@ -230,6 +230,17 @@ def test_the_tie_hysteresis_keeps_corners_only() -> None:
     assert c.left == approx(leftmost)
 
 
+def test_a_kept_point_between_two_vertices_keeps_nothing() -> None:
+    """A blunt tip: two corners 1.5 mm apart, the upper one 0.3 mm further in. Last
+    frame's lower corner, mapped 0.9 mm off toward the upper one (a stale theta), is
+    nearer the upper one: that was taken for last frame's and switched the contact at
+    3 px instead of 1 px (found in review). Past the band nothing is kept."""
+    tip = np.array([[-20.0, -41.75], [10.0, -55.0], [10.0, -27.0], [-19.7, -40.25]])
+    assert contacts_and_betas(tip, 1, 0.16).left == approx((-20.0, -41.75))
+    off = contacts_and_betas(tip, 1, 0.16, keep=((-20.0, -40.85), None), keep_tol_mm=0.48)
+    assert off.left == approx((-20.0, -41.75))
+
+
 def test_mirrored_scene_mirrors_contacts_and_keeps_betas() -> None:
     tri = np.array([[-9.0, -50.0], [12.0, -46.0], [1.0, -30.0]])
     ccw = contacts_and_betas(tri, 1, 0.16)

@@ -494,6 +494,7 @@ class Controller:
             contact_left_mm=c.left,
             contact_right_mm=c.right,
             rot_center_mm=c.rot_center,
+            psi_rad=eq.contact_line_angle_rad(c.left, c.right, self.s),
             delta_deflect_mm=self._clamp_deflection(p.X_m_mm),
             finger_disp_mm=fdisp,
             belt_disp_mm=bdisp,

@@ -12,17 +12,18 @@ measured to the edge after the flat one.
 
 A tie is entered at `tol_mm` and left only past a wider `keep_tol_mm` (hysteresis): the
 caller passes the contacts it chose last frame (`keep`, carried along with the object's
-observed motion) and, if such a vertex is still the one the rotation makes extreme
-within the wider band, it stays the contact. Without that, an edge lying within ~one
-pixel of flat sat on the tie boundary and perception noise (a hull vertex jitters by
-1-2 px from frame to frame) flipped the contact between the edge's two ends every few
+observed motion) and, if it lands on a hull vertex (within the wider band, and nearer to
+it than half the way to any other vertex) that is still the one the rotation makes
+extreme within the wider band, it stays the contact. Without that, an edge lying within
+~one pixel of flat sat on the tie boundary and perception noise (a hull vertex jitters
+by 1-2 px from frame to frame) flipped the contact between the edge's two ends every few
 frames. Each flip moves R, c_rot and phi (eq. (4)), so delta_deflect (eq. (5)) jumped by
 over a millimetre and eq. (7) reversed the fingers; a finger needs 80 ms to turn round
 (hand.toml), so eq. (1) found no budget in either state, allowed no rotation, and the
 object stayed on the boundary: a limit cycle, seen as the proposed method's stalls of L
-shapes at 177-181 deg. Keeping never picks another vertex than last frame's, so it
-cannot make a switch early, and it keeps only a corner (CORNER_MIN_TURN_RAD): on a curved
-outline the narrow rule decides as before.
+shapes at 177-181 deg. Keeping never picks another vertex than the one last frame's
+contact lands on, so it cannot make a switch early, and it keeps only a corner
+(CORNER_MIN_TURN_RAD): on a curved outline the narrow rule decides as before.
 """
 
 from __future__ import annotations
@@ -135,8 +136,12 @@ def _side(
     if keep is None or keep_tol_mm <= tol_mm:
         return picked
     d = np.hypot(pts[:, 0] - keep[0], pts[:, 1] - keep[1])
-    k = int(np.argmin(d))
-    if d[k] > 2.0 * keep_tol_mm:  # last frame's vertex is not on this hull
+    order = np.argsort(d)
+    k = int(order[0])
+    # Last frame's vertex must be found where the object's motion put it, within the
+    # band (a corner's vertex jitters by 1-2 px; a stale theta, the marker lost, moves the
+    # point by more and then nothing is kept), and unambiguously nearer to one vertex.
+    if d[k] > keep_tol_mm or d[k] >= 0.5 * np.hypot(*(pts[order[1]] - pts[k])):
         return picked
     if turning_angle(pts, k) < CORNER_MIN_TURN_RAD:  # not a corner (see CORNER_MIN_TURN_RAD)
         return picked
