@@ -24,12 +24,16 @@ if TYPE_CHECKING:  # imported where used: info, export and recover need no simul
 MAX_TRIAL_SEED = 0x7FFFFFFF
 
 
-def positive_int(text: str) -> int:
-    """argparse type for counts where 0 or less would run nothing yet look like success."""
+def _whole_number(text: str) -> int:
     try:
-        n = int(text)
+        return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+
+
+def positive_int(text: str) -> int:
+    """argparse type for counts where 0 or less would run nothing yet look like success."""
+    n = _whole_number(text)
     if n < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
     return n
@@ -38,10 +42,7 @@ def positive_int(text: str) -> int:
 def trial_seed_arg(text: str) -> int:
     """argparse type for a trial's own seed (not eval's base seed, which is hashed into
     this range): numpy's generators refuse a negative one deep inside the simulator."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    n = _whole_number(text)
     if not 0 <= n <= MAX_TRIAL_SEED:
         raise argparse.ArgumentTypeError(
             f"a trial seed is in 0..{MAX_TRIAL_SEED} (as eval derives them), got {n}"

@@ -138,22 +138,19 @@ class _Prev:
     theta_rad: float
     belt_l_mm: float
     belt_r_mm: float
-    contacts_obj_mm: tuple[Point | None, Point | None] = (None, None)
+    contacts_obj_mm: tuple[Point, Point]
 
 
 def _to_object(p: Point, obs: ObjectObservation) -> Point:
     """Hand mm -> the object's frame of `obs` (centroid origin, rotated back by theta)."""
-    c, s = math.cos(obs.theta_rad), math.sin(obs.theta_rad)
-    dx, dy = p[0] - obs.centroid_mm[0], p[1] - obs.centroid_mm[1]
-    return (c * dx + s * dy, -s * dx + c * dy)
+    x, y = eq.eq3_rotate_point(p, obs.centroid_mm, -obs.theta_rad)
+    return (x - obs.centroid_mm[0], y - obs.centroid_mm[1])
 
 
-def _from_object(q: Point | None, obs: ObjectObservation) -> Point | None:
+def _from_object(q: Point, obs: ObjectObservation) -> Point:
     """The object's frame of `obs` -> hand mm (the inverse of `_to_object`)."""
-    if q is None:
-        return None
-    c, s = math.cos(obs.theta_rad), math.sin(obs.theta_rad)
-    return (obs.centroid_mm[0] + c * q[0] - s * q[1], obs.centroid_mm[1] + s * q[0] + c * q[1])
+    c = obs.centroid_mm
+    return eq.eq3_rotate_point((c[0] + q[0], c[1] + q[1]), c, obs.theta_rad)
 
 
 def _belts_at(state: HandState, frame: Header) -> tuple[float, float]:
@@ -297,7 +294,7 @@ class Controller:
     # -- internals -----------------------------------------------------------------------
     def _contacts(self, obs: ObjectObservation, prev: _Prev | None) -> Contacts:
         if len(obs.hull_mm) >= 3:
-            keep = (None, None)
+            keep: tuple[Point | None, Point | None] = (None, None)
             if prev is not None:  # last frame's contacts, moved as the object moved
                 keep = (
                     _from_object(prev.contacts_obj_mm[0], obs),
