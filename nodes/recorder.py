@@ -3,8 +3,10 @@
 Thin shell around `beltgrip.recording.writer.Recorder`: a raw subscription to the
 namespace wildcard hands each sample's bytes, untouched, to the recorder's queue; a tick
 publishes the per-topic counts into the node's status counters (`recorded:<key>`,
-`lost:<key>`) and logs a progress line, so a loss is visible while it happens, not only
-at the end. On stop it drains the queue, closes the file and prints the loss table.
+`lost:<key>`, `skipped:<key>`, `seq_jumps:<key>`) and gauges (`lost_s:<key>`, the time
+the gaps span) and logs a progress line, so a loss is visible while it happens, not only
+at the end. What is a loss and what an intended skip: beltgrip/recording/accounting.py.
+On stop it drains the queue, closes the file and prints the loss table.
 Right after subscribing it counts `subscribed` and publishes its status: a lock-step
 simulator holds frame 0 until it sees that (nodes/sim.py), so no frame precedes it.
 """
@@ -22,6 +24,7 @@ from beltgrip.recording.reader import TopicFilter
 from beltgrip.recording.writer import (
     Recorder,
     RecorderOptions,
+    TopicStats,
     WriterError,
     WriterOptions,
     provenance,
@@ -75,6 +78,40 @@ def recorder_options(params: Params) -> RecorderOptions:
     )
 
 
+def status_counters(stats: dict[str, TopicStats]) -> dict[str, int]:
+    """The NodeStatus counters of the recorder, per key: `recorded` (on disk), `lost`
+    (dropped + seq gaps), `skipped` (seqs a deriving node skipped on purpose, not losses)
+    and `seq_jumps` (a reset or forged seq). Each is bounded by the accounting's
+    COUNTER_MAX, so a forged header cannot make the heartbeat unserialisable."""
+    out: dict[str, int] = {}
+    for key, s in stats.items():
+        out[f"recorded:{key}"] = s.written
+        out[f"lost:{key}"] = s.lost
+        if s.seq_skipped:
+            out[f"skipped:{key}"] = s.seq_skipped
+        if s.seq_jumps:
+            out[f"seq_jumps:{key}"] = s.seq_jumps
+    return out
+
+
+def status_gauges(stats: dict[str, TopicStats]) -> dict[str, float]:
+    """`lost_s:<key>`: the stamp time the key's seq gaps span (a link cut of 2 s reads
+    about 2), beside the `lost:<key>` count; only for keys with a gap."""
+    return {f"lost_s:{k}": s.seq_gap_s for k, s in stats.items() if s.seq_gaps}
+
+
+def progress_line(stats: dict[str, TopicStats], max_queue_bytes: int) -> str:
+    st = stats.values()
+    n = sum(s.written for s in st)
+    lost = sum(s.lost for s in st)
+    gap_s = sum(s.seq_gap_s for s in st)
+    skipped = sum(s.seq_skipped for s in st)
+    return (
+        f"{n} messages written, {lost} lost (seq gaps over {gap_s:.3f} s), "
+        f"{skipped} skipped upstream, queue {max_queue_bytes >> 20} MiB max"
+    )
+
+
 def run(ctx: NodeContext, params: Params) -> int:
     out = output_path(ctx.pipeline_dir, params.output)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -116,20 +153,18 @@ def run(ctx: NodeContext, params: Params) -> int:
         if ev.topic != "tick" and time.monotonic() - last_progress < 0.5:
             continue
         stats = rec.stats()
-        for key, s in stats.items():
-            for name, value in (("recorded", s.written), ("lost", s.lost)):
-                c = f"{name}:{key}"
-                if value != shown.get(c, 0):
-                    ctx.count(c, value - shown.get(c, 0))
-                    shown[c] = value
+        for c, value in status_counters(stats).items():
+            if value != shown.get(c, 0):
+                ctx.count(c, value - shown.get(c, 0))
+                shown[c] = value
+        for g, v in status_gauges(stats).items():
+            ctx.gauge(g, v)
         if rec.error:
             ctx.error(f"recording stopped: {rec.error}")
             break
         if time.monotonic() - last_progress >= params.progress_every_s:
             last_progress = time.monotonic()
-            n = sum(s.written for s in stats.values())
-            lost = sum(s.lost for s in stats.values())
-            ctx.log(f"{n} messages written, {lost} lost, queue {rec.max_queue_bytes >> 20} MiB max")
+            ctx.log(progress_line(stats, rec.max_queue_bytes))
     summary = rec.close()
     for line in summary.lines():
         ctx.log(line)

@@ -5,6 +5,13 @@ rates and seq gaps are measured from the messages themselves; the recorder's own
 received/written counts come from the file's metadata. Damage (truncation, unreadable
 chunks) is listed with byte offsets.
 
+A loss is a message published and never received (a seq gap, shown with the time it
+spans) or received and not written. Seqs a node skipped on purpose (perception's
+keep-latest: its observations and the controller's answers carry the frames' seqs) are
+shown apart, with the nodes' own `superseded:` counts from their recorded status, and
+are not losses; nor is a reset or forged seq (a "seq jump"). See
+beltgrip/recording/accounting.py.
+
 Exit status: 0 for a complete file with no losses, 1 when the file is unreadable (empty,
 not MCAP), 2 for bad arguments (a FILE that does not exist; nothing is read then), 3 when
 it is damaged or records losses (what is readable is still shown).

@@ -16,6 +16,7 @@ from typing import Any
 
 import msgspec
 
+from beltgrip.recording.accounting import SeqCount, saturating_add, seq_is_copied
 from beltgrip.recording.reader import (
     ChannelInfo,
     McapFile,
@@ -32,7 +33,13 @@ from beltgrip.recording.writer import (
     wall_time_iso,
 )
 from beltgrip.schemas.codec import MessageError, decode
-from beltgrip.schemas.messages import ALL_MESSAGES, Image, Message, ObjectObservation
+from beltgrip.schemas.messages import (
+    ALL_MESSAGES,
+    Image,
+    Message,
+    NodeStatus,
+    ObjectObservation,
+)
 
 MESSAGE_TYPES: dict[str, type[Message]] = {c.schema_name(): c for c in ALL_MESSAGES}
 
@@ -55,8 +62,10 @@ def decode_recorded(m: RecordedMessage) -> Message:
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass
-class ChannelSummary:
+@dataclass(kw_only=True)
+class ChannelSummary(SeqCount):
+    """One channel as measured from the file's own messages (sequence, publish time)."""
+
     key: str
     topic: str
     type: str
@@ -64,14 +73,57 @@ class ChannelSummary:
     bytes: int = 0
     first_ns: int = 0
     last_ns: int = 0
-    seq_gaps: int = 0
-    seq_backwards: int = 0
-    _last_seq: int = -1
 
     @property
     def rate_hz(self) -> float:
         span = (self.last_ns - self.first_ns) / 1e9
         return (self.count - 1) / span if self.count > 1 and span > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class ChannelLosses:
+    """What one key lost, and what it skipped on purpose (beltgrip/recording/accounting.py
+    says which gap is which)."""
+
+    lost: int = 0  # seq gaps: published, never received
+    lost_s: float = 0.0  # the stamp time those gaps span
+    unwritten: int = 0  # received by the recorder, not in the file (dropped, disk full)
+    skipped: int = 0  # seqs a deriving node did not answer: intended, not a loss
+    jumps: int = 0  # a reset or forged seq: not a loss
+
+    @property
+    def total(self) -> int:
+        return saturating_add(self.lost, self.unwritten)
+
+
+def channel_losses(c: ChannelSummary | None, rc: dict[str, Any] | None) -> ChannelLosses:
+    """The losses of one key: from the recorder's own counts (`rc`, `beltgrip.stop`)
+    when the file has them, which see what never reached the file; else (a crashed
+    recorder) from the seqs of the messages in the file (`c`).
+
+    Recordings made before skips were told apart from losses counted every gap as
+    `seq_gaps`; their gaps on a copied-seq topic are read as skips here, the same rule."""
+    if rc:
+        copied = seq_is_copied(str(rc.get("topic", "")))
+        gaps = int(rc.get("seq_gaps", 0))
+        skipped = int(rc.get("seq_skipped", 0)) + (gaps if copied else 0)
+        gaps = 0 if copied else gaps
+        if "seq_gap_ns" in rc:
+            gap_ns = int(rc["seq_gap_ns"])
+        else:  # an older recording: the span as measured in the file
+            gap_ns = c.seq_gap_ns if c is not None and gaps else 0
+        return ChannelLosses(
+            lost=gaps,
+            lost_s=gap_ns / 1e9,
+            unwritten=max(0, int(rc.get("received", 0)) - int(rc.get("written", 0))),
+            skipped=skipped,
+            jumps=int(rc.get("seq_jumps", 0)),
+        )
+    if c is None:
+        return ChannelLosses()
+    return ChannelLosses(
+        lost=c.seq_gaps, lost_s=c.seq_gap_s, skipped=c.seq_skipped, jumps=c.seq_jumps
+    )
 
 
 @dataclass
@@ -87,30 +139,37 @@ class InfoReport:
     chunks_ok: int = 0
     chunks_bad: int = 0
     bytes_unreadable: int = 0
-    recorder_counts: dict[str, dict[str, int]] = field(default_factory=dict)
+    recorder_counts: dict[str, dict[str, Any]] = field(default_factory=dict)
     start_meta: dict[str, str] = field(default_factory=dict)
     stop_meta: dict[str, str] = field(default_factory=dict)
+    # node -> {topic: n}: the last `superseded:<topic>` counters in each node's recorded
+    # NodeStatus (what keep-latest skipped on purpose, as the node itself counted it)
+    superseded: dict[str, dict[str, int]] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
         return (self.end_ns - self.start_ns) / 1e9 if self.end_ns else 0.0
 
+    def channel_losses(self) -> dict[str, ChannelLosses]:
+        """Per key (every channel and every key the recorder counted): see channel_losses."""
+        keys = set(self.channels) | set(self.recorder_counts)
+        return {
+            k: channel_losses(self.channels.get(k), self.recorder_counts.get(k))
+            for k in sorted(keys)
+        }
+
     @property
     def losses(self) -> int:
-        """The recorder's own count (received - written + upstream seq gaps) when the file
-        has it; else (a crashed recorder) the seq gaps seen in the file's messages."""
-        if self.recorder_counts:
-            return sum(
-                max(0, c.get("received", 0) - c.get("written", 0)) + c.get("seq_gaps", 0)
-                for c in self.recorder_counts.values()
-            )
-        return sum(c.seq_gaps for c in self.channels.values())
+        """Messages lost: seq gaps on the bus plus what the recorder received and did not
+        write. Skipped seqs and seq jumps are not losses (accounting.py)."""
+        return sum(c.total for c in self.channel_losses().values())
 
     @property
     def damaged(self) -> bool:
         return bool(not self.complete or self.chunks_bad or self.problems)
 
     def to_dict(self) -> dict[str, Any]:
+        per_key = self.channel_losses()
         return {
             "path": self.path,
             "size_bytes": self.size,
@@ -120,6 +179,10 @@ class InfoReport:
             "clean_stop": self.clean_stop,
             "damaged": self.damaged,
             "losses": self.losses,
+            "lost_s": sum(c.lost_s for c in per_key.values()),
+            "skipped": sum(c.skipped for c in per_key.values()),
+            "seq_jumps": sum(c.jumps for c in per_key.values()),
+            "superseded": self.superseded,
             "chunks_ok": self.chunks_ok,
             "chunks_bad": self.chunks_bad,
             "bytes_unreadable": self.bytes_unreadable,
@@ -132,9 +195,22 @@ class InfoReport:
                     "bytes": c.bytes,
                     "rate_hz": round(c.rate_hz, 3),
                     "seq_gaps": c.seq_gaps,
+                    "seq_gap_s": c.seq_gap_s,
+                    "seq_skipped": c.seq_skipped,
+                    "seq_jumps": c.seq_jumps,
                     "seq_backwards": c.seq_backwards,
                 }
                 for k, c in sorted(self.channels.items())
+            },
+            "losses_by_key": {
+                k: {
+                    "lost": c.lost,
+                    "lost_s": c.lost_s,
+                    "unwritten": c.unwritten,
+                    "skipped": c.skipped,
+                    "seq_jumps": c.jumps,
+                }
+                for k, c in per_key.items()
             },
             "recorder_counts": self.recorder_counts,
             "git_revision": self.start_meta.get("git_revision", ""),
@@ -155,16 +231,16 @@ class InfoReport:
                 f"rev {self.start_meta.get('git_revision', '?')}, "
                 f"pipeline {self.start_meta.get('pipeline_file') or '-'}"
             )
+        per_key = self.channel_losses()
         lines.append(
-            f"{'key':<30} {'type':<28} {'count':>7} {'rate Hz':>8} {'MB':>8} {'gaps':>5} "
-            f"{'lost':>5}"
+            f"{'key':<30} {'type':<28} {'count':>7} {'rate Hz':>8} {'MB':>8} {'lost':>5} "
+            f"{'over s':>7} {'unwr':>5} {'skip':>5}"
         )
         for k, c in sorted(self.channels.items()):
-            rc = self.recorder_counts.get(k, {})
-            lost = max(0, rc.get("received", 0) - rc.get("written", 0))
+            lo = per_key[k]
             lines.append(
                 f"{k:<30} {c.type:<28} {c.count:>7} {c.rate_hz:>8.2f} {c.bytes / 1e6:>8.2f} "
-                f"{c.seq_gaps:>5} {lost:>5}"
+                f"{lo.lost:>5} {lo.lost_s:>7.3f} {lo.unwritten:>5} {lo.skipped:>5}"
             )
         for k, rc in sorted(self.recorder_counts.items()):
             if k not in self.channels:
@@ -173,7 +249,28 @@ class InfoReport:
             f"chunks:    {self.chunks_ok} readable, {self.chunks_bad} unreadable, "
             f"{self.bytes_unreadable} bytes unreadable"
         )
-        lines.append(f"losses:    {self.losses}" + ("" if self.losses else " (none)"))
+        if self.losses:
+            lost = sum(c.lost for c in per_key.values())
+            lost_s = sum(c.lost_s for c in per_key.values())
+            unwritten = sum(c.unwritten for c in per_key.values())
+            lines.append(
+                f"losses:    {self.losses} ({lost} lost on the bus over {lost_s:.3f} s, "
+                f"{unwritten} received but not written)"
+            )
+        else:
+            lines.append("losses:    0 (none)")
+        skipped = sum(c.skipped for c in per_key.values())
+        if skipped:
+            lines.append(
+                f"skipped:   {skipped} seqs not answered by the nodes that derive them "
+                "(keep-latest, overlay_every): intended, not losses"
+            )
+        for node, by_topic in sorted(self.superseded.items()):
+            for t, n in sorted(by_topic.items()):
+                lines.append(f"superseded: {node} skipped {n} {t} samples for newer ones")
+        jumps = sum(c.jumps for c in per_key.values())
+        if jumps:
+            lines.append(f"seq jumps: {jumps} (a source reset or a forged seq): not losses")
         for p in self.problems:
             lines.append(f"problem:   {p}")
         if self.damaged:
@@ -181,30 +278,45 @@ class InfoReport:
         return "\n".join(lines)
 
 
+SUPERSEDED = "superseded:"
+
+
 def info(path: str | Path) -> InfoReport:
-    """Scan a whole file: per-channel counts, rates, bytes and seq gaps measured from the
-    messages themselves, plus the recorder's own counts and any damage."""
+    """Scan a whole file: per-channel counts, rates, bytes and seq accounting measured from
+    the messages themselves, plus the recorder's own counts, the nodes' own counts of
+    superseded samples (from their recorded NodeStatus) and any damage."""
     with McapFile(path) as f:
         chans: dict[str, ChannelSummary] = {}
+        superseded: dict[str, dict[str, int]] = {}
         start = end = 0
         for m in f.messages():
             ch = m.channel
             c = chans.get(ch.topic)
             if c is None:
-                c = chans[ch.topic] = ChannelSummary(ch.topic, ch.topic_name, ch.schema_name)
+                c = chans[ch.topic] = ChannelSummary(
+                    key=ch.topic, topic=ch.topic_name, type=ch.schema_name
+                )
                 c.first_ns = m.log_time
             c.count += 1
             c.bytes += len(m.data)
             c.first_ns = min(c.first_ns, m.log_time)
             c.last_ns = max(c.last_ns, m.log_time)
-            if c._last_seq >= 0:
-                if m.sequence > c._last_seq + 1:
-                    c.seq_gaps += m.sequence - c._last_seq - 1
-                elif m.sequence <= c._last_seq:
-                    c.seq_backwards += 1
-            c._last_seq = m.sequence
+            c.count_seq(m.sequence, m.publish_time, seq_is_copied(ch.topic_name))
             start = m.log_time if not start else min(start, m.log_time)
             end = max(end, m.log_time)
+            if ch.topic_name == "node.status":
+                try:
+                    st = decode_recorded(m)
+                except MessageError:
+                    continue  # a bad heartbeat costs its counters, not the report
+                if isinstance(st, NodeStatus):
+                    sup = {
+                        k[len(SUPERSEDED) :]: v
+                        for k, v in st.counters.items()
+                        if k.startswith(SUPERSEDED)
+                    }
+                    if sup:
+                        superseded[st.node] = sup
         rep = f.report
         return InfoReport(
             path=str(path),
@@ -221,6 +333,7 @@ def info(path: str | Path) -> InfoReport:
             recorder_counts=f.recorded_counts(),
             start_meta=f.meta(META_START) or {},
             stop_meta=f.meta(META_STOP) or {},
+            superseded=superseded,
         )
 
 

@@ -16,8 +16,11 @@ Two layers:
   from the subscriber thread, queues them (bounded in bytes; when full it *blocks* the
   caller, which Zenoh's BLOCK congestion turns into back-pressure, instead of dropping),
   and a writer thread decodes only each message's header (seq, stamp) and writes it. Per
-  topic it counts received, written, dropped and seq gaps, so nothing is lost silently;
-  the counts are readable live (`stats()`) and stored in the file's metadata on close.
+  topic it counts received, written, dropped, and the seq accounting of
+  beltgrip/recording/accounting.py (gaps lost on the bus with the time they span, apart
+  from a node's intended skips and from reset or forged seqs), so nothing is lost
+  silently and nothing intended reads as a loss; the counts are readable live
+  (`stats()`) and stored in the file's metadata on close.
 
 File contents (what `beltgrip info` and independent readers see):
 - one channel per concrete key (e.g. `hand0/camera/color`), message encoding `msgpack`,
@@ -65,6 +68,7 @@ from mcap.records import (
 )
 from mcap.records import Header as McapHeader
 
+from beltgrip.recording.accounting import SeqCount, saturating_add, seq_is_copied
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import json_schema
 from beltgrip.schemas.messages import Header
@@ -483,28 +487,26 @@ def read_header(data: bytes | memoryview) -> Header:
 
 
 @dataclass
-class TopicStats:
-    """Counts for one channel (concrete key).
+class TopicStats(SeqCount):
+    """Counts for one channel (concrete key): the seq accounting (`SeqCount`: gaps, their
+    span, skips, jumps) plus what the recorder itself did.
 
     While recording, `received - written` includes messages still queued for the writer
     thread, which are not lost: `lost` counts only what will never be written (dropped
-    when the queue was full, and seq gaps upstream). Once the recorder has closed, any
-    message still unwritten (a write error) is lost too: see `lost_at_close`."""
+    when the queue was full, and seq gaps upstream). Once the recorder has closed, any message still
+    unwritten (a write error) is lost too: see `lost_at_close`. Skipped seqs (a node's
+    intended skipping, `SeqCount`) are never losses."""
 
     topic: str = ""
     received: int = 0
     written: int = 0
     dropped: int = 0
-    seq_gaps: int = 0
-    seq_backwards: int = 0
     undecodable: int = 0
     bytes: int = 0
-    first_seq: int = -1
-    last_seq: int = -1
 
     @property
     def lost(self) -> int:
-        return self.dropped + self.seq_gaps
+        return saturating_add(self.dropped, self.seq_gaps)
 
     @property
     def pending(self) -> int:
@@ -513,7 +515,7 @@ class TopicStats:
 
     @property
     def lost_at_close(self) -> int:
-        return self.lost + self.pending
+        return saturating_add(self.lost, self.pending)
 
 
 @dataclass(frozen=True)
@@ -555,14 +557,42 @@ class RecordingSummary:
     blocked: int = 0
 
     def lines(self) -> list[str]:
-        """The table printed when the recorder stops."""
-        out = [f"{'topic':<34} {'received':>9} {'written':>9} {'dropped':>8} {'seq gaps':>9}"]
+        """The table printed when the recorder stops.
+
+        Losses (dropped, unwritten, seq gaps with the time they span) are apart from what
+        is not a loss: seqs a node skipped on purpose (`skipped`) and jumps of a reset or
+        forged seq (`jumps`), so a healthy run says "no losses"."""
+        out = [
+            f"{'topic':<34} {'received':>9} {'written':>9} {'dropped':>8} {'seq gaps':>9} "
+            f"{'over s':>8} {'skipped':>8} {'jumps':>6}"
+        ]
         for key in sorted(self.stats):
             s = self.stats[key]
-            out.append(f"{key:<34} {s.received:>9} {s.written:>9} {s.dropped:>8} {s.seq_gaps:>9}")
-        lost = sum(s.lost_at_close for s in self.stats.values())
+            out.append(
+                f"{key:<34} {s.received:>9} {s.written:>9} {s.dropped:>8} {s.seq_gaps:>9} "
+                f"{s.seq_gap_s:>8.3f} {s.seq_skipped:>8} {s.seq_jumps:>6}"
+            )
+        st = self.stats.values()
+        lost = sum(s.lost_at_close for s in st)
+        gaps, gap_s = sum(s.seq_gaps for s in st), sum(s.seq_gap_s for s in st)
+        unwritten = sum(s.dropped + s.pending for s in st)
         out.append(f"files: {', '.join(str(f) for f in self.files)}")
-        out.append("no losses" if lost == 0 else f"LOST {lost} messages (see table)")
+        if lost == 0:
+            out.append("no losses")
+        else:
+            out.append(
+                f"LOST {lost} messages: {gaps} missing on the bus over {gap_s:.3f} s, "
+                f"{unwritten} received but not written (see table)"
+            )
+        skipped = sum(s.seq_skipped for s in st)
+        if skipped:
+            out.append(
+                f"{skipped} seqs skipped by the nodes that derive them (keep-latest, "
+                "overlay_every): intended, not losses"
+            )
+        jumps = sum(s.seq_jumps for s in st)
+        if jumps:
+            out.append(f"{jumps} seq jumps (a source reset or a forged seq): not counted as losses")
         if self.blocked:
             out.append(f"queue full {self.blocked} times: publishers were held back")
         if self.error:
@@ -610,22 +640,16 @@ class Recorder:
         # the header is decoded here, before any drop, so seq gaps measure what was lost
         # *upstream* (on the bus) and never double-count the recorder's own drops
         try:
-            seq: int | None = read_header(data).seq
+            head: Header | None = read_header(data)
         except (msgspec.DecodeError, msgspec.ValidationError, ValueError):
-            seq = None
+            head = None
         with self._cv:
             st = self._stat(key)
             st.received += 1
-            if seq is None:
+            if head is None:
                 st.undecodable += 1
-            elif st.last_seq >= 0:
-                if seq > st.last_seq + 1:
-                    st.seq_gaps += seq - st.last_seq - 1
-                elif seq <= st.last_seq:
-                    st.seq_backwards += 1
-                st.last_seq = seq
             else:
-                st.first_seq = st.last_seq = seq
+                st.count_seq(head.seq, head.stamp_ns, seq_is_copied(st.topic))
             if self._closing or self.error:
                 st.dropped += 1
                 return
