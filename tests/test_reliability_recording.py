@@ -4,7 +4,8 @@ Full disk: the recorder runs in a child process whose file-size limit (RLIMIT_FS
 SIGXFSZ ignored) makes a write fail part-way through the recording, as a full disk does
 (the error is EFBIG "File too large" instead of ENOSPC, the code path is the same: a
 write raising OSError). The recorder must stop with a clear error, and the file written so
-far must still be readable (every complete chunk) and recoverable.
+far must still be readable (every complete chunk) and recoverable, and its count of
+messages written must be what a reader gets back.
 """
 
 from __future__ import annotations
@@ -46,7 +47,9 @@ CHILD = textwrap.dedent(
         rec.receive(topics.key("camera.color"), encode(img))
         time.sleep(0.002)
     summary = rec.close()
-    print(json.dumps({"error": summary.error}))
+    st = summary.stats[topics.key("camera.color")]
+    print(json.dumps({"error": summary.error, "received": st.received, "written": st.written,
+                      "lost": st.lost_at_close, "lines": summary.lines()}))
     """
 )
 
@@ -60,7 +63,8 @@ def test_recorder_on_a_full_disk_errors_clearly_and_keeps_what_it_wrote(tmp_path
         timeout=60,
     )
     assert res.returncode == 0, res.stderr  # the recorder itself did not crash
-    error = json.loads(res.stdout.strip().splitlines()[-1])["error"]
+    result = json.loads(res.stdout.strip().splitlines()[-1])
+    error = result["error"]
     assert "File too large" in error or "No space" in error, error
     assert path.stat().st_size <= LIMIT
     with open_recording(path) as f:
@@ -74,6 +78,11 @@ def test_recorder_on_a_full_disk_errors_clearly_and_keeps_what_it_wrote(tmp_path
     recover(path, out)
     with open_recording(out, allow_damaged=False) as f:
         assert len(list(f.messages())) == len(msgs)
+    # "written" is what reached the file: the chunk that failed, and any still open, are
+    # not, and they are counted lost (before, they were "written": 10 written, 8 kept)
+    assert result["written"] == len(msgs), (result, len(msgs))
+    assert result["lost"] == result["received"] - len(msgs) > 0, result
+    assert any(f"LOST {result['lost']} messages" in line for line in result["lines"]), result
 
 
 @pytest.fixture(scope="module")

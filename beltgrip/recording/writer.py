@@ -16,11 +16,11 @@ Two layers:
   from the subscriber thread, queues them (bounded in bytes; when full it *blocks* the
   caller, which Zenoh's BLOCK congestion turns into back-pressure, instead of dropping),
   and a writer thread decodes only each message's header (seq, stamp) and writes it. Per
-  topic it counts received, written, dropped, and the seq accounting of
-  beltgrip/recording/accounting.py (gaps lost on the bus with the time they span, apart
-  from a node's intended skips and from reset or forged seqs), so nothing is lost
-  silently and nothing intended reads as a loss; the counts are readable live
-  (`stats()`) and stored in the file's metadata on close.
+  topic it counts received, written (in a chunk that reached the file), dropped, and the
+  seq accounting of beltgrip/recording/accounting.py (gaps lost on the bus with the time
+  they span, apart from a node's intended skips and from reset or forged seqs), so
+  nothing is lost silently and nothing intended reads as a loss; the counts are readable
+  live (`stats()`) and stored in the file's metadata on close.
 
 File contents (what `beltgrip info` and independent readers see):
 - one channel per concrete key (e.g. `hand0/camera/color`), message encoding `msgpack`,
@@ -201,11 +201,23 @@ class McapWriter:
     """One chunked, indexed MCAP file written from encoded message bytes.
 
     Not thread-safe: one thread (the recorder's writer thread) calls it.
+
+    `on_chunk_written(counts)` is called once a chunk's bytes have reached the file (and
+    the disk, with `fsync`), with `{channel id: (messages, bytes)}` of that chunk: what
+    a reader gets back even if a later write fails. A message handed to `add_message` is
+    not on disk before then (it sits in the open chunk), so this, not `add_message`, is
+    where the recorder counts it written.
     """
 
-    def __init__(self, path: str | Path, options: WriterOptions | None = None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        options: WriterOptions | None = None,
+        on_chunk_written: Callable[[dict[int, tuple[int, int]]], None] | None = None,
+    ) -> None:
         self.path = Path(path)
         self.options = options or WriterOptions()
+        self._on_chunk_written = on_chunk_written
         self._comp_name, self._compress = _compressor(self.options)
         try:
             self._f: BinaryIO = open(self.path, "wb")  # noqa: SIM115 (closed in close())
@@ -224,6 +236,7 @@ class McapWriter:
         self._parts: list[bytes] = []
         self._chunk_bytes = 0
         self._chunk_index: dict[int, list[tuple[int, int]]] = {}
+        self._chunk_counts: dict[int, tuple[int, int]] = {}  # channel -> (messages, bytes)
         self._chunk_start = 0
         self._chunk_end = 0
         self._chunk_opened_at = 0.0
@@ -292,6 +305,8 @@ class McapWriter:
             self._chunk_start = self._chunk_end = log_time
             self._chunk_opened_at = time.monotonic()
         self._chunk_index.setdefault(channel_id, []).append((log_time, self._chunk_bytes))
+        n, nbytes = self._chunk_counts.get(channel_id, (0, 0))
+        self._chunk_counts[channel_id] = (n + 1, nbytes + len(data))
         head = _MSG_HEAD.pack(
             Opcode.MESSAGE,
             22 + len(data),
@@ -323,11 +338,17 @@ class McapWriter:
 
     def flush_chunk(self) -> None:
         """Compress and write the open chunk and its message indexes, then flush to the OS
-        (which survives a kill -9; `fsync` also survives a power cut)."""
+        (which survives a kill -9; `fsync` also survives a power cut).
+
+        The chunk is flushed (and fsynced) before its message indexes are written, and
+        reported to `on_chunk_written` then: a complete chunk is readable without its
+        indexes (`beltgrip recover` rebuilds them), so a write failing after it does not
+        make its messages lost."""
         if not self._parts:
             return
         records = b"".join(self._parts)
         self._parts.clear()
+        counts, self._chunk_counts = self._chunk_counts, {}
         crc = zlib.crc32(records)
         compressed = self._compress(records)
         comp = self._comp_name.encode()
@@ -342,6 +363,11 @@ class McapWriter:
             + struct.pack("<Q", len(compressed))
         )
         self._f.write(compressed)
+        self._f.flush()
+        if self.options.fsync:
+            os.fsync(self._f.fileno())
+        if self._on_chunk_written is not None:
+            self._on_chunk_written(counts)
         chunk_length = self._f.tell() - offset
         index_start = self._f.tell()
         offsets: dict[int, int] = {}
@@ -369,8 +395,6 @@ class McapWriter:
         self._chunk_index = {}
         self._chunk_bytes = 0
         self._f.flush()
-        if self.options.fsync:
-            os.fsync(self._f.fileno())
 
     @property
     def bytes_written(self) -> int:
@@ -491,9 +515,12 @@ class TopicStats(SeqCount):
     """Counts for one channel (concrete key): the seq accounting (`SeqCount`: gaps, their
     span, skips, jumps) plus what the recorder itself did.
 
-    While recording, `received - written` includes messages still queued for the writer
-    thread, which are not lost: `lost` counts only what will never be written (dropped
-    when the queue was full, and seq gaps upstream). Once the recorder has closed, any message still
+    `written` counts messages in chunks that reached the file (flushed to the OS, fsynced
+    with `fsync`), not those still in the open chunk: after a disk-full error, `written`
+    is what a reader or `beltgrip recover` gets back. While recording, `received -
+    written` includes messages queued or in the open chunk, which are not lost: `lost`
+    counts only what will never be written (dropped when the queue was full or after an
+    error, and seq gaps upstream). Once the recorder has closed, any message still
     unwritten (a write error) is lost too: see `lost_at_close`. Skipped seqs (a node's
     intended skipping, `SeqCount`) are never losses."""
 
@@ -510,7 +537,8 @@ class TopicStats(SeqCount):
 
     @property
     def pending(self) -> int:
-        """Received, not dropped, not yet written (queued, or unwritten after an error)."""
+        """Received, not dropped, not yet on disk (queued, in the open chunk, or unwritten
+        after an error)."""
         return self.received - self.written - self.dropped
 
     @property
@@ -628,6 +656,7 @@ class Recorder:
         self._writer: McapWriter | None = None
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
+        self._channel_keys: dict[int, str] = {}
         self._file_counts: dict[str, int] = {}
         self._open_file()  # fail here, in the caller's thread, if the path is unusable
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
@@ -689,10 +718,11 @@ class Recorder:
     def _open_file(self) -> None:
         split = self.options.split_bytes or self.options.split_duration_s
         path = split_path(self.path, self._file_index) if split else self.path
-        self._writer = McapWriter(path, self.options.writer)
+        self._writer = McapWriter(path, self.options.writer, self._chunk_written)
         self._files.append(path)
         self._schema_ids = {}
         self._channel_ids = {}
+        self._channel_keys = {}
         self._file_counts = {}
         meta = dict(self._info)
         meta.update(
@@ -708,6 +738,7 @@ class Recorder:
         w = self._writer
         if w is None:
             return
+        w.flush_chunk()  # first: the counts below then include the last chunk as written
         now = time.time_ns()
         meta = {
             "stop_wall_time": wall_time_iso(now),
@@ -739,7 +770,18 @@ class Recorder:
             meta["beltgrip.type"] = name
         cid = self._writer.add_channel(key, schema_id, MESSAGE_ENCODING, meta)
         self._channel_ids[key] = cid
+        self._channel_keys[cid] = key
         return cid
+
+    def _chunk_written(self, counts: dict[int, tuple[int, int]]) -> None:
+        """McapWriter's report of a chunk on disk: only now are its messages `written`."""
+        with self._cv:
+            for cid, (n, nbytes) in counts.items():
+                key = self._channel_keys[cid]
+                st = self._stats[key]
+                st.written += n
+                st.bytes += nbytes
+                self._file_counts[key] = self._file_counts.get(key, 0) + n
 
     def _write_one(self, key: str, data: bytes, log_time: int) -> None:
         seq, stamp = 0, log_time
@@ -750,11 +792,6 @@ class Recorder:
             pass  # counted as undecodable on receipt; written as received
         assert self._writer is not None
         self._writer.add_message(self._channel(key), log_time, stamp, seq, data)
-        with self._cv:
-            st = self._stats[key]
-            st.written += 1
-            st.bytes += len(data)
-        self._file_counts[key] = self._file_counts.get(key, 0) + 1
 
     def _maybe_split(self) -> None:
         w = self._writer
@@ -780,10 +817,11 @@ class Recorder:
                 batch = list(self._queue)
                 self._queue.clear()
                 closing = self._closing
-            i = 0
+            handed = 0  # messages of the batch given to the writer
             try:
                 for i, (key, data, t) in enumerate(batch):
                     self._write_one(key, data, t)
+                    handed = i + 1
                     with self._cv:
                         self._queued_bytes -= len(data)
                         self._cv.notify_all()
@@ -795,7 +833,10 @@ class Recorder:
             except Exception as exc:  # disk full, I/O error: stop writing, count the rest
                 with self._cv:
                     self.error = f"{type(exc).__name__}: {exc}"
-                    for key, _data, _t in batch[i:]:
+                    # never given to the writer: dropped. Given to it but not in a chunk
+                    # that reached the file (the one that failed): neither written nor
+                    # dropped, so `pending`, and lost at close.
+                    for key, _data, _t in [*batch[handed:], *self._queue]:
                         self._stats[key].dropped += 1
                     self._queue.clear()
                     self._queued_bytes = 0
