@@ -1,16 +1,23 @@
-"""Recorder and replayer nodes over a real Zenoh router: same bytes as in-process."""
+"""Recorder and replayer nodes over a real Zenoh router: same bytes as in-process; and
+`beltgrip record` beside a pipeline's recorder, each with its own status key."""
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
+import threading
 from pathlib import Path
 
-from helpers import launch, write_pipeline
+import zenoh
+from helpers import client_session, endpoint, launch, wait_until, write_pipeline
 
 from beltgrip.nodes.test_pattern import make_frame
 from beltgrip.recording.reader import TopicFilter, open_recording
 from beltgrip.recording.writer import Recorder
+from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode, encode
-from beltgrip.schemas.messages import Image
+from beltgrip.schemas.messages import Image, NodeStatus
 
 N = 30
 
@@ -77,3 +84,56 @@ def test_recorder_node_and_replayer_node_round_trip(tmp_path: Path) -> None:
     assert proc.returncode == 0, out
     again = _frames(sub / "again.mcap")
     assert [m.data for m in again] == [m.data for m in live], out
+
+
+def test_beltgrip_record_beside_a_pipeline_recorder_has_its_own_status_key(
+    tmp_path: Path,
+) -> None:
+    """Both used to publish on `nodes/recorder/status`: two processes' heartbeats on one
+    key, neither readable (and a lock-step simulator could take one for the other)."""
+    pipeline, port = write_pipeline(
+        tmp_path, {"recorder": {"type": "recorder", "params": {"output": "pipe.mcap"}}}
+    )
+    proc = launch(pipeline)
+    seen: dict[str, list[NodeStatus]] = {}
+    lock = threading.Lock()
+
+    def on(sample: zenoh.Sample) -> None:
+        st = decode(NodeStatus, sample.payload.to_bytes())
+        with lock:
+            seen.setdefault(str(sample.key_expr), []).append(st)
+
+    def recorders() -> dict[str, list[NodeStatus]]:
+        with lock:
+            return {
+                k: list(v) for k, v in seen.items() if any("subscribed" in s.counters for s in v)
+            }
+
+    session = client_session(port)
+    record = None
+    try:
+        sub = session.declare_subscriber(topics.wildcard("node.status"), on)
+        record = subprocess.Popen(
+            [sys.executable, "-m", "beltgrip.cli", "record", "-o", str(tmp_path / "cli.mcap")]
+            + ["--connect", endpoint(port)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        found = wait_until(lambda: len(recorders()) >= 2, 60)
+        sub.undeclare()
+    finally:
+        for p in (record, proc):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        out = [p.communicate(timeout=60)[0] for p in (record, proc) if p is not None]
+        session.close()
+    got = recorders()
+    assert found, (sorted(seen), out)
+    assert topics.key("node.status", node="recorder") in got, sorted(got)
+    cli_keys = [k for k in got if k.endswith(f"-{record.pid}/status")]
+    assert len(cli_keys) == 1 and cli_keys[0].split("/")[-2].startswith("record-"), sorted(got)
+    for key, statuses in got.items():  # one publisher per key: one node, seqs in order
+        assert {s.node for s in statuses} == {key.split("/")[-2]}, key
+        seqs = [s.header.seq for s in statuses]
+        assert seqs == sorted(set(seqs)), (key, seqs)

@@ -7,6 +7,12 @@ that much; `beltgrip recover` makes a crashed file indexed again. Per-topic rece
 written and seq-gap counts are logged while recording, printed on exit (Ctrl-C) and stored
 in the file's `beltgrip.stop` metadata.
 
+Its status is published as node `record-<host>-<pid>` (or `--name`), on a key of its own:
+a pipeline's recorder is node `recorder`, and two publishers on one status key make both
+unreadable (interleaved seqs, counters of one process overwriting the other's), and a
+lock-step simulator waiting for its pipeline's `recorder` would take this one's
+`subscribed` for it.
+
 Examples:
   beltgrip record -o run.mcap --connect tcp/127.0.0.1:7447
   beltgrip record -o run.mcap --pipeline pipelines/sim.toml --exclude 'camera.depth'
@@ -16,6 +22,9 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import socket
 import sys
 
 from beltgrip.hand import ConfigError
@@ -85,7 +94,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="fsync every chunk (survives a power cut, not only a crash)",
     )
+    parser.add_argument(
+        "--name",
+        default=None,
+        help="node name for the status key (default: record-<host>-<pid>)",
+    )
     add_bus_arguments(parser)
+
+
+def default_node_name(host: str | None = None, pid: int | None = None) -> str:
+    """`record-<host>-<pid>`: unique per process, and never a pipeline node's name (they
+    are identifiers without the host and pid); characters a key cannot hold become `-`."""
+    host = socket.gethostname() if host is None else host
+    pid = os.getpid() if pid is None else pid
+    return re.sub(r"[^A-Za-z0-9_.-]", "-", f"record-{host}-{pid}")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -116,8 +138,16 @@ def main(args: argparse.Namespace) -> int:
 
     # `-o` is relative to the current folder, not to the pipeline's
     params.output = str(pathlib.Path(params.output).absolute())
+    name = args.name or default_node_name()
+    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+        print(
+            f"beltgrip record: --name {name!r}: use letters, digits, '_', '.', '-' only "
+            "(it is part of the status key)",
+            file=sys.stderr,
+        )
+        return 2
     return run_node(
-        "recorder",
+        name,
         "recorder",
         recorder.run,
         params,
