@@ -2,8 +2,14 @@
 
 A thin loop around `beltgrip.dynamixel.bridge.MotorBridge` (all logic, safety included,
 lives there): it cycles the bus at `rate_hz` (one sync read, one bulk write), publishes
-each HandState read, hands every command to the bridge (which rejects and counts bad
-ones), and reports faults by motor through ctx.error and the NodeStatus counters.
+a HandState every cycle (with each motor's health, faults included), hands every command
+to the bridge (which rejects and counts bad ones), logs each change of a motor's health
+(fault, recovered) and counts faults by motor in NodeStatus.
+
+Reboots: a motor with a Shutdown error (overload, overheating, electrical shock) keeps its
+torque off until rebooted, and the bridge never reboots one on its own (the cause, e.g. a
+finger pressing a jammed object, may still be there). The operator asks for it with
+`beltgrip reboot-motors` (a MotorRequest on motors.request) once the cause is fixed.
 
 Timing figures go into NodeStatus: gauges `read_us`, `write_us` (the last cycle's sync
 read and bulk write), and the rate `cycles` (cycles per second over the last second).
@@ -23,7 +29,7 @@ from beltgrip.dynamixel import units
 from beltgrip.dynamixel.bridge import MotorBridge, StartupError
 from beltgrip.dynamixel.bus import BusError, SdkBus
 from beltgrip.nodes.runtime import NodeContext
-from beltgrip.schemas.messages import HandCommand
+from beltgrip.schemas.messages import HandCommand, MotorRequest
 
 STOP_RANK = 1  # stops with the controller: belts stop and fingers hold before the bus goes
 
@@ -92,7 +98,16 @@ def run(ctx: NodeContext, params: Params) -> int:
         if emu:
             emu.close()
         return 2
-    bridge = MotorBridge(bus, hand, check_deadline=params.check_deadline)
+    try:
+        bridge = MotorBridge(
+            bus, hand, check_deadline=params.check_deadline, rate_hz=params.rate_hz
+        )
+    except ValueError as exc:  # the watchdog cannot be set from these settings
+        ctx.error(str(exc))
+        bus.close()
+        if emu:
+            emu.close()
+        return 2
     try:
         return _loop(ctx, params, bridge)
     except StartupError as exc:
@@ -112,13 +127,17 @@ def _loop(ctx: NodeContext, params: Params, bridge: MotorBridge) -> int:
     pub = ctx.publisher("hand.state")
     pub.put(first)
     ctx.subscribe("control.command")
-    ctx.log(f"4 motors up, cycling at {params.rate_hz} Hz")
+    ctx.subscribe("motors.request")
+    ctx.log(
+        f"4 motors up, cycling at {params.rate_hz} Hz, bus watchdog {bridge.watchdog_units * 20} ms"
+    )
     period = 1.0 / params.rate_hz
     next_t = time.monotonic()
     window_t, window_n = next_t, 0
-    last_faults: dict[str, str] = {}
     last_rejection = ""
     for ev in ctx.events(timeout_s=period / 2):
+        if isinstance(ev.msg, MotorRequest):
+            _reboot(ctx, bridge, ev.msg)
         if isinstance(ev.msg, HandCommand):
             problem = bridge.submit(ev.msg)
             if problem:
@@ -138,15 +157,21 @@ def _loop(ctx: NodeContext, params: Params, bridge: MotorBridge) -> int:
         if now - window_t >= 1.0:
             ctx.rate("cycles", window_n / (now - window_t))
             window_t, window_n = now, 0
-        if report.state is not None:
-            pub.put(report.state)
+        pub.put(report.state)
         if report.holding:
             ctx.count("cycles_holding")
-        for role, fault in report.faults.items():
+        for role in report.faults:
             ctx.count(f"fault:{role}")
-            if last_faults.get(role) != fault:
-                ctx.error(f"{role}: {fault}")
-        for role in set(last_faults) - set(report.faults):
-            ctx.log(f"{role}: recovered")
-        last_faults = report.faults
+        for event in bridge.health.events:
+            (ctx.log if ": recovered" in event else ctx.error)(event)
     return 0
+
+
+def _reboot(ctx: NodeContext, bridge: MotorBridge, req: MotorRequest) -> None:
+    """An operator's reboot request: which motors, then the result, in the log."""
+    roles = [req.motor] if req.motor else None
+    wanted = req.motor or ", ".join(bridge.health.needing_reboot()) or "none needed"
+    ctx.log(f"reboot requested (seq {req.header.seq}): {wanted}")
+    ctx.count("reboot_requests")
+    for role, why in bridge.reboot(roles).items():
+        ctx.error(f"reboot of {role} failed: {why}")

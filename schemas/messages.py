@@ -112,6 +112,25 @@ class CameraInfo(Message):
             raise ValueError(f"focal lengths must be positive, got fx={self.fx} fy={self.fy}")
 
 
+MotorHealthState = Literal["ok", "stale", "fault"]
+
+
+class MotorHealth(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """One motor as the bridge last knew it.
+
+    `stale`: its last read failed, but for less than the fault time (a lost reply is
+    retried next cycle). `fault`: it failed for longer, or reported a hardware error, a
+    watchdog expiry, torque off or a reboot; `reason` names it. `age_ms` is the time since
+    its last good read (0 when read this cycle). `torque_on` is Torque Enable as last read.
+    `needs_reboot`: a shutdown error, which only a Reboot instruction clears."""
+
+    state: MotorHealthState
+    reason: str = ""
+    age_ms: float = 0.0
+    torque_on: bool = True
+    needs_reboot: bool = False
+
+
 class HandState(Message):
     """What the motors (or the simulator's model of them) report each cycle.
 
@@ -127,9 +146,16 @@ class HandState(Message):
     belt_vel_mm_s: LR
     current_ma: list[float]
     hw_error: list[int]
+    # True only when every motor's Torque Enable was read as 1 (never assumed).
     torque_enabled: bool
     # Per motor: read successfully this cycle (empty: all, e.g. from the simulator).
     motor_ok: list[bool] = []
+    # Per motor, in the order above: the bridge's verdict (empty: all ok, the simulator).
+    health: list[MotorHealth] = []
+
+    def healthy(self) -> bool:
+        """Every motor ok: the only state a controller may plan a motion on."""
+        return all(h.state == "ok" for h in self.health)
 
 
 class ObjectObservation(Message):
@@ -238,6 +264,18 @@ class Goal(Message):
     continuous: bool = False
 
 
+class MotorRequest(Message):
+    """An operator's request to the motor bridge (`beltgrip reboot-motors`).
+
+    `reboot`: send a Reboot instruction to `motor` (a role, e.g. "belt_left", or "" for
+    every motor whose health says needs_reboot), then re-configure it; the only way out of
+    a Shutdown error, which the bridge never clears on its own (health.py says why)."""
+
+    header: Header
+    action: Literal["reboot"]
+    motor: str = ""
+
+
 TrialStatus = Literal["running", "success", "drop", "stall", "timeout"]
 
 
@@ -276,6 +314,7 @@ ALL_MESSAGES: tuple[type[Message], ...] = (
     HandCommand,
     ControllerState,
     Goal,
+    MotorRequest,
     SimTruth,
     NodeStatus,
 )

@@ -66,6 +66,14 @@ TOPICS: dict[str, Topic] = {
             "eqs. (1)-(11) intermediates",
         ),
         Topic("control.goal", "control/goal", m.Goal, "block", "latest", "X, Y, theta goal"),
+        Topic(
+            "motors.request",
+            "motors/request",
+            m.MotorRequest,
+            "block",
+            "all",
+            "an operator's reboot request to the motor bridge",
+        ),
         Topic("sim.truth", "sim/truth", m.SimTruth, "block", "all", "simulator ground truth"),
         Topic("node.status", "nodes/*/status", m.NodeStatus, "block", "all", "heartbeats"),
     )

@@ -16,7 +16,12 @@ from hypothesis import strategies as st
 
 from beltgrip.dynamixel import control_table as ct
 from beltgrip.dynamixel import safety, units
-from beltgrip.dynamixel.bridge import FINGER_MODE, MotorBridge, StartupError
+from beltgrip.dynamixel.bridge import (
+    FINGER_MODE,
+    RECOVER_AFTER_CYCLES,
+    MotorBridge,
+    StartupError,
+)
 from beltgrip.dynamixel.bus import BusError, SdkBus, with_retries
 from beltgrip.dynamixel.emulator import Emulator
 from beltgrip.hand import load_hand
@@ -251,20 +256,50 @@ def test_a_lost_reply_is_retried_and_the_cycle_succeeds(emu: Emulator, bridge: M
     emu.faults[IDS["finger_right"]].drop_next = 1
     emu.faults[IDS["belt_left"]].corrupt_next = 1
     rep = bridge.cycle(T0)
-    assert rep.faults == {} and rep.state is not None
+    assert rep.faults == {} and rep.state.healthy()
     assert emu.stats.dropped == 1
 
 
-def test_an_absent_motor_is_reported_by_name(emu: Emulator, bridge: MotorBridge) -> None:
+def health(rep, role: str):
+    return rep.state.health[units.ROLES.index(role)]
+
+
+def test_an_absent_motor_holds_the_whole_hand_and_recovers_by_policy(
+    emu: Emulator, bridge: MotorBridge
+) -> None:
+    """A motor that stops answering: the state keeps coming with that motor stale, then
+    in fault after a command's validity; the hand holds (both belts, not only that one),
+    and moves again only after RECOVER_AFTER_CYCLES clean cycles."""
+    go = cmd(bl=20.0, br=20.0, deadline=T0 + 10**12)
+    bridge.submit(go, T0)
+    assert not bridge.cycle(T0).holding
     emu.faults[IDS["belt_right"]].absent = True
-    rep = bridge.cycle(T0)
-    assert rep.state is None  # a state with a stale motor in it would mislead the controller
-    assert list(rep.faults) == ["belt_right"] and "no status packet" in rep.faults["belt_right"]
+    rep = bridge.cycle(T0 + MS)
+    assert rep.state is not None and rep.state.motor_ok == [True, True, True, False]
+    h = health(rep, "belt_right")
+    assert h.state == "stale" and "no status packet" in h.reason and h.age_ms == 1.0
+    assert rep.holding  # stale is not ok: no motion on a motor we cannot see
+    assert reg(emu, "belt_left", "goal_velocity") == 0  # the other belt stopped too
     assert bridge.counters["fault:belt_right"] == 1
-    # the other motors were still read and written
-    assert "belt_left" in bridge.fresh and reg(emu, "belt_left", "goal_velocity") == 0
+    bridge.submit(go, T0 + 101 * MS)
+    rep = bridge.cycle(T0 + 101 * MS)
+    h = health(rep, "belt_right")
+    assert h.state == "fault" and h.age_ms == 101.0 and "no good read within 100 ms" in h.reason
+    assert not rep.state.healthy()
     emu.faults[IDS["belt_right"]].absent = False
-    assert bridge.cycle(T0 + MS).faults == {}
+    t = T0 + 102 * MS
+    cycles = 0
+    while cycles < 3 * RECOVER_AFTER_CYCLES:
+        bridge.submit(go, t)
+        rep = bridge.cycle(t)
+        t += 10 * MS
+        cycles += 1
+        if not rep.holding:
+            break
+    # the slow cycles around the outage also count against it (a degraded bus)
+    assert cycles >= RECOVER_AFTER_CYCLES
+    assert rep.state.healthy() and rep.faults == {}
+    assert reg(emu, "belt_left", "goal_velocity") != 0
 
 
 def test_persistent_corruption_and_late_replies_are_faults(
@@ -280,14 +315,92 @@ def test_persistent_corruption_and_late_replies_are_faults(
     assert "no status packet" in rep.faults["belt_left"]
     emu.faults[IDS["belt_left"]].delay_s = 0.0
     bridge.bus.port.clearPort()
-    assert bridge.cycle(T0 + 100 * MS).faults == {}
+    # The late replies held the bus for longer than the watchdog: the other motors may
+    # have stopped on their own meanwhile; either way the bridge recovers them.
+    t = T0 + 2 * MS
+    for _ in range(3 * RECOVER_AFTER_CYCLES):
+        rep = bridge.cycle(t)
+        t += 10 * MS
+        if rep.state.healthy():
+            break
+    assert [h.state for h in rep.state.health] == ["ok"] * 4, rep.state.health
 
 
-def test_overload_is_reported_and_torque_shown_off(emu: Emulator, bridge: MotorBridge) -> None:
-    emu.set_hardware_error(IDS["finger_left"], ct.HW_OVERLOAD)
+def test_overload_needs_a_reboot_and_torque_is_reported_as_read(
+    emu: Emulator, bridge: MotorBridge
+) -> None:
+    """A shutdown error turns the motor's torque off until a reboot: the bridge holds the
+    hand, reports the torque it read, does not call the motor recovered when the bits
+    clear, and a reboot (belts only) brings it back through the recovery cycles."""
+    bridge.submit(cmd(bl=20.0, br=20.0, deadline=T0 + 10**12), T0)
+    bridge.cycle(T0)
+    emu.set_hardware_error(IDS["belt_left"], ct.HW_OVERLOAD)
+    rep = bridge.cycle(T0 + MS)
+    h = health(rep, "belt_left")
+    assert h.state == "fault" and h.needs_reboot and "overload" in h.reason
+    assert not h.torque_on and not rep.state.torque_enabled
+    assert rep.holding and reg(emu, "belt_right", "goal_velocity") == 0
+    emu.command(f"clear {IDS['belt_left']}")  # the cause went away, the torque did not return
+    rep = bridge.cycle(T0 + 2 * MS)
+    h = health(rep, "belt_left")
+    assert h.state == "fault" and h.needs_reboot and not rep.state.torque_enabled
+    assert "torque found off" in h.reason
+    assert "turn count" in bridge.reboot(["finger_left"])["finger_left"]
+    assert bridge.reboot() == {}  # what needs it: belt_left
+    assert reg(emu, "belt_left", "torque_enable") == 1
+    assert reg(emu, "belt_left", "bus_watchdog") == bridge.watchdog_units
+    t = T0 + 3 * MS
+    for _ in range(RECOVER_AFTER_CYCLES):
+        rep = bridge.cycle(t)
+        t += 10 * MS
+    assert rep.state.healthy() and rep.state.torque_enabled
+
+
+def test_the_bus_watchdog_is_armed_cleared_at_start_and_disarmed_at_stop(emu: Emulator) -> None:
+    bus = SdkBus(emu.port, HAND.motors.baud, tries=3, rx_timeout_ms=RX_TIMEOUT_MS)
+    try:
+        m = emu.motors[IDS["belt_left"]]
+        with emu.lock:  # left by a bridge that died with torque on
+            m.set("bus_watchdog", -1)
+        b = MotorBridge(bus, HAND, clock=lambda: T0)
+        b.start()
+        assert b.watchdog_units == math.ceil(HAND.motors.command_timeout_ms / 20)
+        assert all(emu.motors[i].get("bus_watchdog") == b.watchdog_units for i in IDS.values())
+        b.stop()
+        assert all(emu.motors[i].get("bus_watchdog") == 0 for i in IDS.values())
+    finally:
+        bus.close()
+
+
+def test_a_watchdog_expiry_while_running_is_cleared_and_recovered(
+    emu: Emulator, bridge: MotorBridge
+) -> None:
+    """The bridge stalled longer than the watchdog: the motors stopped on their own and
+    locked their goals. The bridge sees -1, holds, unlocks and re-arms."""
+    with emu.lock:
+        emu.motors[IDS["belt_right"]]._trip_watchdog()
     rep = bridge.cycle(T0)
-    assert rep.faults == {"finger_left": "hardware error: overload"}
-    assert bridge.hw_error["finger_left"] == ct.HW_OVERLOAD
+    h = health(rep, "belt_right")
+    assert h.state == "fault" and "watchdog expired" in h.reason and not h.needs_reboot
+    assert reg(emu, "belt_right", "bus_watchdog") == bridge.watchdog_units
+    assert bridge.counters["watchdog_expiries"] == 1
+
+
+def test_a_slow_bus_is_a_reported_fault() -> None:
+    """Cycles at 25 Hz on a 100 Hz bridge (a motor replying 40 ms late): every motor in
+    fault, the hand holding, instead of belts stuttering on a lapsing watchdog."""
+    with emulated_hand((-20.0, 20.0)) as emu:
+        bus = SdkBus(emu.port, HAND.motors.baud, rx_timeout_ms=RX_TIMEOUT_MS)
+        b = MotorBridge(bus, HAND, clock=lambda: T0, rate_hz=100.0)
+        b.start()
+        t = T0
+        for _ in range(12):
+            b.submit(cmd(bl=20.0, br=20.0, stamp=t, deadline=t + 10**12), t)
+            rep = b.cycle(t)
+            t += 40 * MS
+        assert rep.holding
+        assert all("bus degraded: 25 cycles/s < 50" in h.reason for h in rep.state.health)
+        bus.close()
 
 
 def test_shutdown_stops_belts_holds_fingers_and_keeps_torque(

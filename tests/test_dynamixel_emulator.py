@@ -179,3 +179,75 @@ def test_crc_error_in_an_instruction_is_answered(bus) -> None:
         got += port.readPort(64)
     (pkt,) = p.Parser().feed(got)
     assert pkt.instruction == p.INST_STATUS and pkt.params[0] == p.ERR_CRC
+
+
+def test_bus_watchdog_stops_the_motor_and_locks_its_goals(timed_bus) -> None:
+    """Armed with torque on, silence longer than value x 20 ms stops the motor and reads
+    -1; goals refuse writes until 0 is written (e-manual, Bus Watchdog 98)."""
+    emu, port, ph, clock = timed_bus
+    for addr, size, val in ((11, 1, ct.MODE_VELOCITY), (64, 1, 1), (104, 4, 200), (98, 1, 5)):
+        assert getattr(ph, f"write{size}ByteTxRx")(port, 1, addr, val) == (OK, 0)
+    clock.t += 0.09  # 90 ms of silence: inside 5 x 20 ms
+    assert ph.read4ByteTxRx(port, 1, 128)[0] == 200
+    assert ph.read1ByteTxRx(port, 1, 98)[0] == 5
+    clock.t += 0.11  # 110 ms since that read: expired
+    assert ph.read1ByteTxRx(port, 1, 98)[0] == 0xFF  # -1, unsigned from the SDK
+    assert ph.read4ByteTxRx(port, 1, 104)[0] == 0  # Goal Velocity set to 0
+    assert ph.read4ByteTxRx(port, 1, 128)[0] == 0  # and reached (no profile: at once)
+    assert ph.write4ByteTxRx(port, 1, 104, 100) == (OK, p.ERR_ACCESS)  # goals locked
+    assert ph.write1ByteTxRx(port, 1, 98, 0) == (OK, 0)  # 0 clears the error
+    assert ph.write4ByteTxRx(port, 1, 104, 100) == (OK, 0)
+    # torque off: the watchdog does not run
+    assert ph.write1ByteTxRx(port, 1, 64, 0) == (OK, 0)
+    assert ph.write1ByteTxRx(port, 1, 98, 5) == (OK, 0)
+    clock.t += 1.0
+    assert ph.read1ByteTxRx(port, 1, 98)[0] == 5
+
+
+def test_bus_watchdog_holds_a_position_mode_motor_where_it_is(timed_bus) -> None:
+    emu, port, ph, clock = timed_bus
+    for addr, size, val in ((11, 1, ct.MODE_EXTENDED_POSITION), (112, 4, 100), (64, 1, 1)):
+        assert getattr(ph, f"write{size}ByteTxRx")(port, 2, addr, val) == (OK, 0)
+    assert ph.write4ByteTxRx(port, 2, 116, 40_000) == (OK, 0)
+    assert ph.write1ByteTxRx(port, 2, 98, 1) == (OK, 0)  # 20 ms
+    clock.t += 0.5
+    pos = ph.read4ByteTxRx(port, 2, 132)[0]
+    assert 0 < pos < 40_000  # stopped on the way, not at the goal
+    assert ph.read4ByteTxRx(port, 2, 116)[0] == pos
+    clock.t += 0.5
+    assert ph.read4ByteTxRx(port, 2, 132)[0] == pos
+
+
+def test_idle_ticks_trip_the_watchdog_without_a_packet() -> None:
+    """An outside tool that only watches must see the stop: serve() advances the motors
+    on its idle ticks."""
+    emu = Emulator([1]).start()
+    try:
+        m = emu.motors[1]
+        with emu.lock:
+            m.set("operating_mode", ct.MODE_VELOCITY)
+            m.set("torque_enable", 1)
+            m.set("bus_watchdog", 1)
+            m.heard(emu.clock())
+        deadline = time.monotonic() + 2.0
+        while m.get("bus_watchdog") != -1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert m.get("bus_watchdog") == -1
+    finally:
+        emu.close()
+
+
+def test_run_time_fault_commands(bus) -> None:
+    emu, port, ph = bus
+    emu.command("delay 3 400")
+    assert ph.ping(port, 3)[1] == sdk.COMM_RX_TIMEOUT
+    time.sleep(0.5)  # the late reply goes out (and is flushed by the next ping)
+    emu.command("clear 3")
+    assert ph.ping(port, 3)[1] == OK
+    emu.command("absent 2 1")
+    assert ph.ping(port, 2)[1] == sdk.COMM_RX_TIMEOUT
+    emu.command("absent 2 0")
+    assert ph.ping(port, 2)[1] == OK
+    for bad, why in (("fly 1 2", "unknown command"), ("delay 1", "takes 2"), ("drop 9 1", "ID 9")):
+        with pytest.raises(ValueError, match=why):
+            emu.command(bad)

@@ -47,7 +47,9 @@ def in_process() -> tuple[HandState, HandState, HandState]:
     their clamped top speed under the command stream, and its state once it holds."""
     with emulated_hand((-20.0, 20.0)) as emu:
         bus = SdkBus(emu.port, HAND.motors.baud, rx_timeout_ms=RX_TIMEOUT_MS)
-        bridge = MotorBridge(bus, HAND)
+        # this loop sleeps 10 ms a cycle, so it is not a 100 Hz bridge: judged at the
+        # rate it runs (a loaded machine must not make it a degraded bus)
+        bridge = MotorBridge(bus, HAND, rate_hz=50.0)
         first = bridge.start()
         t0 = time.monotonic()
         seq = 0

@@ -5,7 +5,6 @@ real dynamixel_sdk on the pty (no Zenoh)."""
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 
@@ -110,8 +109,7 @@ def test_present_registers_read_back_through_the_bridge_conversions() -> None:
     assert regs["belt_left"].current_units == 0.0
 
 
-def _cmd(seq: int, belt: float, finger: float = 0.0) -> HandCommand:
-    now = time.time_ns()
+def _cmd(seq: int, belt: float, finger: float, now: int) -> HandCommand:
     return HandCommand(Header(seq, now), LR(finger, -finger), LR(-belt, belt), now + 10**9)
 
 
@@ -131,9 +129,16 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
     start = sim.hand_state()
     theta0 = sim.truth().theta_rad
     force0 = abs(sim.grasp_force_n()[0])
-    with HilSim(HAND, sim) as hil:
+    # Lock-step: one bridge cycle per simulator step, on the simulator's clock (the
+    # emulator's watchdog, the bridge's command timeout and bus rate alike), so a machine
+    # slower than real time is not a stalled bridge.
+    def sim_ns() -> int:
+        return round(sim.sim_time_s * 1e9)
+
+    with HilSim(HAND, sim, clock=lambda: sim.sim_time_s) as hil:
         bus = SdkBus(hil.port, HAND.motors.baud, rx_timeout_ms=20)
-        bridge = MotorBridge(bus, HAND)
+        rate_hz = 1.0 / sim.params.control_period_s
+        bridge = MotorBridge(bus, HAND, clock=sim_ns, rate_hz=rate_hz)
         first = bridge.start()
         assert hil.torque_on()
         # the bridge starts from the simulator's grasp, not from pulse 0
@@ -142,7 +147,7 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
             assert abs(a - b) <= PULSE_MM["finger_left"]
         # stream: belts turn the object CCW, fingers close slowly
         for k in range(25):
-            bridge.submit(_cmd(k, 10.0, 3.0))
+            bridge.submit(_cmd(k, 10.0, 3.0, now=sim_ns()))
             bridge.cycle()
             applied = hil.step()
         state = bridge.cycle().state
@@ -163,7 +168,11 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
         assert state.belt_vel_mm_s.right == pytest.approx(quantized)
         assert sim.truth().theta_rad > theta0 + math.radians(3)  # the belts turned it CCW
         # commands stop: past the 100 ms arrival timeout the bridge holds
-        time.sleep(HAND.motors.command_timeout_ms / 1000 + 0.05)
+        # (the bridge keeps cycling: a bridge silent for that long trips the bus watchdog)
+        quiet_until = sim_ns() + (HAND.motors.command_timeout_ms + 50) * 1_000_000
+        while sim_ns() < quiet_until:
+            bridge.cycle()
+            hil.step()
         width = truth.finger_pos_mm.right - truth.finger_pos_mm.left
         extent = _extent_mm(sim)
         squeeze = sum(abs(f) for f in sim.grasp_force_n())
@@ -194,5 +203,5 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
         # the bus vanishing (emulator gone, as an unplugged adapter) is a fault, not a crash
         hil.close()
         lost = bridge.cycle()
-        assert lost.state is None and lost.faults
+        assert lost.faults and not lost.state.healthy() and lost.holding
         bus.close()

@@ -38,7 +38,11 @@ EXAMPLES: list[m.Message] = [
         belt_vel_mm_s=m.LR(-3.3, 3.3),
         current_ma=[1.0, 2.0, 3.0, 4.0],
         hw_error=[0, 0, 32, 0],
-        torque_enabled=True,
+        torque_enabled=False,
+        motor_ok=[True, True, True, True],
+        health=[m.MotorHealth("ok")] * 2
+        + [m.MotorHealth("fault", "shutdown error: overload", 0.0, False, True)]
+        + [m.MotorHealth("stale", "no status packet (rx timeout)", 10.0)],
     ),
     m.ObjectObservation(
         header=H,
@@ -73,6 +77,7 @@ EXAMPLES: list[m.Message] = [
         finger_disp_mm=m.LR(0.1, -0.1),
     ),
     m.Goal(header=H, x_mm=0.0, y_mm=-41.0, theta_rad=2 * math.pi, continuous=False),
+    m.MotorRequest(header=H, action="reboot", motor="belt_left"),
     m.SimTruth(
         header=H,
         x_mm=0.1,

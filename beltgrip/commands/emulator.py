@@ -6,7 +6,9 @@ node's `port` parameter, or any Dynamixel tool that accepts a device path.
 
 Faults can be injected from the start: --absent ID, --drop ID:N (next N replies lost),
 --corrupt ID:N (next N replies with a bad CRC), --delay ID:MS, --hw-error ID:BITS
-(Hardware Error Status bits, e.g. 32 = overload).
+(Hardware Error Status bits, e.g. 32 = overload). While it runs, one command per line on
+stdin changes them: `delay ID MS`, `drop ID N`, `corrupt ID N`, `absent ID 0|1`,
+`hw-error ID BITS`, `clear ID` (what each did is printed to stderr).
 
 Exit status: 0 after Ctrl-C / SIGTERM, 2 for bad arguments or hand file.
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
 
 from beltgrip.dynamixel import units
@@ -85,6 +88,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     signals = StopSignals().install()  # a handler must not set an Event (beltgrip.signals)
     emu.start()
+    threading.Thread(target=_commands_from_stdin, args=(emu,), daemon=True).start()
     print(emu.port + (f" (linked from {args.link})" if args.link else ""), flush=True)
     while not signals.received:
         time.sleep(0.1)
@@ -92,3 +96,15 @@ def main(args: argparse.Namespace) -> int:
     emu.close()
     print(f"served {emu.stats.packets} packets, {emu.stats.replies} replies", file=sys.stderr)
     return 0
+
+
+def _commands_from_stdin(emu: Emulator) -> None:
+    """Fault changes at run time, one per line (module docstring); ends at EOF."""
+    for line in sys.stdin:
+        try:
+            done = emu.command(line)
+        except ValueError as exc:
+            print(f"beltgrip emulator: {exc}", file=sys.stderr, flush=True)
+            continue
+        if done:
+            print(f"beltgrip emulator: {done}", file=sys.stderr, flush=True)

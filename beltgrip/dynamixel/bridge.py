@@ -16,10 +16,23 @@ Operating modes (set at start-up):
   its last Goal Velocity, and "hold" is simply a goal that is not moved. Position limits
   (48/52) do not apply in this mode, so the stroke is enforced by the bridge on every goal.
 
-Each cycle is one Sync Read of Present Current/Velocity/Position (10 bytes per motor,
-addresses 126-135) and one Bulk Write of the goals (fingers: Profile Velocity + Goal
-Position, 8 bytes; belts: Goal Velocity, 4 bytes). Hardware Error Status is read only for
-a motor whose status packet carries the alert bit, so the common cycle stays two packets.
+Each cycle is one Sync Read of addresses 64-135 (72 bytes per motor: Torque Enable,
+Hardware Error Status, Bus Watchdog, the goals, Present Current/Velocity/Position) and one
+Bulk Write of the goals (fingers: Profile Velocity + Goal Position, 8 bytes; belts: Goal
+Velocity, 4 bytes). Reading the torque, error and watchdog registers every cycle is what
+lets HandState report only what was read (never a torque state assumed from the bridge's
+own writes); the cost is 4 x 83 bytes on the wire, 0.8 ms a cycle at 4 Mbps.
+
+Faults (beltgrip.dynamixel.health): any motor not ok puts the whole hand in the safe hold,
+the same hold as a lapsed command (belts 0, fingers holding without opening), and every
+cycle still publishes a HandState carrying each motor's health, so the controller sees
+the fault instead of a silence.
+
+The Bus Watchdog (98) is armed at start-up (`watchdog_units`): if this process dies or
+hangs, each motor stops on its own within that time (belts to 0, fingers hold where they
+are). A start clears a watchdog error left by an earlier bridge first; an expiry while the
+bridge runs (it stalled) is a transient fault, cleared and re-armed by the bridge. A clean
+stop disarms it after the hold is written, so the hold keeps its squeeze afterwards.
 """
 
 from __future__ import annotations
@@ -34,25 +47,51 @@ from beltgrip.dynamixel import control_table as ct
 from beltgrip.dynamixel import protocol as p
 from beltgrip.dynamixel import safety, units
 from beltgrip.dynamixel.bus import BusError, MotorBus
+from beltgrip.dynamixel.health import HealthMonitor, MotorRead, describe_hw_error
 from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import LR, HandCommand, HandState, Header
 
 FINGER_MODE = ct.MODE_CURRENT_BASED_POSITION
 BELT_MODE = ct.MODE_VELOCITY
-STATE_SPAN = ct.span("present_current", "present_position")  # (126, 10)
+STATE_SPAN = ct.span("torque_enable", "present_position")  # (64, 72)
 _PROFILE_VEL = ct.item("profile_velocity")
 _GOAL_POS = ct.item("goal_position")
 _GOAL_VEL = ct.item("goal_velocity")
-_SHUTDOWN_MASK = ct.item("shutdown").default
+# CHOICE: a motor that faulted must read clean for this many cycles (0.5 s at 100 Hz)
+# before the hand moves again: long enough that a flapping cable does not make the belts
+# start and stop, short enough that an operator does not wonder whether it recovered.
+RECOVER_AFTER_CYCLES = 50
+# A motor in fault that does not answer is asked once every PROBE_EVERY cycles, with one
+# try: each ask costs a full reply timeout (~34 ms with the SDK's), which on every cycle
+# would cut the rate of the HandStates that report the fault to a few per second.
+PROBE_EVERY = 20
 
 
 class StartupError(RuntimeError):
     """A motor that is missing, of the wrong model, or refuses its configuration."""
 
 
-def describe_hw_error(bits: int) -> str:
-    names = [n for b, n in ct.HW_ERROR_NAMES.items() if bits & b]
-    return ", ".join(names) or f"0x{bits:02x}"
+def watchdog_units(command_timeout_ms: float, rate_hz: float) -> int:
+    """The Bus Watchdog value (units of 20 ms): the command validity, rounded up.
+
+    Why the command validity: it is already the hand's answer to "how long may the motors
+    run on without a fresh decision" (hand.toml, command_timeout_ms), so a dead bridge
+    stops the belts no later than a dead controller does. It must leave room for the
+    bridge's own cycle: the bridge sends a packet every 1/rate_hz, and a retried read
+    (3 tries) adds a few more packet times, so at least 3 cycles must fit, else a ValueError
+    names both settings."""
+    units_ = math.ceil(command_timeout_ms / 1000.0 / ct.WATCHDOG_UNIT_S - 1e-9)
+    if not 1 <= units_ <= ct.item("bus_watchdog").maximum:
+        raise ValueError(
+            f"command_timeout_ms {command_timeout_ms} gives a bus watchdog of {units_} x 20 ms,"
+            f" outside 1-127"
+        )
+    if units_ * ct.WATCHDOG_UNIT_S < 3.0 / rate_hz:
+        raise ValueError(
+            f"the bus watchdog ({units_ * 20} ms, from command_timeout_ms) must span 3 bridge"
+            f" cycles; rate_hz {rate_hz} is too slow for it"
+        )
+    return units_
 
 
 @dataclass
@@ -60,7 +99,7 @@ class CycleReport:
     """What one cycle did: the state read (None if a motor could not be read), faults by
     role, the time the read and the write took, and whether the watchdog held."""
 
-    state: HandState | None
+    state: HandState
     faults: dict[str, str]
     read_s: float
     write_s: float
@@ -77,6 +116,7 @@ class MotorBridge:
         hand: HandConfig,
         check_deadline: bool = True,
         clock: Callable[[], int] = time.time_ns,
+        rate_hz: float = 100.0,
     ) -> None:
         self.bus = bus
         self.hand = hand
@@ -101,6 +141,14 @@ class MotorBridge:
         self.seq = 0
         self.finger_current_units = units.ma_to_current_units(
             hand, min(units.finger_current_limit_ma(hand), ct.item("current_limit").maximum)
+        )
+        self.watchdog_units = watchdog_units(hand.motors.command_timeout_ms, rate_hz)
+        self.health = HealthMonitor(
+            list(self.joints),
+            watchdog_units=self.watchdog_units,
+            fault_after_ns=self.timeout_ns,  # a motor unread for a command's validity
+            recover_after=RECOVER_AFTER_CYCLES,
+            min_rate_hz=rate_hz / 2,  # CHOICE: half the set rate is a degraded bus
         )
 
     # -- start-up --------------------------------------------------------------------------
@@ -143,7 +191,8 @@ class MotorBridge:
         return writes
 
     def start(self) -> HandState:
-        """Ping and check every motor, configure it, read the state, then torque on."""
+        """Ping and check every motor, configure it, read the state, torque on, then arm
+        the bus watchdog."""
         self.last_goal_mm = {}  # a goal of an earlier session must not be held now
         model = self.hand.motor.model_number
         for role, dxl_id in self.ids.items():
@@ -157,39 +206,109 @@ class MotorBridge:
                 )
         for role, dxl_id in self.ids.items():
             try:
+                # A watchdog error left by a bridge that died locks the goals: clear it.
+                self.bus.write(dxl_id, "bus_watchdog", 0)
                 hw = self.bus.read(dxl_id, "hardware_error_status")
                 if hw:
                     raise StartupError(
                         f"{role} motor (ID {dxl_id}) reports a hardware error "
                         f"({describe_hw_error(hw)}): fix the cause and reboot it"
                     )
-                for name, value in self.configuration(role):
-                    self.bus.write(dxl_id, name, value)
+                self._configure(role)
             except BusError as exc:
                 raise StartupError(
                     f"{role} motor (ID {dxl_id}) refused its set-up: {exc}"
                 ) from None
-        report = self._read(self.clock())
-        if report[0] is None:
-            raise StartupError(f"first state read failed: {report[1]}")
+        now = self.clock()
+        reads, failures = self._read(now)
+        if failures:
+            raise StartupError(f"first state read failed: {failures}")
         for role in ("belt_left", "belt_right"):
             self.belt_zero[role] = self.present[role][0]
-        for role in ("finger_left", "finger_right"):  # hold where they are
+        for role in self.ids:
+            try:
+                self._torque_on(role)
+            except BusError as exc:
+                raise StartupError(f"{role} motor refused torque on: {exc}") from None
+        self.torque = True
+        self.health.start(now)
+        return self._state(now)
+
+    def _configure(self, role: str) -> None:
+        for name, value in self.configuration(role):
+            self.bus.write(self.ids[role], name, value)
+
+    def _torque_on(self, role: str) -> None:
+        """Torque on where the motor is (a finger holds its present position, clamped to
+        the stroke), then arm the watchdog (it runs only with torque on)."""
+        dxl_id = self.ids[role]
+        if role.startswith("finger"):
             j, pos = self.joints[role], self.present[role][0]
             side = role.split("_")[1]
             goal = safety.clamp(j.pulses_to_mm(pos), *self.lim.stroke(side))
             self.hold_goal_mm[role] = goal
+            self.bus.write(dxl_id, "goal_position", j.mm_to_pulses(goal))
+        self.bus.write(dxl_id, "torque_enable", 1)
+        self.bus.write(dxl_id, "bus_watchdog", self.watchdog_units)
+
+    def reboot(self, roles: list[str] | None = None) -> dict[str, str]:
+        """Reboot the motors that need it (or `roles`), re-configure them and torque them
+        on where they are; returns {role: why it failed}. The hand is held meanwhile (the
+        motors are not ok), and each rebooted motor must then earn ok (health.rebooted).
+
+        Only belt motors are rebooted here. The XL330 forgets its turn count at a reboot
+        (Present Position restarts within one turn), which a belt does not mind (its
+        position is relative: belt_zero keeps it continuous), but a finger's 7.5-turn stroke
+        would then be off by whole turns, and a goal clamped to the stroke in the wrong
+        frame could drive the finger into its stop. A finger needs homing after a reboot
+        (`beltgrip calibrate fingers`, issue 23): until then it is refused, by name."""
+        todo = self.health.needing_reboot() if roles is None else list(roles)
+        errors: dict[str, str] = {}
+        for role in todo:
+            if role not in self.ids:
+                errors[role] = f"no such motor; motors: {', '.join(self.ids)}"
+                continue
+            if role.startswith("finger"):
+                errors[role] = (
+                    "not rebooted: a reboot loses the finger's turn count; power-cycle the"
+                    " hand and restart the bridge with the fingers homed"
+                )
+                continue
+            dxl_id = self.ids[role]
+            before = self.present[role][0]
             try:
-                self.bus.write(self.ids[role], "goal_position", j.mm_to_pulses(goal))
+                self.bus.reboot(dxl_id)
+                self._wait_for(dxl_id)
+                self._configure(role)
+                reads, failures = self._read(self.clock(), [role])
+                if failures:
+                    raise BusError("read after reboot", {dxl_id: failures[role]})
+                self._keep_continuous(role, before)
+                self._torque_on(role)
             except BusError as exc:
-                raise StartupError(f"{role} motor refused its hold goal: {exc}") from None
-        for role, dxl_id in self.ids.items():
+                errors[role] = str(exc)
+                continue
+            self.health.rebooted(role, self.clock())
+            self.counters["reboots"] += 1
+        return errors
+
+    def _wait_for(self, dxl_id: int, timeout_s: float = 2.0) -> None:
+        """A rebooting motor answers again after its boot time (about 0.5 s, ESTIMATE)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
             try:
-                self.bus.write(dxl_id, "torque_enable", 1)
-            except BusError as exc:
-                raise StartupError(f"{role} motor (ID {dxl_id}) refused torque on: {exc}") from None
-        self.torque = True
-        return self._state(self.clock())
+                self.bus.ping(dxl_id)
+                return
+            except BusError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
+
+    def _keep_continuous(self, role: str, before_pulses: int) -> None:
+        """A rebooted belt's Present Position restarts within one turn: move belt_zero so
+        that its travel in mm continues from where it was."""
+        if role in self.belt_zero:
+            self.belt_zero[role] += self.present[role][0] - before_pulses
 
     # -- commands --------------------------------------------------------------------------
     def submit(self, cmd: object, now_ns: int | None = None) -> str | None:
@@ -217,15 +336,20 @@ class MotorBridge:
         )
 
     # -- the cycle -------------------------------------------------------------------------
-    def _read(self, now_ns: int) -> tuple[HandState | None, dict[str, str]]:
+    def _read(
+        self, now_ns: int, roles: list[str] | None = None, tries: int | None = None
+    ) -> tuple[dict[str, MotorRead], dict[str, str]]:
+        """One Sync Read of STATE_SPAN from `roles` (default all): keeps the present
+        values of those that answered; returns their health registers and the faults of
+        those that did not."""
         addr, length = STATE_SPAN
-        replies, faults_by_id = self.bus.sync_read(self.ids.values(), addr, length)
-        faults: dict[str, str] = {}
-        by_id = {i: r for r, i in self.ids.items()}
-        for dxl_id, fault in faults_by_id.items():
-            faults[by_id[dxl_id]] = fault
+        ids = {r: self.ids[r] for r in (roles or self.ids)}
+        replies, faults_by_id = self.bus.sync_read(ids.values(), addr, length, tries=tries)
+        by_id = {i: r for r, i in ids.items()}
+        failures = {by_id[i]: f for i, f in faults_by_id.items()}
+        reads: dict[str, MotorRead] = {}
         self.fresh = set()
-        for role, dxl_id in self.ids.items():
+        for role, dxl_id in ids.items():
             rep = replies.get(dxl_id)
             if rep is None:
                 continue
@@ -235,23 +359,18 @@ class MotorBridge:
                 rep.value(addr, ct.item("present_velocity")),
                 rep.value(addr, ct.item("present_current")),
             )
-            hw = 0
-            if rep.alert:
-                try:
-                    hw = self.bus.read(dxl_id, "hardware_error_status")
-                except BusError as exc:
-                    faults[role] = f"alert bit set, hardware error status unreadable: {exc}"
-                    hw = self.hw_error[role] or 0xFF
-            if hw:
-                faults[role] = f"hardware error: {describe_hw_error(hw)}"
-            self.hw_error[role] = hw
-        if faults:
-            return None, faults
-        return self._state(now_ns), faults
+            self.hw_error[role] = rep.value(addr, ct.item("hardware_error_status"))
+            reads[role] = MotorRead(
+                torque_on=rep.value(addr, ct.item("torque_enable")) == 1,
+                hw_error=self.hw_error[role],
+                bus_watchdog=rep.value(addr, ct.item("bus_watchdog")),
+            )
+        return reads, failures
 
     def _state(self, now_ns: int) -> HandState:
         self.seq += 1
         j, pr = self.joints, self.present
+        health = self.health.health(now_ns)
 
         def mm(role: str) -> float:
             pos = pr[role][0] - self.belt_zero.get(role, 0)
@@ -270,14 +389,16 @@ class MotorBridge:
             # Sign in the joint's sense (direction applied), as the velocities are.
             current_ma=[j[r].direction * pr[r][2] * self.hand.motor.current_unit_ma for r in roles],
             hw_error=[self.hw_error[r] for r in roles],
-            torque_enabled=self.torque
-            and not any(self.hw_error[r] & _SHUTDOWN_MASK for r in roles),
+            torque_enabled=all(health[r].torque_on for r in roles),
+            motor_ok=[r in self.fresh for r in roles],
+            health=[health[r] for r in roles],
         )
 
     def goals(self, now_ns: int) -> tuple[list[tuple[int, int, bytes]], bool]:
-        """The bulk-write entries for this cycle (pure given the present state and the
-        command), and whether the watchdog is holding."""
-        active = self.command_in_force(now_ns)
+        """The bulk-write entries for this cycle (pure given the present state, the health
+        and the command), and whether the hand is holding: a lapsed command or any motor
+        not ok (the whole hand holds, so the belts never run asymmetric on one motor)."""
+        active = self.command_in_force(now_ns) and not self.health.any_fault()
         if not active and not self.holding:
             self.counters["watchdog_holds"] += 1
             self.hold_goal_mm = {}
@@ -324,15 +445,32 @@ class MotorBridge:
         return writes, self.holding
 
     def cycle(self, now_ns: int | None = None) -> CycleReport:
-        """One read of all motors and one write of all goals."""
+        """One read of all motors and one write of all goals; always a HandState (with
+        last-read values and the health of motors that did not answer)."""
         now = self.clock() if now_ns is None else now_ns
         t0 = time.perf_counter()
-        state, faults = self._read(now)
+        silent = set(self.health.silent_faults())
+        probe = self.counters["cycles"] % PROBE_EVERY == 0
+        asked = [r for r in self.ids if r not in silent]
+        reads, faults = self._read(now, asked) if asked else ({}, {})
+        if silent and probe:
+            more, more_faults = self._read(now, sorted(silent), tries=1)
+            reads.update(more)
+            faults.update(more_faults)
+            self.fresh |= set(more)
+        self.health.update(now, reads, faults)
+        faults = {r: h.reason for r, h in self.health.health(now).items() if h.state != "ok"}
+        expired = self.health.watchdog_expired(reads)
         t1 = time.perf_counter()
         writes, holding = self.goals(now)
         goals = {self._role_of(i): (a, p.from_le(d[-4:], True)) for i, a, d in writes}
         try:
+            for role in expired:  # this process stalled: unlock the goals for the hold
+                self.bus.write(self.ids[role], "bus_watchdog", 0)
+                self.counters["watchdog_expiries"] += 1
             self.bus.bulk_write(writes)
+            for role in expired:
+                self.bus.write(self.ids[role], "bus_watchdog", self.watchdog_units)
             if not holding:  # the hold's goal: the last one written under a command
                 for role in ("finger_left", "finger_right"):
                     if role in goals:
@@ -345,7 +483,7 @@ class MotorBridge:
             self.counters["cycles_with_faults"] += 1
             for role in faults:
                 self.counters[f"fault:{role}"] += 1
-        return CycleReport(state, faults, t1 - t0, t2 - t1, holding, goals)
+        return CycleReport(self._state(now), faults, t1 - t0, t2 - t1, holding, goals)
 
     def _role_of(self, dxl_id: int) -> str:
         return next(r for r, i in self.ids.items() if i == dxl_id)
@@ -361,6 +499,13 @@ class MotorBridge:
             self.bus.bulk_write(writes)
         except BusError as exc:
             faults["bus"] = str(exc)
+        # Disarmed once the hold is written: a clean stop keeps the fingers' squeeze (an
+        # expiry would set each finger's goal to where it is and relax it).
+        for role, dxl_id in self.ids.items():
+            try:
+                self.bus.write(dxl_id, "bus_watchdog", 0)
+            except BusError as exc:
+                faults[role] = str(exc)
         if self.hand.motors.shutdown_torque == "release":
             self.last_goal_mm = {}  # released: the fingers may be moved by hand
             for role, dxl_id in self.ids.items():

@@ -70,7 +70,7 @@ class MotorBus(Protocol):
     def write(self, dxl_id: int, name: str, value: int) -> None: ...
 
     def sync_read(
-        self, ids: Iterable[int], address: int, length: int
+        self, ids: Iterable[int], address: int, length: int, tries: int | None = None
     ) -> tuple[dict[int, Reply], dict[int, str]]: ...
 
     def bulk_write(self, writes: list[tuple[int, int, bytes]]) -> None: ...
@@ -209,10 +209,11 @@ class SdkBus:
         self._unicast(f"reboot motor {dxl_id}", dxl_id, lambda: self.ph.reboot(self.port, dxl_id))
 
     def sync_read(
-        self, ids: Iterable[int], address: int, length: int
+        self, ids: Iterable[int], address: int, length: int, tries: int | None = None
     ) -> tuple[dict[int, Reply], dict[int, str]]:
         """One Sync Read of `length` bytes at `address` from every motor in `ids` (motors
-        that failed are asked again, up to the retry count). Returns (replies, faults)."""
+        that failed are asked again, up to `tries`, default the bus's retry count).
+        Returns (replies, faults)."""
         replies: dict[int, Reply] = {}
         sdk = self.sdk
 
@@ -260,7 +261,7 @@ class SdkBus:
                 faults[i] = "no status packet (rx timeout)"
             return faults
 
-        faults = with_retries(ids, attempt, self.tries)
+        faults = with_retries(ids, attempt, tries or self.tries)
         return replies, faults
 
     def bulk_write(self, writes: list[tuple[int, int, bytes]]) -> None:

@@ -134,7 +134,8 @@ XL330_M288_T: tuple[Item, ...] = (
     _r("position_p_gain", 84, 2, "RW", 0, 16383, 400),
     _r("feedforward_2nd_gain", 88, 2, "RW", 0, 16383, 0),
     _r("feedforward_1st_gain", 90, 2, "RW", 0, 16383, 0),
-    _r("bus_watchdog", 98, 1, "RW", 0, 127, 0),
+    # Reads -1 after it expired (writes take 0..127 only): signed, so that reads as -1.
+    _r("bus_watchdog", 98, 1, "RW", 0, 127, 0, signed=True),
     _r("goal_pwm", 100, 2, "RW", -885, 885, 0, signed=True),
     _r("goal_current", 102, 2, "RW", -1750, 1750, 0, signed=True),
     _r("goal_velocity", 104, 4, "RW", -2047, 2047, 0, signed=True),
@@ -163,6 +164,8 @@ XL330_M288_T: tuple[Item, ...] = (
     _r("present_temperature", 146, 1, "R", 0, 100, 30),
     _r("backup_ready", 147, 1, "R", 0, 1, 0),
 )
+
+WATCHDOG_UNIT_S = 0.020  # one Bus Watchdog unit (e-manual)
 
 TABLE: dict[str, Item] = {it.name: it for it in XL330_M288_T}
 BY_ADDRESS: dict[int, Item] = {it.address: it for it in XL330_M288_T}

@@ -22,14 +22,29 @@ What is emulated:
   Velocity Limit). Present Current stays 0 unless a coupling (the hardware-in-the-loop
   mode) sets it: the emulator has no load model of its own;
 - a hardware error bit that is in the Shutdown mask turns the torque off and keeps it off
-  until a reboot, as on the motor.
+  until a reboot, as on the motor (clearing the injected bits does not turn it back on);
+- the Bus Watchdog (98): with torque on and a value of 1-127, a motor that hears no
+  instruction packet for value x 20 ms stops and reads -1; while it reads -1 the goal
+  items (Goal PWM, Current, Velocity, Position) refuse writes (access error) until 0 is
+  written. Expiry is evaluated when the next packet arrives and on each idle tick of
+  `serve` (TICK_S), so an outside tool reading the motor sees the stop.
+  How a motor "stops" (the e-manual says only that it stops) is our reading of it,
+  from ROBOTIS's DynamixelSDK issue #584 (the goal position becomes the present one) and
+  rt-net's crane_x7 notes (position/velocity modes brake, current mode goes free):
+  velocity mode sets Goal Velocity to 0 and ramps down at Profile Acceleration; the
+  position modes set Goal Position to Present Position (the motor holds where it is);
+  current and PWM modes set their goal to 0.
 
 Fault injection, per motor (`Emulator.faults[id]`): `absent` (never answers), `drop_next`
 (the next n replies are not sent), `corrupt_next` (the next n replies carry a bad CRC),
 `delay_s` (each reply is sent this late), and `set_hardware_error(id, bits)`.
 
+Faults can also be changed while it runs, from another thread or (`beltgrip emulator`)
+from stdin: `Emulator.command(line)` takes `delay ID MS`, `drop ID N`, `corrupt ID N`,
+`absent ID 0|1`, `hw-error ID BITS` and `clear ID`.
+
 Not emulated: fast sync/bulk read (0x8A/0x9A, answered by silence), the indirect-address
-area, Bus Watchdog expiry, temperature and voltage dynamics, wire time (a pty moves bytes
+area, temperature and voltage dynamics, wire time (a pty moves bytes
 as fast as the kernel does, so the emulator is faster than a 4 Mbps bus).
 """
 
@@ -52,6 +67,8 @@ from beltgrip.dynamixel import protocol as p
 _VEL_UNIT_PULSES_S = 0.229 * 4096 / 60.0  # one Goal Velocity unit (0.229 rpm) in pulses/s
 _ACC_UNIT_PULSES_S2 = 214.577 * 4096 / 3600.0  # one Profile Acceleration unit in pulses/s^2
 _MAX_STEP_S = 0.001  # integration step of the motion model
+TICK_S = 0.010  # how often an idle `serve` advances the motors (watchdog expiry)
+_GOALS = ("goal_pwm", "goal_current", "goal_velocity", "goal_position")
 
 
 @dataclass
@@ -78,6 +95,7 @@ class Motor:
         self.t = now
         self.t0 = now
         self.pending: tuple[int, bytes] | None = None
+        self.last_heard = now  # the last instruction packet this motor received
         self._publish_present()
 
     # -- memory ----------------------------------------------------------------------------
@@ -114,9 +132,12 @@ class Motor:
         if not items or address + len(data) > ct.TABLE_SIZE:
             return p.ERR_ACCESS
         torque_on = self.get("torque_enable") == 1
+        watchdog_tripped = self.get("bus_watchdog") == -1
         for it in items:
             if it.access == "R" or (it.area == "EEPROM" and torque_on):
                 return p.ERR_ACCESS
+            if watchdog_tripped and it.name in _GOALS:
+                return p.ERR_ACCESS  # read-only until Bus Watchdog is written 0
         if items[0].address < address or items[-1].end > address + len(data):
             return p.ERR_DATA_LENGTH  # an item partly covered
         values = {}
@@ -182,8 +203,10 @@ class Motor:
             self.set("torque_enable", 0)
 
     def reboot(self, now: float) -> None:
-        """RAM back to defaults (torque off, errors cleared); position kept."""
+        """RAM back to defaults (torque off, errors cleared, watchdog 0). The turn count is
+        lost, as on the motor: Present Position restarts within one turn (0-4095)."""
         self.advance(now)
+        self.pos = float(round(self.pos) % 4096)
         self._init_defaults(eeprom=False)
         self.vel = 0.0
         self.pending = None
@@ -198,9 +221,40 @@ class Motor:
         if option == 0x02:
             self.set("baud_rate", keep_baud)
 
+    # -- the bus watchdog --------------------------------------------------------------------
+    def heard(self, now: float) -> None:
+        """An instruction packet reached this motor (addressed to it, or broadcast)."""
+        self.last_heard = now
+
+    def _watchdog_expiry(self) -> float | None:
+        wd = self.get("bus_watchdog")
+        if wd <= 0 or self.get("torque_enable") != 1:
+            return None
+        return self.last_heard + wd * ct.WATCHDOG_UNIT_S
+
+    def _trip_watchdog(self) -> None:
+        """Stop as the module docstring says, and read -1."""
+        mode = self.get("operating_mode")
+        if mode == ct.MODE_VELOCITY:
+            self.set("goal_velocity", 0)
+        elif mode in (ct.MODE_POSITION, ct.MODE_EXTENDED_POSITION, ct.MODE_CURRENT_BASED_POSITION):
+            self.set("goal_position", round(self.pos) + self.get("homing_offset"))
+        else:
+            self.set("goal_current", 0)
+            self.set("goal_pwm", 0)
+        self.set("bus_watchdog", -1)
+
     # -- motion ----------------------------------------------------------------------------
     def advance(self, now: float) -> None:
-        """Integrate the motion model up to `now` (seconds, the emulator's clock)."""
+        """Integrate the motion model up to `now` (seconds, the emulator's clock), tripping
+        the bus watchdog on the way if it expires before `now`."""
+        expiry = self._watchdog_expiry()
+        if expiry is not None and expiry <= now:
+            self._integrate(max(self.t, expiry))
+            self._trip_watchdog()
+        self._integrate(now)
+
+    def _integrate(self, now: float) -> None:
         dt_total = now - self.t
         if dt_total <= 0:
             return
@@ -318,10 +372,11 @@ class Emulator:
         """Answer packets until `close()`."""
         while not self._stop.is_set():
             try:
-                ready, _, _ = select.select([self._master], [], [], 0.05)
+                ready, _, _ = select.select([self._master], [], [], TICK_S)
             except (OSError, ValueError):
                 return
             if not ready:
+                self.tick()
                 continue
             try:
                 data = os.read(self._master, 4096)
@@ -351,10 +406,55 @@ class Emulator:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def tick(self) -> None:
+        """Advance every motor to now with no packet (the bus watchdog runs on its own)."""
+        with self.lock:
+            now = self.clock()
+            if self.before_packet:
+                self.before_packet(now)
+            for m in self.motors.values():
+                m.advance(now)
+
     # -- fault injection -------------------------------------------------------------------
     def set_hardware_error(self, dxl_id: int, bits: int) -> None:
         with self.lock:
             self.motors[dxl_id].set_hardware_error(bits)
+
+    def command(self, line: str) -> str:
+        """Change a fault while running (module docstring); returns what was done, or
+        raises ValueError naming what was wrong with `line`."""
+        words = line.split()
+        if not words:
+            return ""
+        verb, args = words[0], words[1:]
+        arity = {"delay": 2, "drop": 2, "corrupt": 2, "absent": 2, "hw-error": 2, "clear": 1}
+        if verb not in arity:
+            raise ValueError(f"unknown command {verb!r}; known: {', '.join(arity)}")
+        if len(args) != arity[verb]:
+            raise ValueError(f"{verb} takes {arity[verb]} number(s), got {len(args)}: {line!r}")
+        try:
+            dxl_id, *rest = (float(a) for a in args)
+        except ValueError:
+            raise ValueError(f"{verb}: arguments must be numbers, got {line!r}") from None
+        i = int(dxl_id)
+        if i not in self.motors:
+            raise ValueError(f"no motor with ID {i} (IDs: {sorted(self.motors)})")
+        with self.lock:
+            f = self.faults[i]
+            if verb == "delay":
+                f.delay_s = rest[0] / 1000.0
+            elif verb == "drop":
+                f.drop_next = int(rest[0])
+            elif verb == "corrupt":
+                f.corrupt_next = int(rest[0])
+            elif verb == "absent":
+                f.absent = bool(rest[0])
+            elif verb == "hw-error":
+                self.motors[i].set_hardware_error(int(rest[0]))
+            else:  # clear: the injected faults, not what they did to the motor
+                self.faults[i] = Faults()
+                self.motors[i].set("hardware_error_status", 0)
+        return f"motor {i}: {line.strip()}"
 
     # -- packet handling (pure apart from the motors' state) -------------------------------
     def handle(self, pkt: p.Packet) -> list[tuple[float, bytes]]:
@@ -376,6 +476,8 @@ class Emulator:
                 if m is not None:
                     out.append((m.id, p.status(m.id, m.error_byte(p.ERR_CRC))))
             else:
+                for m in self._targets(pkt.id):
+                    m.heard(now)
                 self._dispatch(pkt, now, out)
             return [r for r in (self._deliver(i, b) for i, b in out) if r is not None]
 

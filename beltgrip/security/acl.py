@@ -47,6 +47,7 @@ PUBLISHER: dict[str, str] = {
     "control.command": "workstation",
     "control.state": "workstation",
     "control.goal": "workstation",
+    "motors.request": "workstation",  # the operator's reboot request: like a command
     "sim.truth": "workstation",
     "node.status": "both",
 }
