@@ -137,3 +137,64 @@ def test_beltgrip_record_beside_a_pipeline_recorder_has_its_own_status_key(
         assert {s.node for s in statuses} == {key.split("/")[-2]}, key
         seqs = [s.header.seq for s in statuses]
         assert seqs == sorted(set(seqs)), (key, seqs)
+
+
+def test_beltgrip_replay_beside_a_pipeline_replayer_has_its_own_status_key(
+    tmp_path: Path,
+) -> None:
+    """`beltgrip replay` used to run as node "replayer", the name a pipeline gives its
+    replayer node: two processes' heartbeats on `nodes/replayer/status`."""
+    recording = tmp_path / "in.mcap"
+    r = Recorder(recording)
+    for k in range(20):  # 1 s at the recorded pace, replayed in a loop by both
+        frame = make_frame(k, 64, 48, k * 50_000_000)
+        r.receive(topics.key("camera.color"), encode(frame), frame.header.stamp_ns)
+    r.close()
+    params = {"file": str(recording), "loop": True, "keyboard": False}
+    pipeline, port = write_pipeline(tmp_path, {"replayer": {"type": "replayer", "params": params}})
+    proc = launch(pipeline)
+    seen: dict[str, list[NodeStatus]] = {}
+    lock = threading.Lock()
+
+    def on(sample: zenoh.Sample) -> None:
+        st = decode(NodeStatus, sample.payload.to_bytes())
+        with lock:
+            seen.setdefault(str(sample.key_expr), []).append(st)
+
+    def got() -> dict[str, list[NodeStatus]]:
+        with lock:
+            return {k: list(v) for k, v in seen.items()}
+
+    session = client_session(port)
+    replay = None
+    try:
+        sub = session.declare_subscriber(topics.wildcard("node.status"), on)
+        replay = subprocess.Popen(
+            [sys.executable, "-m", "beltgrip.cli", "replay", str(recording), "--loop"]
+            + ["--connect", endpoint(port)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        pipeline_key = topics.key("node.status", node="replayer")
+
+        def both() -> bool:
+            keys = got()
+            return pipeline_key in keys and any(k.endswith(f"-{replay.pid}/status") for k in keys)
+
+        found = wait_until(both, 60)
+        sub.undeclare()
+    finally:
+        for p in (replay, proc):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        out = [p.communicate(timeout=60)[0] for p in (replay, proc) if p is not None]
+        session.close()
+    keys = got()
+    assert found, (sorted(keys), out)
+    cli_keys = [k for k in keys if k.endswith(f"-{replay.pid}/status")]
+    assert len(cli_keys) == 1 and cli_keys[0].split("/")[-2].startswith("replay-"), sorted(keys)
+    for key in (pipeline_key, cli_keys[0]):  # one publisher per key: one node, seqs in order
+        assert {s.node for s in keys[key]} == {key.split("/")[-2]}, key
+        seqs = [s.header.seq for s in keys[key]]
+        assert seqs == sorted(set(seqs)), (key, seqs)

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import re
+import socket
 import sys
 from collections.abc import Iterable
 from pathlib import Path
@@ -68,6 +71,27 @@ def check_goal_deg(base: Pipeline, goal_deg: float | None) -> None:
             f"--goal-deg must be a finite angle {want} {bound:g} deg (the goal tolerance, "
             f"in the controller's direction {direction!r}), got {goal_deg:g}"
         )
+
+
+def process_node_name(verb: str, given: str | None = None) -> str:
+    """The node name a hand-started verb (record, replay) publishes its status under:
+    `given` (its --name), or `<verb>-<host>-<pid>`.
+
+    Why not the node type's name ("recorder", "replayer"): a pipeline names its nodes
+    that way, and two processes on one status key make both unreadable (interleaved seqs,
+    one's counters overwriting the other's; a lock-step simulator waiting for its
+    pipeline's recorder could take this one's `subscribed` for it). The host and pid make
+    the default unique per process and never a pipeline node's name (identifiers without
+    them); characters a key cannot hold become `-`. ConfigError naming --name if `given`
+    cannot be part of a key."""
+    if given:
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", given):
+            raise ConfigError(
+                f"--name {given!r}: use letters, digits, '_', '.', '-' only "
+                "(it is part of the status key)"
+            )
+        return given
+    return re.sub(r"[^A-Za-z0-9_.-]", "-", f"{verb}-{socket.gethostname()}-{os.getpid()}")
 
 
 def inputs_exist(verb: str, paths: Iterable[str]) -> bool:

@@ -22,11 +22,9 @@ Examples:
 from __future__ import annotations
 
 import argparse
-import os
-import re
-import socket
 import sys
 
+from beltgrip.commands._args import process_node_name
 from beltgrip.hand import ConfigError
 from beltgrip.recording.cli_common import add_bus_arguments, bus_from_args
 
@@ -102,14 +100,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
 
 
-def default_node_name(host: str | None = None, pid: int | None = None) -> str:
-    """`record-<host>-<pid>`: unique per process, and never a pipeline node's name (they
-    are identifiers without the host and pid); characters a key cannot hold become `-`."""
-    host = socket.gethostname() if host is None else host
-    pid = os.getpid() if pid is None else pid
-    return re.sub(r"[^A-Za-z0-9_.-]", "-", f"record-{host}-{pid}")
-
-
 def main(args: argparse.Namespace) -> int:
     from beltgrip.nodes import recorder
     from beltgrip.nodes.runtime import run_node
@@ -138,13 +128,10 @@ def main(args: argparse.Namespace) -> int:
 
     # `-o` is relative to the current folder, not to the pipeline's
     params.output = str(pathlib.Path(params.output).absolute())
-    name = args.name or default_node_name()
-    if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
-        print(
-            f"beltgrip record: --name {name!r}: use letters, digits, '_', '.', '-' only "
-            "(it is part of the status key)",
-            file=sys.stderr,
-        )
+    try:
+        name = process_node_name("record", args.name)
+    except ConfigError as exc:
+        print(f"beltgrip record: {exc}", file=sys.stderr)
         return 2
     return run_node(
         name,

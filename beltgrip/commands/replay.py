@@ -15,6 +15,10 @@ Examples:
   beltgrip replay run.mcap --connect tcp/127.0.0.1:7447 --rate 0.5 --start-offset 3 \
       --duration 5 --loop --remap hand1
 
+Its status is published as node `replay-<host>-<pid>` (or `--name`): a pipeline's replayer
+is node `replayer`, and two publishers on one status key make both unreadable (as for
+`beltgrip record`).
+
 Exit status: 0 done, 2 unreadable or damaged file (use `beltgrip recover`) or bad options.
 """
 
@@ -24,6 +28,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from beltgrip.commands._args import process_node_name
 from beltgrip.hand import ConfigError
 from beltgrip.recording.cli_common import add_bus_arguments, bus_from_args
 
@@ -77,6 +82,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--allow-damaged", action="store_true", help="replay the readable part of a damaged file"
     )
+    parser.add_argument(
+        "--name",
+        default=None,
+        help="node name for the status key (default: replay-<host>-<pid>)",
+    )
     add_bus_arguments(parser)
 
 
@@ -105,6 +115,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     try:
         choice = bus_from_args(args)
+        name = process_node_name("replay", args.name)
     except ConfigError as exc:
         print(f"beltgrip replay: {exc}", file=sys.stderr)
         return 2
@@ -124,7 +135,7 @@ def main(args: argparse.Namespace) -> int:
         allow_damaged=args.allow_damaged,
     )
     return run_node(
-        "replayer",
+        name,
         "replayer",
         replayer.run,
         params,
