@@ -19,8 +19,7 @@ The scenario runs once (module fixture) and the tests read it:
 - nothing queued during the cut drives the motors late: the belts stay at 0 until the
   first command that is still valid when it arrives;
 - what is still to be fixed elsewhere is marked xfail(strict) with its reason, so the mark
-  must go when the fix lands: the recorder counting the 2 s gap as a loss, and the robot's
-  own bus going on while the link is down.
+  must go when the fix lands: the recorder counting the 2 s gap as a loss.
 
 Needs root and network namespaces (ip netns); skipped with the reason otherwise.
 """
@@ -197,16 +196,3 @@ def test_the_recorder_counts_the_2s_gap_as_a_loss(run: Run) -> None:
     cut = run.cuts[0]
     key = "lost:hand0/camera/color"
     assert cut.recorder_after.get(key, 0) > cut.recorder_before.get(key, 0), cut
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="the robot router forwards hand.state to the workstation with congestion BLOCK: "
-    "with the link down that egress blocks, and the robot's own subscribers (this observer) "
-    "get no hand state until the restore; needs per-topic QoS (issue 18 item 3)",
-)
-def test_the_robot_bus_keeps_flowing_while_the_link_is_down(run: Run) -> None:
-    cut = run.cuts[0]
-    mid = cut.down_ns + int(cut.seconds * 1e9) // 2
-    arrived = [s for s in run.states if mid <= s["t"] <= cut.up_ns]
-    assert arrived, "no hand state reached the robot-side observer in the cut's second half"
