@@ -10,142 +10,37 @@ the real dynamixel_sdk on the pty, as an outside tool would.
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import dynamixel_sdk as sdk
 import pytest
-import zenoh
-from helpers import (
-    RX_TIMEOUT_MS,
-    client_session,
-    endpoint,
-    wait_matched,
-    wait_until,
-    write_pipeline,
-)
-from test_reliability_faults import Node
+from helpers import RX_TIMEOUT_MS, endpoint, wait_until
 
+from beltgrip.bench.motor_faults import BELT_MM_S, RATE_HZ, MotorRig
 from beltgrip.dynamixel import control_table as ct
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.bridge import RECOVER_AFTER_CYCLES, watchdog_units
 from beltgrip.dynamixel.emulator import TICK_S
 from beltgrip.hand import load_hand
-from beltgrip.launch import wait_for_endpoint
-from beltgrip.schemas import topics
-from beltgrip.schemas.codec import decode, encode
-from beltgrip.schemas.messages import LR, HandCommand, HandState, Header
+from beltgrip.schemas.messages import LR
 
 HAND = load_hand()
 J = units.joints(HAND)
 IDS = {r: j.dxl_id for r, j in J.items()}
-BELT_MM_S = 20.0
-RATE_HZ = 100.0
-
-
-@dataclass
-class Rig:
-    """The emulator process, a router, the bridge node, and this test's bus session."""
-
-    emulator: subprocess.Popen[str]
-    link: str
-    port: int
-    bridge: Node
-    session: zenoh.Session
-    commands: zenoh.Publisher
-    states: list[tuple[float, HandState]] = field(default_factory=list)  # (arrival, state)
-    lock: threading.Lock = field(default_factory=threading.Lock)
-    streaming: threading.Event = field(default_factory=threading.Event)
-
-    def fault(self, line: str) -> None:
-        assert self.emulator.stdin is not None
-        self.emulator.stdin.write(line + "\n")
-        self.emulator.stdin.flush()
-
-    def last(self) -> HandState:
-        with self.lock:
-            return self.states[-1][1]
-
-    def since(self, t: float) -> list[HandState]:
-        with self.lock:
-            return [s for a, s in self.states if a >= t]
-
-    def health(self, role: str, s: HandState | None = None):
-        return (s or self.last()).health[units.ROLES.index(role)]
-
-    def belts_running(self) -> bool:
-        v = self.last().belt_vel_mm_s
-        return abs(v.left) > 0.9 * BELT_MM_S and abs(v.right) > 0.9 * BELT_MM_S
-
-
-def _stream(rig: Rig, stop: threading.Event) -> None:
-    """Belts at 20 mm/s while `rig.streaming` is set: a controller's command stream."""
-    seq = 0
-    while not stop.is_set():
-        if rig.streaming.is_set():
-            seq += 1
-            now = time.time_ns()
-            cmd = HandCommand(Header(seq, now), LR(0.0, 0.0), LR(BELT_MM_S, BELT_MM_S), now + 10**8)
-            rig.commands.put(encode(cmd))
-        time.sleep(0.02)
 
 
 @pytest.fixture
-def rig(tmp_path: Path) -> Iterator[Rig]:
-    link = str(tmp_path / "dxl")
-    emu = subprocess.Popen(
-        [sys.executable, "-m", "beltgrip.cli", "emulator", "--link", link],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    assert emu.stdout is not None and emu.stdout.readline()  # the pty is served
-    bridge_params = {"port": link, "rate_hz": RATE_HZ, "rx_timeout_ms": RX_TIMEOUT_MS}
-    pipeline, port = write_pipeline(
-        tmp_path, {"motors": {"type": "motor_bridge", "params": bridge_params}}
-    )
-    router = Node("router", pipeline)
-    assert wait_for_endpoint(endpoint(port), 20)
-    bridge = Node("motors", pipeline)
-    session = client_session(port)
-    pub = session.declare_publisher(
-        topics.key("control.command"), congestion_control=zenoh.CongestionControl.BLOCK
-    )
-    r = Rig(emu, link, port, bridge, session, pub)
-
-    def on_state(sample: zenoh.Sample) -> None:
-        s = decode(HandState, sample.payload.to_bytes())
-        with r.lock:
-            r.states.append((time.monotonic(), s))
-
-    sub = session.declare_subscriber(topics.key("hand.state"), on_state)
-    stop = threading.Event()
-    threading.Thread(target=_stream, args=(r, stop), daemon=True).start()
-    try:
-        assert wait_until(lambda: len(r.states) > 5, 30), bridge.lines
-        assert wait_matched(pub), bridge.lines
-        r.streaming.set()
-        assert wait_until(r.belts_running, 30), (r.last(), bridge.lines)
+def rig(tmp_path: Path) -> Iterator[MotorRig]:
+    """The bench's rig (beltgrip.bench.motor_faults): the same set-up as its figures."""
+    with MotorRig(tmp_path, rx_timeout_ms=RX_TIMEOUT_MS) as r:
         yield r
-    finally:
-        stop.set()
-        sub.undeclare()
-        session.close()
-        bridge.stop()
-        router.stop()
-        emu.terminate()
-        emu.wait(timeout=10)
 
 
-def test_a_killed_bridge_leaves_the_motors_stopped_by_their_watchdog(rig: Rig) -> None:
+def test_a_killed_bridge_leaves_the_motors_stopped_by_their_watchdog(rig: MotorRig) -> None:
     """SIGKILL the bridge mid-motion: no clean-up runs, yet each belt motor stops on its
     own once its bus watchdog (armed by the bridge) sees no packet for its time.
 
@@ -174,7 +69,7 @@ def test_a_killed_bridge_leaves_the_motors_stopped_by_their_watchdog(rig: Rig) -
         port.closePort()
 
 
-def test_a_silent_motor_holds_the_hand_keeps_the_state_coming_and_recovers(rig: Rig) -> None:
+def test_a_silent_motor_holds_the_hand_keeps_the_state_coming_and_recovers(rig: MotorRig) -> None:
     """One belt motor stops answering for 2 s: both belts stop (never one running alone),
     HandStates keep coming with that motor stale then in fault, and after it answers again
     the hand moves only once it has read clean for the recovery cycles."""
@@ -202,7 +97,7 @@ def test_a_silent_motor_holds_the_hand_keeps_the_state_coming_and_recovers(rig: 
     assert any("belt_right: recovered" in line for line in rig.bridge.lines)
 
 
-def test_an_overload_holds_until_an_operator_reboot(rig: Rig) -> None:
+def test_an_overload_holds_until_an_operator_reboot(rig: MotorRig) -> None:
     """A shutdown error: the hand holds, the torque shown is the one read (off), clearing
     the bits does not bring it back, and `beltgrip reboot` does."""
     rig.fault(f"hw-error {IDS['belt_left']} {ct.HW_OVERLOAD}")
@@ -226,7 +121,7 @@ def test_an_overload_holds_until_an_operator_reboot(rig: Rig) -> None:
     assert wait_until(rig.belts_running, 30), rig.last()
 
 
-def test_a_late_motor_is_a_degraded_bus_not_a_stutter(rig: Rig) -> None:
+def test_a_late_motor_is_a_degraded_bus_not_a_stutter(rig: MotorRig) -> None:
     """Every reply of one motor 40 ms late: the cycle rate falls below half the bridge's
     rate, which is reported as a fault of the bus and held, then recovered."""
     rig.fault(f"delay {IDS['finger_left']} 40")

@@ -8,7 +8,8 @@ Faults can be injected from the start: --absent ID, --drop ID:N (next N replies 
 --corrupt ID:N (next N replies with a bad CRC), --delay ID:MS, --hw-error ID:BITS
 (Hardware Error Status bits, e.g. 32 = overload). While it runs, one command per line on
 stdin changes them: `delay ID MS`, `drop ID N`, `corrupt ID N`, `absent ID 0|1`,
-`hw-error ID BITS`, `clear ID` (what each did is printed to stderr).
+`hw-error ID BITS`, `clear ID` (what each did is printed to stderr). Each bus watchdog
+expiry is printed to stderr with its time on the system's monotonic clock.
 
 Exit status: 0 after Ctrl-C / SIGTERM, 2 for bad arguments or hand file.
 """
@@ -90,8 +91,15 @@ def main(args: argparse.Namespace) -> int:
     emu.start()
     threading.Thread(target=_commands_from_stdin, args=(emu,), daemon=True).start()
     print(emu.port + (f" (linked from {args.link})" if args.link else ""), flush=True)
+    reported = {i: 0 for i in emu.motors}
     while not signals.received:
         time.sleep(0.1)
+        with emu.lock:
+            trips = {i: list(m.watchdog_trips) for i, m in emu.motors.items()}
+        for i, times in trips.items():
+            for t in times[reported[i] :]:  # monotonic clock: comparable across processes
+                print(f"motor {i}: bus watchdog expired at {t:.6f}", file=sys.stderr, flush=True)
+            reported[i] = len(times)
     signals.restore()
     emu.close()
     print(f"served {emu.stats.packets} packets, {emu.stats.replies} replies", file=sys.stderr)

@@ -96,6 +96,7 @@ class Motor:
         self.t0 = now
         self.pending: tuple[int, bytes] | None = None
         self.last_heard = now  # the last instruction packet this motor received
+        self.watchdog_trips: list[float] = []  # when its bus watchdog expired (clock s)
         self._publish_present()
 
     # -- memory ----------------------------------------------------------------------------
@@ -252,6 +253,7 @@ class Motor:
         if expiry is not None and expiry <= now:
             self._integrate(max(self.t, expiry))
             self._trip_watchdog()
+            self.watchdog_trips.append(expiry)
         self._integrate(now)
 
     def _integrate(self, now: float) -> None:
