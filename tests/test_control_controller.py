@@ -29,6 +29,7 @@ from beltgrip.schemas.messages import (
     HandCommand,
     HandState,
     Header,
+    MotorHealth,
     ObjectObservation,
 )
 
@@ -182,6 +183,23 @@ def test_lost_object_holds_and_resumes_without_stale_cancellation() -> None:
     assert cs.phase == "rotating"
     assert (cs.dtheta_obs_rad, cs.dtheta_b_rad) == (0.0, 0.0)
     assert cs.dt_s == pytest.approx(ControllerParams().nominal_period_s)
+
+
+@pytest.mark.parametrize("state", ["stale", "fault"])
+def test_a_motor_not_ok_holds_and_resumes_without_stale_cancellation(state: str) -> None:
+    """The bridge holds the hand while any motor is not ok; the controller holds with it,
+    rather than plan on positions it cannot trust, and resumes afresh."""
+    c = Controller(ControllerParams(), HAND)
+    c.step(observation(0, rect(0.3), 0.0), hand_state(0))
+    sick = msgspec.structs.replace(
+        hand_state(1, b=(-1.0, 1.0)),
+        health=[MotorHealth("ok")] * 3 + [MotorHealth(state, "no status packet")],  # type: ignore[arg-type]
+    )
+    cmd, cs = c.step(observation(1, rect(0.4), 0.1), sick)
+    assert (cmd.phase, cs.phase) == ("motor_fault", "motor_fault")
+    assert (cmd.finger_vel_mm_s, cmd.belt_vel_mm_s) == (LR(0.0, 0.0), LR(0.0, 0.0))
+    cmd, cs = c.step(observation(2, rect(0.5), 0.2), hand_state(2, b=(-2.0, 2.0)))
+    assert cs.phase == "rotating" and (cs.dtheta_obs_rad, cs.dtheta_b_rad) == (0.0, 0.0)
 
 
 def test_degenerate_radius_holds() -> None:

@@ -225,6 +225,8 @@ class Controller:
             return self.hold(obs.header, "lost_object")
         if not (state.finger_pos_mm.finite() and state.belt_pos_mm.finite()):
             return self.hold(obs.header, "no_hand_state")
+        if not state.healthy():  # a motor stale or in fault: the bridge holds too
+            return self.hold(obs.header, "motor_fault")
         if frame_state is None or not frame_state.belt_pos_mm.finite():
             frame_state = state
         belts = _belts_at(frame_state, obs.header)  # eqs. (9)-(10): at the frame's stamp
