@@ -123,11 +123,13 @@ def run(ctx: NodeContext, params: Params) -> int:
 
 
 def _loop(ctx: NodeContext, params: Params, bridge: MotorBridge) -> int:
-    first = bridge.start()
+    # Declared before start(): once start() arms the bus watchdog, the next packet must
+    # follow within its time, and declaring on a loaded machine can take longer.
     pub = ctx.publisher("hand.state")
-    pub.put(first)
     ctx.subscribe("control.command")
     ctx.subscribe("motors.request")
+    first = bridge.start()
+    pub.put(first)
     ctx.log(
         f"4 motors up, cycling at {params.rate_hz} Hz, bus watchdog {bridge.watchdog_units * 20} ms"
     )

@@ -252,9 +252,9 @@ def run_kill(rig: MotorRig) -> dict[str, Any]:
     killed = time.monotonic()
     rig.bridge.kill()
     belts = {rig.ids["belt_left"], rig.ids["belt_right"]}
-    rig.wait(lambda: belts <= {i for i, _ in rig.trips}, 5)
+    rig.wait(lambda: belts <= {i for i, t in rig.trips if t >= killed}, 5)
     with rig.lock:
-        trips = {i: t for i, t in rig.trips if i in belts}
+        trips = {i: t for i, t in rig.trips if i in belts and t >= killed}
     time.sleep(0.3)  # past the trip and the ramp: then read, once (a read feeds the watchdog)
     port = sdk.PortHandler(rig.link)
     port.openPort()
