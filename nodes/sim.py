@@ -18,9 +18,22 @@ Clocks
   subscribed after the answer missed frame 0 of every topic, which no loss counter can
   see (seen on a loaded machine: a reference session began at seq 1 and `beltgrip
   regress` could not reproduce it).
-- `realtime`: frame k is published at wall time start + k T and the latest command
-  received by then applies (if its deadline, in the stamps' time base, has not passed):
-  pipeline latency then matters as on the robot.
+- `realtime`: frame k is published at wall time start + k T; a command applies as on the
+  motor bridge (beltgrip.validity, the one rule for both): the newest one *received*,
+  for at most the hand file's motors.command_timeout_ms after it arrived and not past
+  its deadline, and one stamped further ahead than that timeout is refused. The clock is
+  the stamps' own, simulated time: a command arrives at the stamp of the frame shown
+  then, and applies to the steps within the timeout of it (5 at 43.6 Hz and 100 ms).
+  Not wall time: a simulator running late catches up by stepping back to back, so
+  100 ms of wall time can span many more steps (seen with wall time: a one-off forged
+  command opened the fingers for 8 steps, enough to drop the large square). Pipeline
+  latency matters as on the robot. Not the highest header.seq, as before: one forged
+  command with seq 2^62 outranked every later one and kept the fingers opening until the
+  object fell (issue 18, 4a).
+
+In both clocks a command is refused (counted `commands_rejected`, the first reason
+logged) if beltgrip.validity refuses it; in lock-step, against the frame's stamp, so an
+honest answer (stamped as its frame) is never refused and the run stays deterministic.
 
 Exits 0 after publishing the final truth when the trial ends (if `exit_on_end`).
 """
@@ -36,6 +49,7 @@ import msgspec
 from beltgrip.nodes.runtime import Event, NodeContext
 from beltgrip.schemas.messages import HandCommand, NodeStatus
 from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
+from beltgrip.validity import CommandLatch
 
 
 class Params(msgspec.Struct, forbid_unknown_fields=True):
@@ -132,6 +146,20 @@ def _wait_for_recorders(
             return
 
 
+def _latch(ctx: NodeContext) -> CommandLatch:
+    """The bridge's rule, with the bridge's arrival timeout (the hand file's)."""
+    assert ctx.hand is not None
+    return CommandLatch(int(round(ctx.hand.motors.command_timeout_ms * 1e6)))
+
+
+def _refused(ctx: NodeContext, problem: str) -> None:
+    """Count a refused command; log the first reason only (a flood of forged commands
+    must not flood the log, the counter says how many)."""
+    if ctx.counters["commands_rejected"] == 0:
+        ctx.log(f"command refused: {problem} (later ones only counted: commands_rejected)")
+    ctx.count("commands_rejected")
+
+
 def _ended(ctx: NodeContext, sim: Simulator, params: Params) -> bool:
     if sim.status != "running" and params.exit_on_end:
         tr = sim.truth()
@@ -147,6 +175,7 @@ def _lockstep(
     if recorders:
         _wait_for_recorders(ctx, events, recorders, params.first_command_timeout_s)
         ctx.unsubscribe("node.status")
+    latch = _latch(ctx)
     last: HandCommand | None = None
     while not ctx.stopping.is_set():
         shown = frames.publish()
@@ -164,10 +193,13 @@ def _lockstep(
                 if ev.topic == "control.command":
                     msg = ev.msg
                     assert isinstance(msg, HandCommand)
-                    if msg.header.seq == k:
+                    if msg.header.seq != k:
+                        ctx.count("commands_stale")
+                    elif (problem := latch.submit(msg, sim.stamp_ns)) is not None:
+                        _refused(ctx, problem)
+                    else:
                         cmd = msg
                         break
-                    ctx.count("commands_stale")
                 if now - t0 >= limit:
                     ctx.count("command_timeouts")
                     break
@@ -189,24 +221,23 @@ def _realtime(ctx: NodeContext, sim: Simulator, frames: _Frames, params: Params)
         time.sleep(params.start_delay_s)
     period = sim.params.control_period_s
     events = ctx.events(timeout_s=0.001)
-    latest: HandCommand | None = None
+    latch = _latch(ctx)  # on simulated time (module doc), the clock the stamps are on
     t0 = time.monotonic()
     frames.publish()
     if _ended(ctx, sim, params):
         return 0
     for ev in events:
         if ev.topic == "control.command":
-            msg = ev.msg
-            assert isinstance(msg, HandCommand)
-            if latest is None or msg.header.seq >= latest.header.seq:
-                latest = msg
+            problem = latch.submit(ev.msg, sim.stamp_ns)
+            if problem is not None:
+                _refused(ctx, problem)
         due = t0 + (sim.seq + 1) * period
         now = time.monotonic()
         if now < due:
             continue
         if now - due > period:
             ctx.count("late_frames")
-        sim.step(latest)  # past its deadline (stamp time base) it counts as None
+        sim.step(latch.in_force(sim.stamp_ns))  # None: belts stop, fingers hold
         frames.publish()
         if _ended(ctx, sim, params):
             return 0

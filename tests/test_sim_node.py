@@ -1,8 +1,10 @@
-"""The sim node over Zenoh (lock-step) gives the same frames as the Simulator in-process."""
+"""The sim node over Zenoh (lock-step) gives the same frames as the Simulator in-process;
+in real time it obeys commands by the motor bridge's rule."""
 
 from __future__ import annotations
 
 import json
+import signal
 import threading
 import time
 from pathlib import Path
@@ -15,9 +17,19 @@ from mcap.reader import make_reader
 from beltgrip.hand import load_hand
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode, encode
-from beltgrip.schemas.messages import LR, HandCommand, HandState, Header, Image, SimTruth
+from beltgrip.schemas.messages import (
+    LR,
+    HandCommand,
+    HandState,
+    Header,
+    Image,
+    NodeStatus,
+    SimTruth,
+)
 from beltgrip.sim.objects import sample
 from beltgrip.sim.simulator import SimParams, Simulator
+
+HAND = load_hand()
 
 
 def answer(seq: int, stamp_ns: int) -> HandCommand:
@@ -182,3 +194,100 @@ def test_lockstep_holds_frame_0_until_the_recorder_has_subscribed(tmp_path: Path
         for p in (sim_proc, rec_proc):
             if p is not None and p.poll() is None:
                 p.kill()
+
+
+def test_realtime_commands_as_on_the_bridge_a_forged_one_cannot_take_over(
+    tmp_path: Path,
+) -> None:
+    """The real-time simulator used to keep the command with the highest header.seq, with
+    no expiry by arrival: one forged command (seq = deadline = 2^62, fingers opening) was
+    obeyed for ever and the square fell. Now the bridge's rule (beltgrip.validity):
+    - alone, the forged command moves the hand for one arrival timeout (100 ms), then the
+      hand holds: 2 s of frames later the square is still held, the fingers still;
+    - the honest commands that follow it are obeyed (the newest received, whatever seq);
+    - one stamped in the future is refused and counted."""
+    params = {"object": "square", "size": "large", "clock": "realtime"}
+    pipeline, port = write_pipeline(tmp_path, {"sim": {"type": "sim", "params": params}})
+    proc = launch(pipeline)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+    states: list[HandState] = []
+    truths: list[SimTruth] = []
+    status: list[NodeStatus] = []
+    honest = threading.Event()
+    lock = threading.Lock()
+    session = client_session(port)
+    pub = session.declare_publisher(
+        topics.key("control.command"), congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    belts = LR(-3.0, 3.0)  # what the honest commands ask: the object turns slowly
+
+    def on_state(s) -> None:
+        m = decode(HandState, s.payload.to_bytes())
+        with lock:
+            states.append(m)
+        if honest.is_set():  # answer each frame, as a controller does
+            h = m.header
+            pub.put(encode(HandCommand(h, LR(0.0, 0.0), belts, h.stamp_ns + 10**8)))
+
+    def on_truth(s) -> None:
+        with lock:
+            truths.append(decode(SimTruth, s.payload.to_bytes()))
+
+    def on_status(s) -> None:
+        with lock:
+            status.append(decode(NodeStatus, s.payload.to_bytes()))
+
+    subs = [
+        session.declare_subscriber(topics.key("hand.state"), on_state),
+        session.declare_subscriber(topics.key("sim.truth"), on_truth),
+        session.declare_subscriber(topics.key("node.status", node="sim"), on_status),
+    ]
+
+    def latest() -> HandState:
+        with lock:
+            return states[-1]
+
+    def forged() -> HandCommand:
+        h = latest().header
+        opening = LR(-HAND.finger.max_vel_mm_s, HAND.finger.max_vel_mm_s)
+        return HandCommand(Header(2**62, h.stamp_ns), opening, LR(0.0, 0.0), 2**62)
+
+    try:
+        assert wait_until(lambda: len(states) > 10, 60), lines
+        pub.put(encode(forged()))
+        k0 = latest().header.seq
+        frames_2s = int(2.0 / SimParams().control_period_s)
+        assert wait_until(
+            lambda: latest().header.seq >= k0 + frames_2s or proc.poll() is not None, 60
+        )
+        with lock:
+            assert truths[-1].status == "running", (truths[-1], lines)
+            fv = states[-1].finger_vel_mm_s  # held (the model's residue: ~1e-11 mm/s)
+            assert abs(fv.left) < 0.01 and abs(fv.right) < 0.01, states[-1]
+        pub.put(encode(forged()))
+        honest.set()
+
+        def obeyed() -> bool:
+            v = latest().belt_vel_mm_s
+            return abs(v.left - belts.left) < 0.1 and abs(v.right - belts.right) < 0.1
+
+        assert wait_until(obeyed, 30), (latest(), lines)
+        h = latest().header
+        pub.put(encode(HandCommand(Header(h.seq, 2**62), LR(0.0, 0.0), LR(3.0, -3.0), 2**62)))
+        assert wait_until(
+            lambda: any(st.counters.get("commands_rejected", 0) >= 1 for st in list(status)), 30
+        ), lines
+        with lock:  # the refused command never turned the belts its way
+            after = [s.belt_vel_mm_s for s in states if s.header.seq > h.seq]
+        assert after and all(v.left < 0 < v.right for v in after), after
+        with lock:
+            assert truths[-1].status == "running", truths[-1]
+    finally:
+        for s in subs:
+            s.undeclare()
+        session.close()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    assert any("command refused: stamped" in x for x in lines), lines

@@ -5,7 +5,8 @@ Enforced whatever the commands say:
   positive integer; a rejected command never reaches the motors;
 - a command is in force only until its `deadline_ns` and for at most `command_timeout_ms`
   (hand file) after it arrived; outside that window the bridge *holds*: belts stop,
-  fingers stop where they are without opening (the object is not dropped);
+  fingers stop where they are without opening (the object is not dropped). These two
+  rules are beltgrip.validity's, shared with the real-time simulator;
 - velocities are clamped to the hand file's finger and belt maxima;
 - each finger's goal is kept inside its stroke: the left finger's X in
   [-max_width/2, -min_width/2], the right finger's in [min_width/2, max_width/2], so the
@@ -25,44 +26,13 @@ import math
 from dataclasses import dataclass
 
 from beltgrip.hand import HandConfig
-from beltgrip.schemas.messages import HandCommand
 
-
-def command_problem(cmd: object) -> str | None:
-    """Why a command must be rejected, or None if it is well-formed.
-
-    HandCommand already refuses non-finite velocities when built or decoded; this check
-    is repeated here because in-process callers (tests, the offline evaluation) can hand
-    the bridge any object, and a mutated Struct is not re-validated.
-    """
-    if not isinstance(cmd, HandCommand):
-        return f"not a HandCommand: {type(cmd).__name__}"
-    for name, pair in (
-        ("finger_vel_mm_s", cmd.finger_vel_mm_s),
-        ("belt_vel_mm_s", cmd.belt_vel_mm_s),
-    ):
-        for side in ("left", "right"):
-            v = getattr(pair, side)
-            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
-                return f"{name}.{side} is not a finite number: {v!r}"
-    if not isinstance(cmd.deadline_ns, int) or cmd.deadline_ns <= 0:
-        return f"deadline_ns must be a positive integer, got {cmd.deadline_ns!r}"
-    return None
-
-
-def command_in_force(
-    deadline_ns: int, received_ns: int, now_ns: int, timeout_ns: int, check_deadline: bool = True
-) -> bool:
-    """Whether a command received at `received_ns` still applies at `now_ns`.
-
-    It applies until the earlier of its own deadline and `timeout_ns` after it arrived
-    (the issue's "past its deadline or absent for more than 100 ms"). `check_deadline`
-    False ignores the deadline, for set-ups whose stamps are not on the bridge's clock
-    (a simulator's clock); the arrival timeout always applies.
-    """
-    if now_ns - received_ns > timeout_ns:
-        return False
-    return not (check_deadline and now_ns > deadline_ns)
+# The command rules (which command is in force, which are refused) are every consumer's of
+# control.command, the simulator's too: they live in beltgrip.validity, re-exported here
+# for the bridge.
+from beltgrip.validity import command_in_force as command_in_force
+from beltgrip.validity import command_problem as command_problem
+from beltgrip.validity import future_problem as future_problem
 
 
 def clamp(v: float, lo: float, hi: float) -> float:
@@ -153,25 +123,3 @@ def finger_hold_mm(
     goal = max(candidates) if side == "left" else min(candidates)
     lo, hi = lim.stroke(side)
     return clamp(goal, lo, hi)
-
-
-# A command *from the future* claims to answer a frame captured after now, so its deadline
-# is far ahead too and the bridge would obey it. No honest controller produces one (a
-# command copies the header of the frame it answers, captured before the command was
-# computed); it comes from a clock that jumped, a replayed or forged message, or a bug.
-def future_problem(cmd: HandCommand, now_ns: int, tolerance_ns: int) -> str | None:
-    """Why `cmd` must be refused because it is stamped in the future, or None.
-
-    `now_ns` is the bridge's clock, on the time base of the stamps (the camera's frames are
-    stamped on the robot's wall clock, which the bridge reads); `tolerance_ns` is how far
-    ahead a stamp may be and still be believed. The bridge uses its command timeout
-    (100 ms): far above clock-mapping noise on one machine, and a command that far ahead
-    would otherwise stay in force for a whole timeout. Only meaningful where stamps and
-    `now_ns` share a clock (MotorBridge.check_deadline)."""
-    ahead = cmd.header.stamp_ns - now_ns
-    if ahead > tolerance_ns:
-        return (
-            f"stamped {ahead / 1e6:.1f} ms in the future (more than {tolerance_ns / 1e6:.0f} ms "
-            "ahead of this machine's clock): refused"
-        )
-    return None
