@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +30,7 @@ from typing import Any, Literal
 
 import msgspec
 
+from beltgrip.control.workspace import goal_problem
 from beltgrip.hand import ConfigError, HandConfig, load_hand
 from beltgrip.nodes.runtime import BusConfig
 
@@ -140,7 +142,30 @@ def parse_pipeline(raw: dict[str, Any], path: Path) -> Pipeline:
         except msgspec.ValidationError as exc:
             raise ConfigError(f"{path}: nodes.{name}.params: {exc}") from None
     _check_one_direction(spec, params, path)
-    return Pipeline(spec, path.resolve(), params)
+    pipeline = Pipeline(spec, path.resolve(), params)
+    _check_goals(pipeline, path)
+    return pipeline
+
+
+def _check_goals(pipeline: Pipeline, path: Path) -> None:
+    """A controller's goal parameters must lie in the hand's workspace
+    (beltgrip.control.workspace): refused here, before any node or trial runs, naming the
+    file and the node; the controller would refuse them at start-up anyway. Where the hand
+    file cannot be read, the nodes that need it say so when they start."""
+    ctls = [n for n, node in pipeline.spec.nodes.items() if node.type == "controller"]
+    if not ctls:
+        return
+    try:
+        hand = pipeline.hand()
+    except ConfigError:
+        return
+    for name in ctls:
+        p = pipeline.params[name]
+        problem = goal_problem(hand, p.X_goal_mm, p.Y_goal_mm, math.radians(p.theta_goal_deg))
+        if problem:
+            raise ConfigError(
+                f"{path}: nodes.{name}.params (X_goal_mm, Y_goal_mm, theta_goal_deg): {problem}"
+            )
 
 
 def _check_one_direction(spec: PipelineSpec, params: dict[str, Any], path: Path) -> None:

@@ -19,8 +19,12 @@ is the node's own is when to answer, which only a bus makes a question:
   tick until observations return. Before the first observation there is nothing to hold:
   the motor bridge's own watchdog keeps the hand still. The wall clock is used ONLY for
   this watchdog and the wait; the controller's time step comes from the stamps.
-- Goals arrive on control.goal; a goal that cannot be used is reported (ctx.error) and
-  ignored. A message the runtime could not decode never reaches this loop.
+- Goals arrive on control.goal. One outside the hand's workspace (non-finite, X beyond
+  the fingers' opening, Y off the belts, |theta| over 10 revolutions:
+  beltgrip.control.workspace) is refused and the current goal kept: counted
+  `goals_rejected`, and the reason logged for the first of each run of refusals only (a
+  flood of forged goals must not flood the log). A message the runtime could not decode
+  never reaches this loop.
 """
 
 from __future__ import annotations
@@ -55,7 +59,11 @@ def run(ctx: NodeContext, params: Params) -> int:
     if ctx.hand is None:
         ctx.error("the controller needs the hand configuration (pipeline `hand`)")
         return 2
-    step = ControlStep(params, ctx.hand, params.state_history, on_error=ctx.error)
+    try:
+        step = ControlStep(params, ctx.hand, params.state_history, on_error=ctx.error)
+    except ValueError as exc:  # a goal the hand cannot pursue (the loader checks it first)
+        ctx.error(str(exc))
+        return 2
     pub_cmd = ctx.publisher("control.command")
     pub_state = ctx.publisher("control.state")
     ctx.subscribe("hand.state")
@@ -69,6 +77,7 @@ def run(ctx: NodeContext, params: Params) -> int:
 
     pending: ObjectObservation | None = None
     pending_since = 0.0
+    refusing = False  # the last goal was refused (its reason logged)
 
     def publish(out: tuple[HandCommand, ControllerState]) -> None:
         cmd, cs = out
@@ -89,9 +98,14 @@ def run(ctx: NodeContext, params: Params) -> int:
         elif isinstance(msg, Goal):
             try:
                 step.controller.set_goal(msg)
-                ctx.count("goals")
             except ValueError as exc:
-                ctx.error(f"goal ignored: {exc}")
+                ctx.count("goals_rejected")
+                if not refusing:  # later ones, until a goal is accepted, only counted
+                    ctx.log(f"goal seq {msg.header.seq} refused, the current one kept: {exc}")
+                refusing = True
+            else:
+                ctx.count("goals")
+                refusing = False
         elif isinstance(msg, ObjectObservation):
             last_obs_wall = time.monotonic()
             last_header = msg.header

@@ -87,7 +87,7 @@ def test_regress_undecodable_file_is_exit_2_and_the_folder_goes_on(tmp_path: Pat
 
 
 @pytest.mark.parametrize("verb", ["demo", "eval"])
-@pytest.mark.parametrize("goal", ["-5", "0", "0.5", "nan", "inf"])
+@pytest.mark.parametrize("goal", ["-5", "0", "0.5", "nan", "inf", "3700"])  # 3700: over 10 rev
 def test_bad_goal_is_refused_up_front(verb: str, goal: str, tmp_path: Path) -> None:
     extra = QUICK if verb == "eval" else ["--object", "circle", "--method", "A", "--no-video"]
     r = _beltgrip(verb, *extra, "--goal-deg", goal, "--out", str(tmp_path / "o"))

@@ -7,14 +7,14 @@ import threading
 import time
 from pathlib import Path
 
-from helpers import client_session, launch, wait_until, write_pipeline
+from helpers import client_session, launch, wait_matched, wait_until, write_pipeline
 from test_control_controller import hand_state, observation, rect
 
 from beltgrip.control.controller import Controller, ControllerParams
 from beltgrip.hand import load_hand
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode, encode
-from beltgrip.schemas.messages import ControllerState, HandCommand, NodeStatus
+from beltgrip.schemas.messages import ControllerState, Goal, HandCommand, Header, NodeStatus
 
 
 def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
@@ -102,3 +102,66 @@ def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
         reader.join(2)
     assert proc.returncode == 0, lines
     assert any("rejected bad message" in x for x in lines), lines
+
+
+def test_node_refuses_goals_outside_the_workspace_counts_them_and_logs_once(
+    tmp_path: Path,
+) -> None:
+    """A finite but absurd goal (x = 1e300 mm) was taken and the belts ran flat out. Now
+    the node refuses it with the reason, keeps its goal (its next command is the default
+    goal's), counts each refusal, logs only the first of a run, and keeps running."""
+    pipeline, port = write_pipeline(tmp_path, {"ctrl": {"type": "controller"}})
+    proc = launch(pipeline)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    reader.start()
+    cmds: list[HandCommand] = []
+    status: list[NodeStatus] = []
+    session = client_session(port)
+    try:
+        subs = [
+            session.declare_subscriber(
+                topics.key("control.command"),
+                lambda s: cmds.append(decode(HandCommand, s.payload.to_bytes())),
+            ),
+            session.declare_subscriber(
+                topics.key("node.status", node="ctrl"),
+                lambda s: status.append(decode(NodeStatus, s.payload.to_bytes())),
+            ),
+        ]
+        assert wait_until(lambda: any(s.state == "running" for s in status), 30), lines
+        pub_goal = session.declare_publisher(topics.key("control.goal"))
+        pub_state = session.declare_publisher(topics.key("hand.state"))
+        pub_obs = session.declare_publisher(topics.key("perception.object"))
+        # a new publisher's first samples can race its declaration through the router
+        assert all(wait_matched(p) for p in (pub_goal, pub_state, pub_obs)), lines
+        hs, obs = hand_state(0), observation(0, rect(0.3, c=(1.0, -43.0)), 0.0)
+        pub_state.put(encode(hs))  # long before the observation it is paired with
+        h = Header(seq=0, stamp_ns=0)
+        absurd = [Goal(header=h, x_mm=1e300, y_mm=-41.0, theta_rad=0.0),
+                  Goal(header=h, x_mm=0.0, y_mm=500.0, theta_rad=0.0)]  # fmt: skip
+
+        def counted() -> dict[str, int]:
+            c = status[-1].counters
+            return {k: c.get(k, 0) for k in ("goals", "goals_rejected")}
+
+        # one at a time: control.goal keeps only the latest sample (a newer goal replaces
+        # one not yet handled); a goal is handled once it is counted, refused or taken
+        for n, g in enumerate(absurd, 1):
+            pub_goal.put(encode(g))
+            assert wait_until(lambda n=n: sum(counted().values()) == n, 30), lines
+        assert counted() == {"goals": 0, "goals_rejected": 2}, lines
+        pub_obs.put(encode(obs))
+        assert wait_until(lambda: any(c.header.seq == 0 for c in cmds), 10), lines
+        want, _ = Controller(ControllerParams(), load_hand()).step(obs, hs)
+        assert next(c for c in cmds if c.header.seq == 0) == want
+        for s in subs:
+            s.undeclare()
+    finally:
+        session.close()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+        reader.join(2)
+    assert proc.returncode == 0, lines
+    refused = [x for x in lines if "refused" in x]
+    assert len(refused) == 1 and "x_mm = 1e+300 is outside" in refused[0], lines

@@ -55,14 +55,18 @@ def trial_seed_arg(text: str) -> int:
 
 def check_goal_deg(base: Pipeline, goal_deg: float | None) -> None:
     """ConfigError naming --goal-deg unless the goal is one the trial can reach: finite,
-    beyond the goal tolerance (else the trial is judged won at its start) and in the
-    direction the pipeline's controller turns. None (the pipeline's own goal) passes."""
+    beyond the goal tolerance (else the trial is judged won at its start), in the
+    direction the pipeline's controller turns and inside the hand's workspace
+    (beltgrip.control.workspace: at most 10 revolutions). None (the pipeline's own goal)
+    passes."""
     if goal_deg is None:
         return
     from beltgrip.control.controller import GOAL_TOLERANCE_DEG
+    from beltgrip.control.workspace import goal_problem
     from beltgrip.eval.trial import node_of_type
 
-    direction = base.params[node_of_type(base, "controller")].direction
+    ctl = base.params[node_of_type(base, "controller")]
+    direction = ctl.direction
     sign = 1.0 if direction == "ccw" else -1.0
     if not (math.isfinite(goal_deg) and sign * goal_deg > GOAL_TOLERANCE_DEG):
         want = "above" if sign > 0 else "below"
@@ -71,6 +75,9 @@ def check_goal_deg(base: Pipeline, goal_deg: float | None) -> None:
             f"--goal-deg must be a finite angle {want} {bound:g} deg (the goal tolerance, "
             f"in the controller's direction {direction!r}), got {goal_deg:g}"
         )
+    problem = goal_problem(base.hand(), ctl.X_goal_mm, ctl.Y_goal_mm, math.radians(goal_deg))
+    if problem:
+        raise ConfigError(f"--goal-deg {goal_deg:g}: {problem}")
 
 
 def process_node_name(verb: str, given: str | None = None) -> str:

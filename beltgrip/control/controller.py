@@ -24,6 +24,7 @@ import msgspec
 import numpy as np
 
 from beltgrip.control import equations as eq
+from beltgrip.control.workspace import goal_problem
 from beltgrip.hand import HandConfig
 from beltgrip.perception.contacts import ContactError, Contacts
 from beltgrip.schemas.messages import (
@@ -181,9 +182,13 @@ class Controller:
         self.validity_ns = int(
             round((params.command_validity_s or hand.motors.command_timeout_ms / 1000) * 1e9)
         )
+        theta = math.radians(params.theta_goal_deg)
+        problem = goal_problem(hand, params.X_goal_mm, params.Y_goal_mm, theta)
+        if problem:  # the pipeline loader refuses it first; in-process callers get this
+            raise ValueError(f"controller params X_goal_mm, Y_goal_mm, theta_goal_deg: {problem}")
         self.X_goal_mm = params.X_goal_mm
         self.Y_goal_mm = params.Y_goal_mm
-        self.theta_goal_rad = math.radians(params.theta_goal_deg)
+        self.theta_goal_rad = theta
         self.continuous = params.continuous
         self.reset()
 
@@ -196,10 +201,13 @@ class Controller:
 
     def set_goal(self, goal: Goal) -> None:
         """Take a new goal (X, Y, theta, continuous); theta counts from the orientation at
-        the next observation when `theta_reference` is "start"."""
-        vals = (goal.x_mm, goal.y_mm, goal.theta_rad)
-        if not all(math.isfinite(v) for v in vals):
-            raise ValueError(f"goal must be finite, got x={vals[0]} y={vals[1]} theta={vals[2]}")
+        the next observation when `theta_reference` is "start".
+
+        ValueError with the reason (beltgrip.control.workspace) for a goal outside the
+        hand's workspace; the current goal is then kept, untouched."""
+        problem = goal_problem(self.hand, goal.x_mm, goal.y_mm, goal.theta_rad)
+        if problem:
+            raise ValueError(problem)
         self.X_goal_mm = goal.x_mm
         self.Y_goal_mm = goal.y_mm
         self.theta_goal_rad = goal.theta_rad
