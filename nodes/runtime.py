@@ -6,7 +6,8 @@ Python nodes are). The runtime gives it:
 
 - a Zenoh session opened from the pipeline's bus section: explicit endpoints, multicast
   scouting off (containers, CI, a robot and a workstation on a routed network);
-- typed publishers whose congestion control comes from the topic table;
+- typed publishers whose congestion control, priority and express flag come from the
+  topic table (why each topic has its own: schemas/topics.py), never from the node;
 - subscriptions whose samples are decoded and validated on Zenoh's thread: a bad sample is
   counted (`rejected:<topic>`), logged once per topic with what was wrong, and dropped, so
   a node never sees, or dies of, a bad message;
@@ -15,6 +16,15 @@ Python nodes are). The runtime gives it:
 
 Topics the table marks `keep="latest"` replace an unhandled older sample of the same
 topic in the event queue (counted as `superseded:<topic>`); all others queue in order.
+Nothing here blocks Zenoh's thread, so a slow node only grows its own queue.
+
+Samples this node never received are counted where they were lost, by this node:
+`lost:<topic>`, the seq gaps of a topic whose publisher numbers its own messages (the
+accounting of beltgrip/recording/accounting.py, as the recorder's). Every loop topic is
+DROP (schemas/topics.py), so a node that stalls (stopped, swapped out, on a slow link)
+loses its own samples in the router rather than holding up the publisher; this counter is
+where a user sees that it did. Topics that copy a frame's header are not counted: a gap
+there is a frame the upstream node skipped, not a loss.
 """
 
 from __future__ import annotations
@@ -36,6 +46,7 @@ from typing import Any
 import zenoh
 
 from beltgrip.hand import ConfigError, HandConfig
+from beltgrip.recording.accounting import SeqCount
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import MessageError, decode, encode
 from beltgrip.schemas.messages import Header, Message, NodeStatus
@@ -108,6 +119,20 @@ class Event:
     received_ns: int = 0
 
 
+def publisher_qos(t: topics.Topic) -> dict[str, Any]:
+    """The `declare_publisher` keywords of topic `t`'s delivery policy (the table's)."""
+    return {
+        "congestion_control": (
+            zenoh.CongestionControl.BLOCK
+            if t.congestion == "block"
+            else zenoh.CongestionControl.DROP
+        ),
+        "priority": getattr(zenoh.Priority, t.priority.upper()),
+        "express": t.express,
+        "reliability": zenoh.Reliability.RELIABLE,
+    }
+
+
 class Publisher:
     """A typed publisher for one topic; `put` encodes and sends."""
 
@@ -115,14 +140,7 @@ class Publisher:
         self.topic = topics.topic(topic_name)
         self.key = topics.key(topic_name, ctx.namespace, node=node)
         self._ctx = ctx
-        cc = (
-            zenoh.CongestionControl.BLOCK
-            if self.topic.congestion == "block"
-            else zenoh.CongestionControl.DROP
-        )
-        self._pub = ctx.session.declare_publisher(
-            self.key, congestion_control=cc, reliability=zenoh.Reliability.RELIABLE
-        )
+        self._pub = ctx.session.declare_publisher(self.key, **publisher_qos(self.topic))
 
     def put(self, msg: Message) -> None:
         if not isinstance(msg, self.topic.type):
@@ -247,6 +265,7 @@ class NodeContext:
         t = topics.topic(topic_name)
         ke = key_expr or topics.wildcard(topic_name, self.namespace)
         latest = (keep or t.keep) == "latest"
+        seqs: dict[str, SeqCount] = {}  # per concrete key: lost:<topic> from seq gaps
 
         def on_sample(sample: zenoh.Sample) -> None:
             key = str(sample.key_expr)
@@ -259,6 +278,14 @@ class NodeContext:
                     self.error(f"rejected bad message: {exc} (further rejects only counted)")
                 return
             self.count(f"received:{t.name}")
+            if not t.copies_header:
+                sc = seqs.get(key)
+                if sc is None:
+                    sc = seqs[key] = SeqCount()
+                before = sc.seq_gaps
+                sc.count_seq(msg.header.seq, msg.header.stamp_ns)
+                if sc.seq_gaps > before:
+                    self.count(f"lost:{t.name}", sc.seq_gaps - before)
             self._push(Event(t.name, key, msg, time.time_ns()), latest)
 
         sub = self.session.declare_subscriber(ke, on_sample)

@@ -25,8 +25,32 @@ def test_keys_and_lookup() -> None:
         topics.key("node.status")
 
 
-def test_recorded_topics_block_rather_than_drop() -> None:
-    assert all(t.congestion == "block" for t in topics.TOPICS.values())
+def test_delivery_policy_lets_no_stalled_consumer_hold_up_a_loop() -> None:
+    """Every topic a loop publishes drops towards a consumer that cannot take it (BLOCK
+    stalls the publisher through the router: schemas/topics.py); only an operator's
+    rare requests block. The loop's small messages go ahead of camera frames."""
+    t = topics.TOPICS
+    assert {n for n, x in t.items() if x.congestion == "block"} == {
+        "control.goal",
+        "motors.request",
+    }
+    order = ["real_time", "interactive_high", "interactive_low", "data_high", "data"]
+    order += ["data_low", "background"]
+    rank = {n: order.index(x.priority) for n, x in t.items()}
+    for small in ("hand.state", "control.command", "perception.object"):
+        assert rank[small] < rank["camera.color"] and t[small].express, small
+    assert rank["perception.overlay"] > rank["camera.color"]  # a viewer's yields
+
+
+def test_copied_header_topics_are_the_table_s() -> None:
+    from beltgrip.recording.accounting import seq_is_copied
+
+    copied = {n for n, x in topics.TOPICS.items() if x.copies_header}
+    assert copied == {"perception.object", "perception.overlay", "control.command"} | {
+        "control.state"
+    }
+    assert all(seq_is_copied(n) == (n in copied) for n in topics.TOPICS)
+    assert not seq_is_copied("no.such.topic")
 
 
 def test_no_topic_key_spelled_outside_the_table() -> None:

@@ -21,8 +21,10 @@ Where a gap in `header.seq` is a loss, and where it is not:
   before it, which is already counted on the camera topic itself. It is counted apart,
   as `seq_skipped`, never as a loss, so a healthy real-time run with keep-latest is not
   reported as losing data. (A copied-header message lost between its node and the
-  recorder is indistinguishable by seq from a skip; on these BLOCK, reliable topics that
-  takes the same link failure that shows on the camera topic.)
+  recorder is indistinguishable by seq from a skip; these topics are DROP, like the
+  camera (schemas/topics.py), and what drops them, the recorder's face stalled or its
+  link full, drops the far larger camera frames on that face too, counted there.)
+  Which topics copy the header is the topic table's `copies_header`.
 - A forward jump no real gap explains (more than `MAX_SEQ_GAP` missing, or a stamp going
   back while the seq goes forward) is a source that restarted with another counter, or a
   forged header: counted once as `seq_jumps`, not as 9e18 losses, and counting goes on
@@ -39,6 +41,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from beltgrip.schemas import topics
+
 # The widest integer every reader of our counters takes: msgpack's signed int64 (our
 # NodeStatus counters are signed), JSON readers that use int64 or doubles for integers.
 COUNTER_MAX = 2**63 - 1
@@ -49,17 +53,12 @@ COUNTER_MAX = 2**63 - 1
 # is, and counting it as a loss would swamp every real one.
 MAX_SEQ_GAP = 2**20
 
-# Topics whose messages copy the header of the camera frame they derive from (see the
-# module docstring). The topic table (schemas/topics.py) is where this property belongs,
-# as a field of `Topic`; until it has one, this is the one place that says it.
-COPIED_SEQ_TOPICS: frozenset[str] = frozenset(
-    {"perception.object", "perception.overlay", "control.command", "control.state"}
-)
-
 
 def seq_is_copied(topic_name: str) -> bool:
-    """True for a topic whose seq is another topic's (gaps are skips, not losses)."""
-    return topic_name in COPIED_SEQ_TOPICS
+    """True for a topic whose seq is another topic's (gaps are skips, not losses): the
+    topic table's `copies_header` (schemas/topics.py)."""
+    t = topics.TOPICS.get(topic_name)
+    return t is not None and t.copies_header
 
 
 def saturating_add(a: int, b: int) -> int:
