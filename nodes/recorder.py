@@ -3,10 +3,11 @@
 Thin shell around `beltgrip.recording.writer.Recorder`: a raw subscription to the
 namespace wildcard hands each sample's bytes, untouched, to the recorder's queue; a tick
 publishes the per-topic counts into the node's status counters (`recorded:<key>`,
-`lost:<key>`, `skipped:<key>`, `seq_jumps:<key>`) and gauges (`lost_s:<key>`, the time
-the gaps span) and logs a progress line, so a loss is visible while it happens, not only
-at the end. What is a loss and what an intended skip: beltgrip/recording/accounting.py.
-On stop it drains the queue, closes the file and prints the loss table.
+`lost:<key>`, `dropped:<key>`, `skipped:<key>`, `seq_jumps:<key>`) and gauges
+(`lost_s:<key>`, the time the gaps span) and logs a progress line, so a loss is visible
+while it happens, not only at the end. What is a loss and what an intended skip:
+beltgrip/recording/accounting.py. On stop it drains the queue, closes the file and prints
+the loss table.
 Right after subscribing it counts `subscribed` and publishes its status: a lock-step
 simulator holds frame 0 until it sees that (nodes/sim.py), so no frame precedes it.
 """
@@ -48,7 +49,11 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     split_size_mb: float = 0.0  # 0: one file
     split_duration_s: float = 0.0
     queue_mb: float = 256.0
-    on_full: Literal["block", "drop"] = "block"
+    # A full queue drops (counted as `dropped:<key>`): the subscriber callback never
+    # waits, so a recorder that falls behind loses its own samples and holds up nothing
+    # else. "block" is accepted for older pipeline files and `beltgrip record
+    # --on-full block`, and not honoured on the bus (logged at start).
+    on_full: Literal["block", "drop"] = "drop"
     fsync: bool = False
     pipeline_file: str = ""  # stored in the metadata (relative to the pipeline folder)
     progress_every_s: float = 5.0
@@ -74,19 +79,23 @@ def recorder_options(params: Params) -> RecorderOptions:
         split_bytes=int(params.split_size_mb * mb) if params.split_size_mb > 0 else None,
         split_duration_s=params.split_duration_s if params.split_duration_s > 0 else None,
         queue_bytes=int(params.queue_mb * mb),
-        on_full=params.on_full,
+        on_full="drop",  # a bus subscriber never waits (see Params.on_full)
     )
 
 
 def status_counters(stats: dict[str, TopicStats]) -> dict[str, int]:
     """The NodeStatus counters of the recorder, per key: `recorded` (on disk), `lost`
-    (dropped + seq gaps), `skipped` (seqs a deriving node skipped on purpose, not losses)
-    and `seq_jumps` (a reset or forged seq). Each is bounded by the accounting's
-    COUNTER_MAX, so a forged header cannot make the heartbeat unserialisable."""
+    (dropped + seq gaps), `dropped` (of those, lost here at the recorder: its queue was
+    full, or a write error; the rest went missing on the bus), `skipped` (seqs a deriving
+    node skipped on purpose, not losses) and `seq_jumps` (a reset or forged seq). Each is
+    bounded by the accounting's COUNTER_MAX, so a forged header cannot make the heartbeat
+    unserialisable."""
     out: dict[str, int] = {}
     for key, s in stats.items():
         out[f"recorded:{key}"] = s.written
         out[f"lost:{key}"] = s.lost
+        if s.dropped:
+            out[f"dropped:{key}"] = s.dropped
         if s.seq_skipped:
             out[f"skipped:{key}"] = s.seq_skipped
         if s.seq_jumps:
@@ -141,6 +150,8 @@ def run(ctx: NodeContext, params: Params) -> int:
         if ok:
             rec.receive(key, data, t_ns)
 
+    if params.on_full == "block":
+        ctx.log("on_full = block is not honoured on the bus: a full queue drops, counted")
     ctx.subscribe_raw(topics.namespace_wildcard(ns), on_raw)
     # Say so at once (not at the next heartbeat): a lock-step simulator holds frame 0
     # until every recorder of its pipeline reports `subscribed` (nodes/sim.py).

@@ -13,12 +13,16 @@ Two layers:
   reference library's. Schema and channel records go *outside* chunks, flushed at once:
   a crash or a corrupted chunk never takes the definition of a channel with it.
 - `Recorder` sits between the bus and the writer: it accepts `(key, bytes, receive_ns)`
-  from the subscriber thread, queues them (bounded in bytes; when full it *blocks* the
-  caller, which Zenoh's BLOCK congestion turns into back-pressure, instead of dropping),
-  and a writer thread decodes only each message's header (seq, stamp) and writes it. Per
-  topic it counts received, written (in a chunk that reached the file), dropped, and the
-  seq accounting of beltgrip/recording/accounting.py (gaps lost on the bus with the time
-  they span, apart from a node's intended skips and from reset or forged seqs), so
+  from the subscriber thread, queues them (bounded in bytes; when full it *drops* the
+  sample and counts it as `queue_full`, a loss at the recorder: the caller, Zenoh's
+  receive thread, never waits, so a writer that falls behind (lz4 or zstd on a busy
+  machine, a slow disk) costs the recording its own samples and never the camera or the
+  control loop; under BLOCK it had held the camera back, 1.2 s frame to command in the
+  hardware-in-the-loop run), and a writer thread decodes only each message's header (seq,
+  stamp) and writes it. Per topic it counts received, written (in a chunk that reached
+  the file), dropped, and the seq accounting of beltgrip/recording/accounting.py (gaps
+  lost on the bus with the time they span, apart from a node's intended skips and from
+  reset or forged seqs), so
   nothing is lost silently and nothing intended reads as a loss; the counts are readable
   live (`stats()`) and stored in the file's metadata on close.
 
@@ -527,7 +531,8 @@ class TopicStats(SeqCount):
     topic: str = ""
     received: int = 0
     written: int = 0
-    dropped: int = 0
+    dropped: int = 0  # never written: the queue was full, or after an error
+    queue_full: int = 0  # of `dropped`: the queue was full (the writer fell behind)
     undecodable: int = 0
     bytes: int = 0
 
@@ -551,16 +556,19 @@ class RecorderOptions:
     """What the recorder writes and how it splits files.
 
     `queue_bytes` is the most received-but-unwritten data held in memory (256 MiB is about
-    1.4 s of 848x480 colour + depth at 90 fps); when it is full, `on_full="block"` makes
-    the subscriber wait (Zenoh then back-pressures the publishers: nothing is lost, the
-    camera driver sees the delay), `"drop"` drops and counts.
+    1.4 s of 848x480 colour + depth at 90 fps); when it is full, `on_full="drop"` drops
+    the sample and counts it (`queue_full`, a loss at the recorder). `"block"` makes the
+    caller wait instead: only for a producer that may wait (a bench feeding it from a
+    thread), never for a bus subscriber, whose wait would stall the session's receive
+    thread and, through the routers, the publishers (schemas/topics.py); the recorder
+    node always drops.
     """
 
     writer: WriterOptions = field(default_factory=WriterOptions)
     split_bytes: int | None = None
     split_duration_s: float | None = None
     queue_bytes: int = 256 * 1024 * 1024
-    on_full: Literal["block", "drop"] = "block"
+    on_full: Literal["block", "drop"] = "drop"
 
     def __post_init__(self) -> None:
         if self.split_bytes is not None and self.split_bytes <= 0:
@@ -621,8 +629,14 @@ class RecordingSummary:
         jumps = sum(s.seq_jumps for s in st)
         if jumps:
             out.append(f"{jumps} seq jumps (a source reset or a forged seq): not counted as losses")
+        full = sum(s.queue_full for s in st)
+        if full:
+            out.append(
+                f"{full} messages dropped at the recorder, its queue full (the writer fell "
+                "behind): lost here, not on the bus, and no publisher was held back"
+            )
         if self.blocked:
-            out.append(f"queue full {self.blocked} times: publishers were held back")
+            out.append(f"queue full {self.blocked} times: the producer was held back")
         if self.error:
             out.append(f"ERROR: {self.error}")
         return out
@@ -664,7 +678,8 @@ class Recorder:
 
     # -- producer side ----------------------------------------------------------------------
     def receive(self, key: str, data: bytes, log_time_ns: int | None = None) -> None:
-        """Take one sample. Blocks (or drops, per `on_full`) when the queue is full."""
+        """Take one sample. Drops and counts it (or, `on_full="block"`, waits) when the
+        queue is full."""
         t = time.time_ns() if log_time_ns is None else log_time_ns
         # the header is decoded here, before any drop, so seq gaps measure what was lost
         # *upstream* (on the bus) and never double-count the recorder's own drops
@@ -685,6 +700,7 @@ class Recorder:
             if self._queued_bytes + len(data) > self.options.queue_bytes and self._queue:
                 if self.options.on_full == "drop":
                     st.dropped += 1
+                    st.queue_full += 1
                     return
                 self.blocked += 1
                 while (
