@@ -4,6 +4,7 @@ exact and no test depends on how fast the machine is."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Iterator
@@ -153,6 +154,30 @@ def test_retry_helper_retries_only_what_failed_and_not_permanent_faults() -> Non
 
     assert with_retries([1, 2, 3], attempt, tries=3) == {2: "timeout", 3: "range"}
     assert calls == [[1, 2, 3], [2], [2]]
+
+
+def test_a_late_status_of_an_earlier_instruction_is_not_read_as_the_value(emu: Emulator) -> None:
+    """A write whose reply is late is retried; the first reply then answers the retry and
+    the retry's own reply arrives later still, in the middle of the next read. The SDK's
+    readNByteTxRx takes any status of the ID, so that packet (no data) gave its CRC byte
+    as the value. The bus's read skips a reply whose length is not a read's."""
+    bus = SdkBus(emu.port, HAND.motors.baud, tries=2)  # the SDK's own ~34 ms timeout
+    dxl_id = IDS["finger_left"]
+    try:
+        for _ in range(5):
+            emu.faults[dxl_id].delay_s = 0.05  # past the SDK's wait: the write is retried
+            with contextlib.suppress(BusError):
+                bus.write(dxl_id, "led", 1)
+            emu.faults[dxl_id].delay_s = 0.0
+            try:
+                value = bus.read(dxl_id, "hardware_error_status")
+            except BusError:
+                continue  # the stale reply was skipped and the real one timed out: honest
+            assert value == 0  # never a CRC byte taken for the value
+            time.sleep(0.2)  # let the stragglers go before the next round
+            bus.port.clearPort()
+    finally:
+        bus.close()
 
 
 # -- start-up ------------------------------------------------------------------------------

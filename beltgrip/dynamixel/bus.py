@@ -183,14 +183,28 @@ class SdkBus:
         return out["model"]
 
     def read(self, dxl_id: int, name: str) -> int:
+        """One item of one motor. The status packet must be this read's: after a retry
+        the reply to the earlier, timed-out instruction can still arrive, and the SDK's
+        readNByteTxRx takes any status of the ID, so a late write status (no data) read
+        its CRC byte as the value. Here a reply whose length is not this read's is a
+        stale one and skipped (as sync_read skips replies of other IDs)."""
         it = ct.item(name)
         out = {}
-        fn = {1: self.ph.read1ByteTxRx, 2: self.ph.read2ByteTxRx, 4: self.ph.read4ByteTxRx}
+        sdk = self.sdk
 
         def op() -> tuple[int, int]:
-            value, result, error = fn[it.size](self.port, dxl_id, it.address)
-            out["v"] = value
-            return result, error
+            result = self.ph.readTx(self.port, dxl_id, it.address, it.size)
+            if result != sdk.COMM_SUCCESS:
+                return result, 0
+            for _ in range(4):  # bounded: each pass consumes one status packet
+                pkt, result = self.ph.rxPacket(self.port, False)
+                if result != sdk.COMM_SUCCESS:
+                    return result, 0
+                length = pkt[5] | (pkt[6] << 8)  # instruction + error + data + CRC
+                if pkt[4] == dxl_id and length == it.size + 4:
+                    out["v"] = int.from_bytes(bytes(pkt[9 : 9 + it.size]), "little")
+                    return result, pkt[8]
+            return sdk.COMM_RX_CORRUPT, 0
 
         self._unicast(f"read {name} of motor {dxl_id}", dxl_id, op)
         return to_signed(out["v"], it.size) if it.signed else out["v"]
