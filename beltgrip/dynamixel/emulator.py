@@ -371,12 +371,22 @@ class Emulator:
         return self
 
     def serve(self) -> None:
-        """Answer packets until `close()`."""
+        """Answer packets until `close()`.
+
+        A packet is heard when it reached the pty, not when this thread got round to it:
+        a thread that did not run for longer than a tick (a loaded machine, or a reply
+        delay of its own) counts the bytes waiting as having arrived when it stopped, so
+        its own lateness never trips a watchdog that the real motor, listening all along,
+        would not have tripped."""
+        awake = time.monotonic()
         while not self._stop.is_set():
             try:
                 ready, _, _ = select.select([self._master], [], [], TICK_S)
             except (OSError, ValueError):
                 return
+            woke = time.monotonic()
+            missed_s = max(0.0, woke - awake - TICK_S)  # time this thread was not watching
+            awake = woke
             if not ready:
                 self.tick()
                 continue
@@ -385,11 +395,12 @@ class Emulator:
             except OSError:
                 return
             for pkt in self._parser.feed(data):
-                for delay, reply in self.handle(pkt):
+                for delay, reply in self.handle(pkt, missed_s):
                     if delay > 0:
                         time.sleep(delay)
                     with contextlib.suppress(OSError):
                         os.write(self._master, reply)
+            awake = time.monotonic()  # replies sent: watching again from here
 
     def close(self) -> None:
         self._stop.set()
@@ -459,13 +470,19 @@ class Emulator:
         return f"motor {i}: {line.strip()}"
 
     # -- packet handling (pure apart from the motors' state) -------------------------------
-    def handle(self, pkt: p.Packet) -> list[tuple[float, bytes]]:
-        """Replies to one instruction packet, each as (delay before sending, bytes)."""
+    def handle(self, pkt: p.Packet, waited_s: float = 0.0) -> list[tuple[float, bytes]]:
+        """Replies to one instruction packet, each as (delay before sending, bytes).
+        `waited_s`: how long before now the packet may have arrived (serve's docstring)."""
         with self.lock:
             now = self.clock()
+            arrived = now - waited_s
             if self.before_packet:
                 self.before_packet(now)
             for m in self.motors.values():
+                if waited_s > 0:  # silence judged up to the packet's arrival, then heard
+                    m.advance(arrived)
+                    if pkt.crc_ok and m in self._targets(pkt.id):
+                        m.heard(arrived)
                 m.advance(now)
             self.stats.packets += 1
             self.stats.by_instruction[pkt.instruction] = (
