@@ -37,10 +37,12 @@ class Params(CaptureSettings, forbid_unknown_fields=True):
 
 def run(ctx: NodeContext, params: Params) -> int:
     hand = ctx.hand or load_hand()
+    # a bag played with real_time = false goes as fast as the consumers take it: it
+    # waits rather than drop (runtime.publisher_qos); a camera never waits
+    paced = bool(params.bag) and not params.real_time
     pubs = {
-        "color": ctx.publisher("camera.color"),
-        "depth": ctx.publisher("camera.depth"),
-        "info": ctx.publisher("camera.info"),
+        name: ctx.publisher(f"camera.{name}", paced_by_consumers=paced)
+        for name in ("color", "depth", "info")
     }
     state = StreamState(clock=ClockMapper(params.clock_window_s))
 

@@ -28,7 +28,8 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
 
 def run(ctx: NodeContext, params: Params) -> int:
     ctx.subscribe(params.topic)
-    echo = ctx.publisher(params.echo_to) if params.echo_to else None
+    # the echo paces its source (test_pattern waits for it): it waits rather than drop
+    echo = ctx.publisher(params.echo_to, paced_by_consumers=True) if params.echo_to else None
     seqs: list[int] = []
     lat_ms: list[float] = []
     for ev in ctx.events(timeout_s=0.2):

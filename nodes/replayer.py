@@ -2,7 +2,8 @@
 
 Thin shell around `beltgrip.recording.replay`: opens the file (a damaged one is refused
 unless `allow_damaged`, with the reason and the `recover` hint), publishes each scheduled
-item's bytes unchanged on its (possibly remapped) key with the topic's congestion policy,
+item's bytes unchanged on its (possibly remapped) key with the topic's delivery policy
+(blocking when the pipeline sets the pace: as fast as possible or lock-step),
 and in lock-step mode waits for the pipeline's answer (header seq of the `answer` topic)
 to each trigger message. Topics not selected keep coming from the live pipeline. When
 attached to a terminal: space pauses/resumes, `s` sends one message while paused, `q`
@@ -20,7 +21,7 @@ from typing import Literal
 import msgspec
 import zenoh
 
-from beltgrip.nodes.runtime import NodeContext
+from beltgrip.nodes.runtime import NodeContext, publisher_qos
 from beltgrip.recording.reader import RecordingError, open_recording
 from beltgrip.recording.replay import (
     Player,
@@ -108,14 +109,18 @@ def run(ctx: NodeContext, params: Params) -> int:
         pub = pubs.get(item.key)
         if pub is None:
             t = topics.TOPICS.get(item.topic)
-            cc = (
-                zenoh.CongestionControl.DROP
-                if t is not None and t.congestion == "drop"
-                else zenoh.CongestionControl.BLOCK
+            # at the recorded pace the replay stands in for the sources (the table's QoS);
+            # as fast as possible or lock-step the pipeline sets its pace: it waits
+            paced = params.mode != "pace"
+            qos = (
+                publisher_qos(t, paced_by_consumers=paced)
+                if t is not None
+                else {
+                    "congestion_control": zenoh.CongestionControl.BLOCK,
+                    "reliability": zenoh.Reliability.RELIABLE,
+                }
             )
-            pub = pubs[item.key] = ctx.session.declare_publisher(
-                item.key, congestion_control=cc, reliability=zenoh.Reliability.RELIABLE
-            )
+            pub = pubs[item.key] = ctx.session.declare_publisher(item.key, **qos)
         pub.put(item.data)
         ctx.count(f"replayed:{item.topic or item.key}")
 

@@ -119,13 +119,20 @@ class Event:
     received_ns: int = 0
 
 
-def publisher_qos(t: topics.Topic) -> dict[str, Any]:
-    """The `declare_publisher` keywords of topic `t`'s delivery policy (the table's)."""
+def publisher_qos(t: topics.Topic, paced_by_consumers: bool = False) -> dict[str, Any]:
+    """The `declare_publisher` keywords of topic `t`'s delivery policy (the table's).
+
+    `paced_by_consumers`: a publisher whose pace its consumers set (the lock-step
+    simulator waits for each frame's command; a replay as fast as possible or in lock-step
+    goes as fast as the pipeline takes it) blocks whatever the table says. The table's DROP
+    is for a source paced by the world (a camera, the motors, a real-time simulator), which
+    must not wait for a stalled consumer; a source paced by its consumers must not lose a
+    frame to a merely busy link, which under DROP it does (a fragmented frame not queued
+    within 50 ms is dropped whole), and a lost frame breaks a lock-step run's determinism."""
+    block = paced_by_consumers or t.congestion == "block"
     return {
         "congestion_control": (
-            zenoh.CongestionControl.BLOCK
-            if t.congestion == "block"
-            else zenoh.CongestionControl.DROP
+            zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         ),
         "priority": getattr(zenoh.Priority, t.priority.upper()),
         "express": t.express,
@@ -136,11 +143,18 @@ def publisher_qos(t: topics.Topic) -> dict[str, Any]:
 class Publisher:
     """A typed publisher for one topic; `put` encodes and sends."""
 
-    def __init__(self, ctx: NodeContext, topic_name: str, node: str | None = None) -> None:
+    def __init__(
+        self,
+        ctx: NodeContext,
+        topic_name: str,
+        node: str | None = None,
+        paced_by_consumers: bool = False,
+    ) -> None:
         self.topic = topics.topic(topic_name)
         self.key = topics.key(topic_name, ctx.namespace, node=node)
         self._ctx = ctx
-        self._pub = ctx.session.declare_publisher(self.key, **publisher_qos(self.topic))
+        qos = publisher_qos(self.topic, paced_by_consumers)
+        self._pub = ctx.session.declare_publisher(self.key, **qos)
 
     def put(self, msg: Message) -> None:
         if not isinstance(msg, self.topic.type):
@@ -252,8 +266,9 @@ class NodeContext:
             self.publish_status("running")
 
     # -- publish / subscribe ---------------------------------------------------------------
-    def publisher(self, topic_name: str) -> Publisher:
-        return Publisher(self, topic_name)
+    def publisher(self, topic_name: str, paced_by_consumers: bool = False) -> Publisher:
+        """A publisher of `topic_name`; see publisher_qos for `paced_by_consumers`."""
+        return Publisher(self, topic_name, paced_by_consumers=paced_by_consumers)
 
     def subscribe(
         self, topic_name: str, key_expr: str | None = None, keep: str | None = None

@@ -46,7 +46,7 @@ from typing import Literal
 
 import msgspec
 
-from beltgrip.nodes.runtime import Event, NodeContext
+from beltgrip.nodes.runtime import Event, NodeContext, Publisher
 from beltgrip.schemas.messages import HandCommand, NodeStatus
 from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
 from beltgrip.validity import CommandLatch
@@ -74,11 +74,18 @@ class _Frames:
 
     def __init__(self, ctx: NodeContext, sim: Simulator, params: Params) -> None:
         self.ctx, self.sim, self.params = ctx, sim, params
-        self.info = ctx.publisher("camera.info")
-        self.state = ctx.publisher("hand.state")
-        self.color = ctx.publisher("camera.color")
-        self.depth = ctx.publisher("camera.depth") if sim.params.depth else None
-        self.truth = ctx.publisher("sim.truth")
+        # lock-step: the pipeline sets the pace, so frames wait rather than drop
+        # (runtime.publisher_qos); real time: the table's DROP, as a camera
+        paced = params.clock == "lockstep"
+
+        def pub(name: str) -> Publisher:
+            return ctx.publisher(name, paced_by_consumers=paced)
+
+        self.info = pub("camera.info")
+        self.state = pub("hand.state")
+        self.color = pub("camera.color")
+        self.depth = pub("camera.depth") if sim.params.depth else None
+        self.truth = pub("sim.truth")
 
     def publish(self) -> bool:
         """Publish the current frame; False when its image was dropped."""

@@ -48,7 +48,9 @@ def make_frame(seq: int, width: int, height: int, stamp_ns: int) -> Image:
 
 
 def run(ctx: NodeContext, params: Params) -> int:
-    pub = ctx.publisher(params.topic)
+    # as fast as the bus takes them, or one echo at a time: the consumers set the pace
+    paced = params.rate_hz <= 0 or bool(params.echo_topic)
+    pub = ctx.publisher(params.topic, paced_by_consumers=paced)
     if params.echo_topic:
         ctx.subscribe(params.echo_topic)
     time.sleep(params.start_delay_s)
