@@ -18,8 +18,8 @@ The scenario runs once (module fixture) and the tests read it:
   and the belts turn again, with the same node processes;
 - nothing queued during the cut drives the motors late: the belts stay at 0 until the
   first command that is still valid when it arrives;
-- what is still to be fixed elsewhere is marked xfail(strict) with its reason, so the mark
-  must go when the fix lands: the recorder counting the 2 s gap as a loss.
+- the recorder counts the 2 s gap as a loss: the camera's frames are DROP across the
+  link (schemas/topics.py), so they are not queued through the cut and delivered late.
 
 Needs root and network namespaces (ip netns); skipped with the reason otherwise.
 """
@@ -186,12 +186,6 @@ def test_nothing_queued_during_the_cut_drives_the_motors_late(run: Run, k: int) 
     assert not any(_moving(s) for s in window), (len(stale), [s for s in window if _moving(s)])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a 2 s cut is shorter than Zenoh's 10 s lease: the TCP link survives, every frame "
-    "is delivered late and none lost, so the recorder's seq gaps see no loss; needs the "
-    "camera's cross-link QoS (issue 18 item 3) or a shorter lease in the secure pipelines",
-)
 def test_the_recorder_counts_the_2s_gap_as_a_loss(run: Run) -> None:
     cut = run.cuts[0]
     key = "lost:hand0/camera/color"
