@@ -51,8 +51,9 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     queue_mb: float = 256.0
     # A full queue drops (counted as `dropped:<key>`): the subscriber callback never
     # waits, so a recorder that falls behind loses its own samples and holds up nothing
-    # else. "block" is accepted for older pipeline files and `beltgrip record
-    # --on-full block`, and not honoured on the bus (logged at start).
+    # else (a waiting subscriber stalls the publishers, schemas/topics.py). "block" stays
+    # readable, for the pipelines stored in older recordings (regress rebuilds them), and
+    # is refused when the node runs.
     on_full: Literal["block", "drop"] = "drop"
     fsync: bool = False
     pipeline_file: str = ""  # stored in the metadata (relative to the pipeline folder)
@@ -79,7 +80,7 @@ def recorder_options(params: Params) -> RecorderOptions:
         split_bytes=int(params.split_size_mb * mb) if params.split_size_mb > 0 else None,
         split_duration_s=params.split_duration_s if params.split_duration_s > 0 else None,
         queue_bytes=int(params.queue_mb * mb),
-        on_full="drop",  # a bus subscriber never waits (see Params.on_full)
+        on_full="drop",  # a bus subscriber never waits (see Params.queue_mb)
     )
 
 
@@ -122,6 +123,12 @@ def progress_line(stats: dict[str, TopicStats], max_queue_bytes: int) -> str:
 
 
 def run(ctx: NodeContext, params: Params) -> int:
+    if params.on_full == "block":
+        ctx.error(
+            "on_full = block is no longer supported: a recorder that waits stalls the "
+            'publishers (schemas/topics.py); remove it or set "drop"'
+        )
+        return 2
     out = output_path(ctx.pipeline_dir, params.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     pipeline_file = (
@@ -150,8 +157,6 @@ def run(ctx: NodeContext, params: Params) -> int:
         if ok:
             rec.receive(key, data, t_ns)
 
-    if params.on_full == "block":
-        ctx.log("on_full = block is not honoured on the bus: a full queue drops, counted")
     ctx.subscribe_raw(topics.namespace_wildcard(ns), on_raw)
     # Say so at once (not at the next heartbeat): a lock-step simulator holds frame 0
     # until every recorder of its pipeline reports `subscribed` (nodes/sim.py).

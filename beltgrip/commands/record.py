@@ -79,13 +79,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="start a new file after this many seconds (0: never)",
     )
     parser.add_argument(
-        "--queue-mb", type=float, default=256.0, help="memory for received-but-unwritten data"
-    )
-    parser.add_argument(
-        "--on-full",
-        choices=["block", "drop"],
-        default="block",
-        help="when the queue is full: hold publishers back (block) or drop",
+        "--queue-mb",
+        type=float,
+        default=256.0,
+        help="memory for received-but-unwritten data; when full, messages are dropped and"
+        " counted (the recorder never holds the publishers back)",
     )
     parser.add_argument(
         "--fsync",
@@ -117,7 +115,6 @@ def main(args: argparse.Namespace) -> int:
             split_size_mb=args.split_size_mb,
             split_duration_s=args.split_duration,
             queue_mb=args.queue_mb,
-            on_full=args.on_full,
             fsync=args.fsync,
             pipeline_file=str(choice.pipeline_file or ""),
         )
