@@ -35,6 +35,52 @@ ROUTER_RANK = 9
 RESEND_S = 0.5  # SIGINT again while a node is still starting up
 
 
+class NodeProcess:
+    """One node of a pipeline file as its own process (`beltgrip node NAME --pipeline F`),
+    its merged output kept in `lines`: for a test or a benchmark that kills, stops and
+    restarts single nodes (the launcher runs a whole pipeline)."""
+
+    def __init__(self, name: str, pipeline: Path) -> None:
+        self.name, self.pipeline = name, pipeline
+        self.lines: list[str] = []
+        self.proc: subprocess.Popen[str] | None = None
+        self.start()
+
+    def start(self) -> None:
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "beltgrip.cli",
+                "node",
+                self.name,
+                "--pipeline",
+                str(self.pipeline),
+            ],  # fmt: skip
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        out = self.proc.stdout
+        threading.Thread(target=lambda: self.lines.extend(out), daemon=True).start()
+
+    def kill(self) -> None:
+        """SIGKILL, as a crash: no clean-up runs."""
+        assert self.proc is not None
+        self.proc.kill()
+        self.proc.wait(timeout=10)
+
+    def stop(self) -> None:
+        """SIGINT (a clean stop), SIGKILL after 10 s."""
+        if self.proc and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+
 def _child_setup() -> None:
     """In the child before exec: die with the launcher, and ignore SIGINT until the node
     has installed its own handler (a signal during start-up imports would otherwise kill

@@ -129,6 +129,7 @@ def test_bridge_drives_the_simulator_over_the_real_protocol() -> None:
     start = sim.hand_state()
     theta0 = sim.truth().theta_rad
     force0 = abs(sim.grasp_force_n()[0])
+
     # Lock-step: one bridge cycle per simulator step, on the simulator's clock (the
     # emulator's watchdog, the bridge's command timeout and bus rate alike), so a machine
     # slower than real time is not a stalled bridge.

@@ -17,10 +17,6 @@ time only bounds the waits.
 from __future__ import annotations
 
 import math
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -30,6 +26,7 @@ import pytest
 from helpers import client_session, endpoint, wait_until, write_pipeline
 
 from beltgrip.hand import load_hand
+from beltgrip.launch import NodeProcess as Node
 from beltgrip.launch import wait_for_endpoint
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode
@@ -37,48 +34,6 @@ from beltgrip.schemas.messages import HandCommand, HandState, SimTruth
 
 HAND = load_hand()
 PERIOD_S = 1 / 43.6  # the sim's default control period (SimParams)
-
-
-class Node:
-    """One node of the pipeline as its own process (what `launch` runs for each node)."""
-
-    def __init__(self, name: str, pipeline: Path) -> None:
-        self.name, self.pipeline = name, pipeline
-        self.lines: list[str] = []
-        self.proc: subprocess.Popen[str] | None = None
-        self.start()
-
-    def start(self) -> None:
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "beltgrip.cli",
-                "node",
-                self.name,
-                "--pipeline",
-                str(self.pipeline),
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        proc = self.proc
-        threading.Thread(target=lambda: self.lines.extend(proc.stdout), daemon=True).start()
-
-    def kill(self) -> None:
-        assert self.proc is not None
-        self.proc.kill()
-        self.proc.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.proc and self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.kill()
 
 
 @dataclass

@@ -31,8 +31,8 @@ import pytest
 import zenoh
 from helpers import client_session, endpoint, free_port, wait_until, write_pipeline
 from test_deploy_two_machines import _robot, _workstation
-from test_reliability_faults import Node
 
+from beltgrip.launch import NodeProcess as Node
 from beltgrip.launch import wait_for_endpoint
 from beltgrip.recording.reader import McapFile
 from beltgrip.schemas import topics

@@ -30,7 +30,6 @@ import argparse
 import json
 import os
 import re
-import signal
 import socket
 import statistics
 import subprocess
@@ -45,6 +44,7 @@ from typing import Any
 from beltgrip.dynamixel import control_table as ct
 from beltgrip.dynamixel import units
 from beltgrip.hand import DEFAULT_HAND_FILE, HandConfig, load_hand
+from beltgrip.launch import NodeProcess
 
 BELT_MM_S = 20.0
 RATE_HZ = 100.0
@@ -56,34 +56,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-class NodeProcess:
-    """One node of a pipeline file as its own process (`beltgrip node`), output kept."""
-
-    def __init__(self, name: str, pipeline: Path) -> None:
-        self.lines: list[str] = []
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "beltgrip.cli", "node", name, "--pipeline", str(pipeline)],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        out = self.proc.stdout
-        threading.Thread(target=lambda: self.lines.extend(out), daemon=True).start()
-
-    def kill(self) -> None:
-        self.proc.kill()
-        self.proc.wait(timeout=10)
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.kill()
 
 
 @dataclass
