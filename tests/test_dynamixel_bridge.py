@@ -381,6 +381,22 @@ def test_overload_needs_a_reboot_and_torque_is_reported_as_read(
     assert rep.state.healthy() and rep.state.torque_enabled
 
 
+def test_a_motor_that_lost_power_is_a_fault_that_needs_a_reboot(
+    emu: Emulator, bridge: MotorBridge
+) -> None:
+    """A brown-out restarts a motor: its RAM is back to defaults (torque off, watchdog 0,
+    profiles gone) though it answers as before. Read every cycle, that is a fault."""
+    bridge.submit(cmd(bl=20.0, br=20.0, deadline=T0 + 10**12), T0)
+    bridge.cycle(T0)
+    with emu.lock:
+        emu.motors[IDS["belt_right"]].reboot(emu.clock())
+    rep = bridge.cycle(T0 + MS)
+    h = health(rep, "belt_right")
+    assert h.state == "fault" and h.needs_reboot and not h.torque_on
+    assert rep.holding and not rep.state.torque_enabled
+    assert reg(emu, "belt_left", "goal_velocity") == 0
+
+
 def test_the_bus_watchdog_is_armed_cleared_at_start_and_disarmed_at_stop(emu: Emulator) -> None:
     bus = SdkBus(emu.port, HAND.motors.baud, tries=3, rx_timeout_ms=RX_TIMEOUT_MS)
     try:
