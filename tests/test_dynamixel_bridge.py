@@ -406,7 +406,9 @@ def test_the_bus_watchdog_is_armed_cleared_at_start_and_disarmed_at_stop(emu: Em
         b = MotorBridge(bus, HAND, clock=lambda: T0)
         b.start()
         assert b.watchdog_units == math.ceil(HAND.motors.command_timeout_ms / 20)
-        assert all(emu.motors[i].get("bus_watchdog") == b.watchdog_units for i in IDS.values())
+        for role, i in IDS.items():  # the belts' armed; the fingers' not (bridge docstring)
+            armed = b.watchdog_units if role.startswith("belt") else 0
+            assert emu.motors[i].get("bus_watchdog") == armed, role
         b.stop()
         assert all(emu.motors[i].get("bus_watchdog") == 0 for i in IDS.values())
     finally:

@@ -15,7 +15,7 @@ GOOD = MotorRead(torque_on=True, hw_error=0, bus_watchdog=5)
 def monitor(min_rate_hz: float = 1.0) -> HealthMonitor:
     """Recovery after 3 clean cycles; a rate floor that only the slow-bus test reaches."""
     m = HealthMonitor(
-        ROLES, watchdog_units=5, fault_after_ns=100 * MS, recover_after=3,
+        ROLES, watchdog_units={"a": 5, "b": 5}, fault_after_ns=100 * MS, recover_after=3,
         min_rate_hz=min_rate_hz, rate_window=4,
     )  # fmt: skip
     m.start(0)

@@ -28,11 +28,14 @@ the same hold as a lapsed command (belts 0, fingers holding without opening), an
 cycle still publishes a HandState carrying each motor's health, so the controller sees
 the fault instead of a silence.
 
-The Bus Watchdog (98) is armed at start-up (`watchdog_units`): if this process dies or
-hangs, each motor stops on its own within that time (belts to 0, fingers hold where they
-are). A start clears a watchdog error left by an earlier bridge first; an expiry while the
+The Bus Watchdog (98) of each belt motor is armed at start-up (`watchdog_units`): if this
+process dies or hangs, each belt stops on its own within that time. The fingers' is not
+armed: a finger's goal is a position at most one horizon ahead, so it stops by itself
+anyway, and an expiry would set its goal to where it stands and give the squeeze back (a
+pressing finger sits behind its goal), which a stalled-but-alive bridge must not cost.
+A start clears a watchdog error left by an earlier bridge first; an expiry while the
 bridge runs (it stalled) is a transient fault, cleared and re-armed by the bridge. A clean
-stop disarms it after the hold is written, so the hold keeps its squeeze afterwards.
+stop disarms it once the hold is written.
 """
 
 from __future__ import annotations
@@ -143,9 +146,12 @@ class MotorBridge:
             hand, min(units.finger_current_limit_ma(hand), ct.item("current_limit").maximum)
         )
         self.watchdog_units = watchdog_units(hand.motors.command_timeout_ms, rate_hz)
+        self.watchdog_roles = ("belt_left", "belt_right")  # see the module docstring
         self.health = HealthMonitor(
             list(self.joints),
-            watchdog_units=self.watchdog_units,
+            watchdog_units={
+                r: self.watchdog_units if r in self.watchdog_roles else 0 for r in self.joints
+            },
             fault_after_ns=self.timeout_ns,  # a motor unread for a command's validity
             recover_after=RECOVER_AFTER_CYCLES,
             min_rate_hz=rate_hz / 2,  # CHOICE: half the set rate is a degraded bus
@@ -249,7 +255,8 @@ class MotorBridge:
             self.hold_goal_mm[role] = goal
             self.bus.write(dxl_id, "goal_position", j.mm_to_pulses(goal))
         self.bus.write(dxl_id, "torque_enable", 1)
-        self.bus.write(dxl_id, "bus_watchdog", self.watchdog_units)
+        if role in self.watchdog_roles:
+            self.bus.write(dxl_id, "bus_watchdog", self.watchdog_units)
 
     def reboot(self, roles: list[str] | None = None) -> dict[str, str]:
         """Reboot the motors that need it (or `roles`), re-configure them and torque them

@@ -67,14 +67,14 @@ class HealthMonitor:
     def __init__(
         self,
         roles: list[str],
-        watchdog_units: int,
+        watchdog_units: dict[str, int],
         fault_after_ns: int,
         recover_after: int,
         min_rate_hz: float,
         rate_window: int = 10,
     ) -> None:
         self.roles = list(roles)
-        self.watchdog_units = watchdog_units
+        self.watchdog_units = dict(watchdog_units)  # per role; 0: not armed
         self.fault_after_ns = fault_after_ns
         self.recover_after = recover_after
         self.min_rate_hz = min_rate_hz
@@ -88,14 +88,14 @@ class HealthMonitor:
         self._stamps.clear()
 
     # -- the rules --------------------------------------------------------------------------
-    def _read_problem(self, r: MotorRead) -> tuple[str, bool] | None:
+    def _read_problem(self, role: str, r: MotorRead) -> tuple[str, bool] | None:
         """(reason, needs a reboot) for a motor that answered, or None when it is fine."""
         if r.hw_error & _SHUTDOWN_MASK:
             bits = describe_hw_error(r.hw_error)
             return f"shutdown error: {bits} (torque off until a reboot)", True
         if not r.torque_on:
             return "torque found off", True
-        if r.bus_watchdog == 0 and self.watchdog_units > 0:
+        if r.bus_watchdog == 0 and self.watchdog_units.get(role, 0) > 0:
             return "bus watchdog reads 0: the motor restarted and lost its settings", True
         if r.bus_watchdog == -1:
             return "bus watchdog expired (no packet within its time)", False
@@ -131,7 +131,7 @@ class HealthMonitor:
                 m.silent = False
                 m.torque_on = r.torque_on
                 m.last_good_ns = now_ns
-                problem = self._read_problem(r)
+                problem = self._read_problem(role, r)
                 if problem:
                     m.state, m.reason = "fault", problem[0]
                     m.needs_reboot = m.needs_reboot or problem[1]
