@@ -1,11 +1,11 @@
-"""Export a recording for viewers: Foxglove-readable MCAP, or the camera as mp4 video.
+"""Export a recording for viewers: Foxglove-readable MCAP, or the camera as H.264 mp4 video.
 
 --format foxglove: a copy with JSON message encoding (Foxglove does not decode msgpack);
   images (camera colour, depth as a colour map, perception overlay) become
   foxglove.CompressedImage JPEGs, so the Image panel shows them.
---format mp4: the recorded overlay (perception.overlay) as video, or, when the recording
-  has none, the colour camera with the recorded observation (contour, hull, contacts,
-  centroid) drawn on it; frame rate from the recorded stamps unless --fps.
+--format mp4: the recorded overlay (perception.overlay) as H.264 video (browsers play it), or,
+  when the recording has none, the colour camera with the recorded observation drawn by
+  the same overlay drawer (Fig. 8, caption, legend); frame rate from the stamps unless --fps.
 
 Exit status: 0 written, 1 unreadable input or nothing to export, 2 for bad arguments
 (an IN that does not exist).

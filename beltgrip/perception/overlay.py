@@ -1,16 +1,24 @@
 """The overlay: the paper's Fig. 8 drawn on the camera frame, what a person watches to see
-what the robot sees (topic perception.overlay, recorded like any other).
+what the robot sees (topic perception.overlay, recorded like any other, and the frames of
+`beltgrip export --format mp4`: this module is the one drawer of both).
 
 Colours follow Fig. 8: contour pale blue, hull green, centroid yellow, left contact blue,
 right contact pink (next contacts dotted in the same colours), rotation centre black,
 beta arcs orange, the rotation direction as a white arc arrow. With a ControllerState the
 predicted contour (eq. (3)) is drawn in magenta and the predicted contacts and centroid
-as magenta crosses.
+as magenta crosses. The legend in the frame's lower left corner says the same, drawn with
+the same primitives, so a viewer of the video needs no docstring.
+
+Captions are drawn once, in white, on an opaque dark panel. An outline made by drawing the
+text twice (thick black, then thin white) relies on both thicknesses advancing alike; from
+OpenCV 5 they do not, and the two copies drift apart along the line (issue 19).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -32,7 +40,7 @@ _SHIFT = 4  # sub-pixel drawing: coordinates x 16
 _S = 1 << _SHIFT
 
 
-def _i(p) -> tuple[int, int]:
+def _i(p: Sequence[float]) -> tuple[int, int]:
     return (int(round(p[0] * _S)), int(round(p[1] * _S)))
 
 
@@ -96,71 +104,191 @@ def _rotation_arrow(img: np.ndarray, center, direction: str, r: int = 30) -> Non
         cv2.line(img, _i(tip), _i(base), WHITE, 2, cv2.LINE_AA, _SHIFT)
 
 
-def draw_overlay(
-    color: Image,
-    obs: ObjectObservation,
-    ctrl: ControllerState | None,
-    proj: Projection | None,
-    direction: str = "ccw",
-) -> Image:
-    """A bgr8 copy of `color` with Fig. 8 drawn on it; same header as the frame."""
-    from beltgrip.perception.pipeline import image_array
+Color = tuple[int, int, int]
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+PANEL = (40, 40, 40)  # under every caption: white and red read on it over any scene
+_PAD = 4
 
-    img = np.ascontiguousarray(image_array(color, "bgr8")).copy()
-    if obs.found:
-        _poly(img, obs.contour_px, PALE_BLUE, thickness=2)
-        _poly(img, obs.hull_px, GREEN, thickness=1)
-        s = 1 if direction == "ccw" else -1
-        _beta_arc(img, obs.contact_left_px, obs.next_left_px, obs.beta_left_rad, s)
-        _beta_arc(img, obs.contact_right_px, obs.next_right_px, obs.beta_right_rad, s)
-        _dotted_circle(img, obs.next_left_px, BLUE)
-        _dotted_circle(img, obs.next_right_px, PINK)
-        _dot(img, obs.contact_left_px, BLUE)
-        _dot(img, obs.contact_right_px, PINK)
-        _rotation_arrow(img, obs.rot_center_px, direction)
-        _dot(img, obs.rot_center_px, BLACK, r=4, rim=WHITE)
-        _dot(img, obs.centroid_px, YELLOW)
-        if obs.marker_found:
-            cv2.line(img, _i(obs.centroid_px), _i(obs.marker_px), YELLOW, 1, cv2.LINE_AA, _SHIFT)
-    if ctrl is not None and proj is not None:
-        try:
-            if ctrl.predicted_contour_mm:
-                _poly(img, proj.mm_to_px(np.array(ctrl.predicted_contour_mm)), MAGENTA)
-            for p in (
-                ctrl.predicted_contact_left_mm,
-                ctrl.predicted_contact_right_mm,
-                ctrl.predicted_centroid_mm,
-            ):
-                _cross(img, proj.mm_to_px(np.array([p]))[0], MAGENTA)
-        except ProjectionError:
-            pass  # a prediction behind the camera is not drawable; the rest still is
-    lines = []
-    if obs.found:
-        lines.append(
-            f"theta {math.degrees(obs.theta_rad):8.2f} deg"
-            f"  beta_l {math.degrees(obs.beta_left_rad):5.1f}"
-            f"  beta_r {math.degrees(obs.beta_right_rad):5.1f} deg"
-        )
-    if obs.reason:
-        lines.append(obs.reason)
-    if ctrl is not None:
-        lines.append(
-            f"{ctrl.method} {ctrl.phase}  dtheta^ {math.degrees(ctrl.dtheta_hat_rad):.2f} deg"
-        )
-    for k, text in enumerate(lines):
-        org = (8, 20 + 18 * k)
-        cv2.putText(img, text[:100], org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, BLACK, 3, cv2.LINE_AA)
-        cv2.putText(
-            img,
-            text[:100],
-            org,
-            cv2.FONT_HERSHEY_SIMPLEX,
-            0.5,
-            WHITE if obs.found else RED,
-            1,
-            cv2.LINE_AA,
-        )
+
+def caption(img: np.ndarray, lines: Sequence[tuple[str, Color]], org: tuple[int, int]) -> None:
+    """`lines` (text, colour) on an opaque dark panel whose top left corner is `org`, each
+    text drawn once with thickness 1: one rendering of the glyphs, so nothing can drift
+    apart whatever OpenCV's text metrics are (the panel, not an outline, gives contrast).
+    Clipped to the image; nothing drawn for no lines."""
+    if not lines:
+        return
+    sizes = [cv2.getTextSize(t, FONT, 0.5, 1) for t, _ in lines]
+    line_h = max(h + base for (_, h), base in sizes) + _PAD
+    x0, y0 = org
+    x1 = x0 + max(w for (w, _), _ in sizes) + 2 * _PAD
+    y1 = y0 + len(lines) * line_h + _PAD
+    img[max(0, y0) : max(0, y1), max(0, x0) : max(0, x1)] = PANEL
+    for k, ((text, color), ((_, h), _)) in enumerate(zip(lines, sizes, strict=True)):
+        org_k = (x0 + _PAD, y0 + _PAD + k * line_h + h)
+        cv2.putText(img, text, org_k, FONT, 0.5, color, 1, cv2.LINE_AA)
+
+
+_LEGEND_ROWS = (
+    "contour",
+    "hull",
+    "contacts: left, right",
+    "next contacts",
+    "beta (contact to next)",
+    "centroid, to marker",
+    "rotation centre",
+    "predicted contour (eq. 3)",
+)
+_SWATCH = 34  # px of the symbol column
+_ROW = 16  # px per legend row
+
+
+@lru_cache(maxsize=1)
+def _legend_panel() -> np.ndarray:
+    """The legend as a BGR tile, drawn once (the overlay runs at the camera's rate): each
+    row's symbol drawn by the same function and colour that draws it in the scene."""
+    w = max(cv2.getTextSize(t, FONT, 0.4, 1)[0][0] for t in _LEGEND_ROWS) + _SWATCH + 3 * _PAD
+    tile = np.empty((len(_LEGEND_ROWS) * _ROW + 2 * _PAD, w, 3), np.uint8)
+    tile[:] = PANEL
+    for k, text in enumerate(_LEGEND_ROWS):
+        y = _PAD + k * _ROW + _ROW / 2
+        a, b, m = (_PAD + 2.0, y), (_PAD + _SWATCH - 2.0, y), (_PAD + _SWATCH / 2, y)
+        left, right = (_PAD + 7.0, y), (_PAD + _SWATCH - 7.0, y)
+        if k == 0:
+            _poly(tile, [a, b], PALE_BLUE, closed=False, thickness=2)
+        elif k == 1:
+            _poly(tile, [a, b], GREEN, closed=False)
+        elif k == 2:
+            _dot(tile, left, BLUE, r=4)
+            _dot(tile, right, PINK, r=4)
+        elif k == 3:
+            _dotted_circle(tile, left, BLUE, r=6)
+            _dotted_circle(tile, right, PINK, r=6)
+        elif k == 4:
+            _beta_arc(tile, (a[0], y + 5), (b[0], y + 5), math.radians(35), 1, r=14)
+        elif k == 5:
+            cv2.line(tile, _i(m), _i(b), YELLOW, 1, cv2.LINE_AA, _SHIFT)
+            _dot(tile, m, YELLOW, r=4)
+        elif k == 6:
+            _dot(tile, m, BLACK, r=4, rim=WHITE)
+        else:
+            _poly(tile, [a, (m[0], y - 4), b], MAGENTA, closed=False)
+            _cross(tile, m, MAGENTA, r=4)
+        org = (_PAD * 2 + _SWATCH, int(y + 4))
+        cv2.putText(tile, text, org, FONT, 0.4, WHITE, 1, cv2.LINE_AA)
+    return tile
+
+
+def legend(img: np.ndarray) -> None:
+    """The legend in the lower left corner (left of the belts in the simulated camera);
+    left out of an image too small to hold it."""
+    tile = _legend_panel()
+    th, tw = tile.shape[:2]
     h, w = img.shape[:2]
-    return Image(
-        header=color.header, width=w, height=h, encoding="bgr8", step=w * 3, data=img.tobytes()
-    )
+    if h < th + 2 * _PAD or w < tw + 2 * _PAD:
+        return
+    img[h - th - _PAD : h - _PAD, _PAD : _PAD + tw] = tile
+
+
+class Fig8:
+    """Fig. 8 over the frames of one run (make a new one per run).
+
+    It keeps the run's first measured orientation and shows theta as turned since then,
+    the way the controller (theta_reference "start"), the demo's summary and its plot
+    count it: the raw camera angle (-44.9 to 314.1 deg in one run) read as a different
+    number from the summary's 359.1 deg (issue 19)."""
+
+    def __init__(self, direction: str = "ccw") -> None:
+        self.direction = direction
+        self.theta0_rad: float | None = None
+
+    def lines(
+        self, obs: ObjectObservation, ctrl: ControllerState | None = None
+    ) -> list[tuple[str, Color]]:
+        """The caption's lines (text, colour) for one frame."""
+        out: list[tuple[str, Color]] = []
+        if obs.found:
+            turned = (
+                "   ---  "
+                if self.theta0_rad is None
+                else f"{math.degrees(obs.theta_rad - self.theta0_rad):+8.1f}"
+            )
+            out.append(
+                (
+                    f"turned {turned} deg from start"
+                    f"   beta_l {math.degrees(obs.beta_left_rad):5.1f}"
+                    f"  beta_r {math.degrees(obs.beta_right_rad):5.1f} deg",
+                    WHITE,
+                )
+            )
+        if obs.reason:
+            out.append((obs.reason[:100], WHITE if obs.found else RED))
+        if ctrl is not None:
+            out.append(
+                (
+                    f"{ctrl.method} {ctrl.phase}"
+                    f"  dtheta^ {math.degrees(ctrl.dtheta_hat_rad):.2f} deg",
+                    WHITE,
+                )
+            )
+        return out
+
+    def draw(
+        self,
+        bgr: np.ndarray,
+        obs: ObjectObservation,
+        ctrl: ControllerState | None = None,
+        proj: Projection | None = None,
+    ) -> np.ndarray:
+        """A BGR copy of `bgr` (mono is made BGR) with Fig. 8, the caption and the legend.
+        Without a projection the prediction, which is in mm, is not drawn."""
+        img = cv2.cvtColor(bgr, cv2.COLOR_GRAY2BGR) if bgr.ndim == 2 else bgr.copy()
+        if obs.found and obs.marker_found and self.theta0_rad is None:
+            self.theta0_rad = obs.theta_rad
+        if obs.found:
+            _poly(img, obs.contour_px, PALE_BLUE, thickness=2)
+            _poly(img, obs.hull_px, GREEN, thickness=1)
+            s = 1 if self.direction == "ccw" else -1
+            _beta_arc(img, obs.contact_left_px, obs.next_left_px, obs.beta_left_rad, s)
+            _beta_arc(img, obs.contact_right_px, obs.next_right_px, obs.beta_right_rad, s)
+            _dotted_circle(img, obs.next_left_px, BLUE)
+            _dotted_circle(img, obs.next_right_px, PINK)
+            _dot(img, obs.contact_left_px, BLUE)
+            _dot(img, obs.contact_right_px, PINK)
+            _rotation_arrow(img, obs.rot_center_px, self.direction)
+            _dot(img, obs.rot_center_px, BLACK, r=4, rim=WHITE)
+            _dot(img, obs.centroid_px, YELLOW)
+            if obs.marker_found:
+                cv2.line(
+                    img, _i(obs.centroid_px), _i(obs.marker_px), YELLOW, 1, cv2.LINE_AA, _SHIFT
+                )
+        if ctrl is not None and proj is not None:
+            try:
+                if ctrl.predicted_contour_mm:
+                    _poly(img, proj.mm_to_px(np.array(ctrl.predicted_contour_mm)), MAGENTA)
+                for p in (
+                    ctrl.predicted_contact_left_mm,
+                    ctrl.predicted_contact_right_mm,
+                    ctrl.predicted_centroid_mm,
+                ):
+                    _cross(img, proj.mm_to_px(np.array([p]))[0], MAGENTA)
+            except ProjectionError:
+                pass  # a prediction behind the camera is not drawable; the rest still is
+        caption(img, self.lines(obs, ctrl), (_PAD, _PAD))
+        legend(img)
+        return img
+
+    def image(
+        self,
+        color: Image,
+        obs: ObjectObservation,
+        ctrl: ControllerState | None,
+        proj: Projection | None,
+    ) -> Image:
+        """draw() of a camera Image, as a bgr8 Image with the frame's header."""
+        from beltgrip.perception.pipeline import image_array
+
+        img = np.ascontiguousarray(self.draw(image_array(color, "bgr8"), obs, ctrl, proj))
+        h, w = img.shape[:2]
+        return Image(
+            header=color.header, width=w, height=h, encoding="bgr8", step=w * 3, data=img.tobytes()
+        )

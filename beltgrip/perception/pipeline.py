@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import cv2
 import msgspec
@@ -56,6 +56,9 @@ from beltgrip.schemas.messages import (
     Image,
     ObjectObservation,
 )
+
+if TYPE_CHECKING:
+    from beltgrip.perception.overlay import Fig8
 
 Window = tuple[int, int, int, int]  # x0, y0, x1, y1 (pixels, x1/y1 exclusive)
 
@@ -261,6 +264,7 @@ class Perception:
         self._theta: float | None = None
         self._window: Window | None = None
         self._contacts.reset()
+        self._fig8: Fig8 | None = None  # the overlay's, made on first use (its theta start)
 
     # -- helpers -----------------------------------------------------------------------------
     def _nominal_projection(self, info: CameraInfo) -> Projection:
@@ -489,7 +493,10 @@ class Perception:
     def overlay(
         self, color: Image, obs: ObjectObservation, ctrl: ControllerState | None = None
     ) -> Image:
-        """The paper's Fig. 8 drawn on the frame (see overlay.draw_overlay)."""
-        from beltgrip.perception.overlay import draw_overlay
+        """The paper's Fig. 8 drawn on the frame (see overlay.Fig8), theta counted from
+        this trial's first measured orientation."""
+        from beltgrip.perception.overlay import Fig8
 
-        return draw_overlay(color, obs, ctrl, self.last_projection, self.params.direction)
+        if self._fig8 is None:
+            self._fig8 = Fig8(self.params.direction)
+        return self._fig8.image(color, obs, ctrl, self.last_projection)

@@ -563,34 +563,35 @@ def export_foxglove(
     return counts
 
 
-def draw_observation(frame: Any, obs: ObjectObservation) -> Any:
-    """A minimal overlay for recordings without `perception.overlay`: contour, hull,
-    contact points and centroid from the recorded observation (pixel fields)."""
-    import cv2
-    import numpy as np
+def _recorded_direction(f: McapFile) -> str:
+    """The rotation direction of the recorded pipeline's perception node (its pipeline
+    file is in the recording's metadata), "ccw" (the default) when it cannot be told."""
+    import tomllib
 
-    out = frame.copy() if frame.ndim == 3 else cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
-    if not obs.found:
-        cv2.putText(out, f"lost: {obs.reason}", (10, 25), 0, 0.7, (0, 0, 255), 2)
-        return out
-    for pts, col in ((obs.contour_px, (0, 255, 0)), (obs.hull_px, (255, 128, 0))):
-        if pts:
-            cv2.polylines(out, [np.array(pts, np.int32).reshape(-1, 1, 2)], True, col, 1)
-    for p, col in (
-        (obs.contact_left_px, (0, 0, 255)),
-        (obs.contact_right_px, (0, 0, 255)),
-        (obs.next_left_px, (255, 0, 255)),
-        (obs.next_right_px, (255, 0, 255)),
-        (obs.centroid_px, (0, 255, 255)),
-    ):
-        cv2.circle(out, (int(round(p[0])), int(round(p[1]))), 4, col, -1)
-    cv2.putText(out, f"theta {obs.theta_rad:+.2f} rad", (10, 25), 0, 0.7, (255, 255, 255), 2)
-    return out
+    for name, data in f.metadata:
+        text = data.get("pipeline_toml", "") if name == "beltgrip" else ""
+        if not text:
+            continue
+        try:
+            doc = json.loads(text)
+        except ValueError:
+            try:
+                doc = tomllib.loads(text)
+            except tomllib.TOMLDecodeError:
+                continue
+        for node in (doc.get("nodes") or {}).values():
+            if isinstance(node, dict) and node.get("type") == "perception":
+                d = (node.get("params") or {}).get("direction", "ccw")
+                return d if d in ("ccw", "cw") else "ccw"
+    return "ccw"
 
 
 def _video_frames(f: McapFile) -> Iterator[tuple[int, Any]]:
     """(stamp_ns, BGR frame): the recorded overlay when there is one, else the camera
-    with the recorded observation drawn on it."""
+    with the recorded observation drawn by the overlay's own drawer (overlay.Fig8: the
+    same picture, caption and legend, less the prediction, which needs the projection)."""
+    from beltgrip.perception.overlay import Fig8
+
     names = {ch.topic_name for ch in f.channels.values()}
     if "perception.overlay" in names:
         for m in f.messages(TopicFilter(["perception.overlay"])):
@@ -600,8 +601,14 @@ def _video_frames(f: McapFile) -> Iterator[tuple[int, Any]]:
         return
     if "camera.color" not in names:
         raise RecordingError(f"{f.path}: no camera.color or perception.overlay to make a video of")
+    fig8 = Fig8(_recorded_direction(f))
     obs: dict[int, ObjectObservation] = {}
     pending: list[Image] = []
+
+    def frame_of(img: Image, o: ObjectObservation | None) -> Any:
+        frame = image_to_bgr(img)
+        return fig8.draw(frame, o) if o is not None else frame
+
     for m in f.messages(TopicFilter(["camera.color", "perception.object"])):
         try:
             msg = decode_recorded(m)
@@ -615,19 +622,28 @@ def _video_frames(f: McapFile) -> Iterator[tuple[int, Any]]:
         # a later frame has been answered (then this one never will be)
         while pending and (pending[0].header.seq in obs or len(pending) > 8):
             img = pending.pop(0)
-            frame = image_to_bgr(img)
-            o = obs.pop(img.header.seq, None)
-            yield img.header.stamp_ns, draw_observation(frame, o) if o else frame
+            yield img.header.stamp_ns, frame_of(img, obs.pop(img.header.seq, None))
     for img in pending:
-        o = obs.get(img.header.seq)
-        frame = image_to_bgr(img)
-        yield img.header.stamp_ns, draw_observation(frame, o) if o else frame
+        yield img.header.stamp_ns, frame_of(img, obs.get(img.header.seq))
+
+
+VIDEO_CODEC = "libx264"  # H.264: what browsers, editors' previews and chat tools play
 
 
 def export_mp4(src: str | Path, dst: str | Path, fps: float | None = None) -> int:
-    """The camera with overlay as an mp4 (codec mp4v); fps from the recorded stamps unless
-    given. Returns the number of frames written."""
+    """The camera with overlay as an H.264 mp4 (yuv420p, the profile every player
+    decodes; moov atom first so a browser starts playing before the whole file is
+    there); fps from the recorded stamps unless given. Returns the number of frames
+    written.
+
+    Encoded with PyAV, whose wheels bundle FFmpeg with libx264: OpenCV's wheels write
+    only MPEG-4 Part 2 ("mp4v"), which browsers and previews do not play (issue 19).
+    Odd frame sizes are padded by a black row/column (yuv420p needs even ones)."""
+    from fractions import Fraction
+
+    import av
     import cv2
+    import numpy as np
 
     f = open_recording(src)
     try:
@@ -637,23 +653,38 @@ def export_mp4(src: str | Path, dst: str | Path, fps: float | None = None) -> in
         if fps is None:
             dts = [b - a for a, b in zip(stamps, stamps[1:], strict=False) if b > a]
             fps = 1e9 / statistics.median(dts) if dts else 30.0
-        # mp4's time base is 1/65535 at most; stamps a few ns apart (synthetic data) or
-        # hours apart cannot be played back at their own pace anyway
-        fps = float(min(max(fps, 1.0), 240.0))
-        writer = None
+        # stamps a few ns apart (synthetic data) or hours apart cannot be played back at
+        # their own pace anyway
+        rate = Fraction(min(max(fps, 1.0), 240.0)).limit_denominator(1001)
+        try:
+            out = av.open(str(dst), mode="w", format="mp4", options={"movflags": "+faststart"})
+        except (OSError, av.FFmpegError) as exc:
+            raise RecordingError(f"{dst}: cannot write the video: {exc}") from exc
         n = 0
-        for _, frame in _video_frames(f):
-            if frame.ndim == 2:
-                frame = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
-            if writer is None:
-                h, wd = frame.shape[:2]
-                writer = cv2.VideoWriter(str(dst), cv2.VideoWriter_fourcc(*"mp4v"), fps, (wd, h))
-                if not writer.isOpened():
-                    raise RecordingError(f"{dst}: OpenCV cannot open an mp4 writer here")
-            writer.write(frame)
-            n += 1
-        if writer is not None:
-            writer.release()
+        try:
+            stream = None
+            for _, frame in _video_frames(f):
+                if frame.ndim == 2:
+                    frame = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+                h, w = frame.shape[:2]
+                if h % 2 or w % 2:
+                    frame = np.pad(frame, ((0, h % 2), (0, w % 2), (0, 0)))
+                if stream is None:
+                    stream = out.add_stream(VIDEO_CODEC, rate=rate)
+                    stream.width, stream.height = frame.shape[1], frame.shape[0]
+                    stream.pix_fmt = "yuv420p"
+                    # quality 23 is x264's default; "veryfast" keeps a long run's
+                    # encoding from adding minutes after the run (issue 19 item 4)
+                    stream.options = {"crf": "23", "preset": "veryfast"}
+                vf = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="bgr24")
+                for packet in stream.encode(vf):
+                    out.mux(packet)
+                n += 1
+            if stream is not None:
+                for packet in stream.encode(None):
+                    out.mux(packet)
+        finally:
+            out.close()
         return n
     finally:
         f.close()
