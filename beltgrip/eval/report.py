@@ -163,56 +163,118 @@ def table6_agreement_md(records: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def paper_rates_comparable(records: list[dict[str, Any]], size: str) -> bool:
+    """Whether the paper's Table 5 rates of `size` compare with ours: they are over all of
+    its shapes of that size, so only a run of every one of them (or more) is comparable.
+    On a subset (`eval --objects ...`) the paper's totals would be another population, and
+    the paper gives no per-shape rates to take the same subset of."""
+    paper = {o for o, s in TABLE6 if s == size}
+    ours = {r["object"] for r in records if r["size"] == size}
+    return bool(paper) and paper <= ours
+
+
+def rates_bars(
+    records: list[dict[str, Any]],
+) -> dict[str, list[tuple[str, float, float | None]]]:
+    """{case: [(tick label, ours %, paper % or None)]}: the bars of rates.png, a bar for
+    each method and size that ran; the paper's only where it is comparable
+    (paper_rates_comparable)."""
+    r = rates(records)
+    out: dict[str, list[tuple[str, float, float | None]]] = {}
+    for case, _ in CASES:
+        bars: list[tuple[str, float, float | None]] = []
+        for m in METHODS:
+            for s in ("large", "small", "custom"):
+                if m not in r[case].get(s, {}):
+                    continue
+                comparable = paper_rates_comparable(records, s)
+                paper = TABLE5[case].get(s, {}).get(m) if comparable else None
+                bars.append((f"{m}\n{s}", r[case][s][m], paper))
+        out[case] = bars
+    return out
+
+
 def plot_rates(records: list[dict[str, Any]], path: Path) -> None:
+    """Success, failure-to-rotate and drop rates per method and size beside the paper's
+    Table 5, which is drawn only for a size run on all of the paper's shapes."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    r = rates(records)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharey=True)
+    bars = rates_bars(records)
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), sharey=True)
     for ax, (case, label) in zip(axes, CASES, strict=True):
-        xs, ours, paper = [], [], []
-        for m in METHODS:
-            for s in ("large", "small"):
-                if m in r[case].get(s, {}):
-                    xs.append(f"{m}\n{s}")
-                    ours.append(r[case][s][m])
-                    paper.append(TABLE5[case][s][m])
-        idx = range(len(xs))
-        ax.bar([i - 0.2 for i in idx], ours, 0.4, label="ours (sim)")
-        ax.bar([i + 0.2 for i in idx], paper, 0.4, label="paper (real hand)", alpha=0.6)
-        ax.set_xticks(list(idx), xs, fontsize=8)
+        idx = range(len(bars[case]))
+        paper = [(i, b[2]) for i, b in zip(idx, bars[case], strict=True) if b[2] is not None]
+        dx = 0.2 if paper else 0.0  # ours centred on its tick when no paper bar is beside
+        ax.bar([i - dx for i in idx], [b[1] for b in bars[case]], 0.4, label="ours (sim)")
+        if paper:
+            ax.bar(
+                [i + 0.2 for i, _ in paper],
+                [p for _, p in paper],
+                0.4,
+                label="paper (real hand, Table 5)",
+                alpha=0.6,
+            )
+        ax.set_xticks(list(idx), [b[0] for b in bars[case]], fontsize=8)
         ax.set_title(label)
         ax.set_ylim(0, 100)
     axes[0].set_ylabel("% of trials")
     axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    if any(b[2] is None for bs in bars.values() for b in bs):
+        fig.text(
+            0.5,
+            0.01,
+            "no paper bar where only some of the paper's shapes ran: its Table 5 is over all "
+            "of them (angles.png has the paper's per-shape Table 6)",
+            ha="center",
+            fontsize=8,
+        )
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def plot_angles(records: list[dict[str, Any]], path: Path) -> None:
+def plot_angles(records: list[dict[str, Any]], path: Path) -> list[str]:
+    """Final angle per sample and method (mean, sd), with the paper's Table 6 value of the
+    same sample and method as a mark on each bar: the same subset, whatever ran. Returns
+    the legend's labels: the methods that ran, and the paper's mark if any was drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     a = angles(records)
-    keys = list(dict.fromkeys((r["object"], r["size"]) for r in records))
+    keys = list(a)  # the samples with a trial that ran: an errored one has no angle
+    methods = [m for m in METHODS if any(m in a[k] for k in keys)]
     fig, ax = plt.subplots(figsize=(max(6, 0.45 * len(keys)), 4))
-    width = 0.8 / len(METHODS)
-    for j, m in enumerate(METHODS):
-        ys = [a[k].get(m, (float("nan"), 0))[0] for k in keys]
-        es = [a[k].get(m, (0, 0))[1] for k in keys]
-        ax.bar([i + (j - 1) * width for i in range(len(keys))], ys, width, yerr=es, label=m)
+    width = 0.8 / max(len(methods), 1)
+    paper_x: list[float] = []
+    paper_y: list[float] = []
+    for j, m in enumerate(methods):
+        xs = [i + (j - (len(methods) - 1) / 2) * width for i in range(len(keys))]
+        ys = [a[k].get(m, (float("nan"), 0.0))[0] for k in keys]
+        es = [a[k].get(m, (0.0, 0.0))[1] for k in keys]
+        ax.bar(xs, ys, width, yerr=es, label=m)
+        for x, k in zip(xs, keys, strict=True):
+            paper = TABLE6.get(k, {}).get(m)
+            if m in a[k] and paper is not None:
+                paper_x.append(x)
+                paper_y.append(paper[0])
+    if paper_x:
+        ax.plot(paper_x, paper_y, "_", c="crimson", ms=14, mew=2.5, label="paper (Table 6)")
     ax.axhline(360, color="k", lw=0.8, ls="--")
     ax.set_xticks(range(len(keys)), [f"{o}\n{s}" for o, s in keys], rotation=90, fontsize=7)
     ax.set_ylabel("final angle (deg)")
-    ax.legend(fontsize=8)
+    labels: list[str] = []
+    if methods:
+        leg = ax.legend(fontsize=8)
+        labels = [t.get_text() for t in leg.get_texts()]
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return labels
 
 
 def write_reports(records: list[dict[str, Any]], out: Path, meta: dict[str, Any]) -> None:
