@@ -54,7 +54,9 @@ from beltgrip.validity import CommandLatch
 
 class Params(msgspec.Struct, forbid_unknown_fields=True):
     object: str = "square"  # a sample name (objects.md) or a name in `shapes_file`
-    size: Literal["large", "small"] = "large"
+    # "custom" for an object of `shapes_file` (used as drawn, no size), as the trial's
+    # record and the eval tables name it; large/small are ignored with a shapes file
+    size: Literal["large", "small", "custom"] = "large"
     shapes_file: str = ""  # custom objects (JSON), relative to the pipeline's folder
     seed: int = 0
     clock: Literal["lockstep", "realtime"] = "lockstep"
@@ -67,6 +69,12 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     info_every: int = 1  # republish camera.info every N frames (0: only at start)
     exit_on_end: bool = True
     sim: SimParams = msgspec.field(default_factory=SimParams)
+
+    def __post_init__(self) -> None:
+        # a custom size names no sample: without a shapes file the simulator would fail
+        # deep inside find_object instead of here, where the pipeline file is named
+        if self.size == "custom" and not self.shapes_file:
+            raise ValueError('size "custom" needs a shapes_file (custom objects come from one)')
 
 
 class _Frames:
