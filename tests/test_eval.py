@@ -135,3 +135,26 @@ def test_table6_classes_and_the_agreement_with_the_paper() -> None:
     assert agree["A"] == {"same": 1, "samples": 1, "differ": []}
     assert "B" not in agree
     assert "| proposed | 1 of 2 |" in table6_agreement_md(records)
+
+
+def test_an_errored_trial_is_in_no_figure() -> None:
+    """An errored trial (here as an older beltgrip wrote it, with 0.0 for its angles) is
+    in no rate, mean or total, and listed with its message: before, it was a 0.0 in
+    Table 6 and a failure in every rate."""
+    from beltgrip.eval.report import compare, compare_md, rates, table5_md, table6_md
+
+    ran = _rec("A", "square", 0, "success", 359.2)
+    err = {**_rec("A", "square", 1, "error", 0.0), "detail": "RuntimeError: sim exit 1\ntail"}
+    only_err = {**_rec("A", "star", 0, "error", 0.0), "detail": "ConfigError: bad"}
+    recs = [ran, err, only_err]
+    assert rates(recs)["success"]["large"]["A"] == 100.0  # of the one trial that ran
+    t6 = table6_md(recs)
+    assert "| square | large | 359.2 ± 0.0 (1 errored) |" in t6  # not bold: not all reached
+    assert "| star | large | errored |" in t6 and "0.0 ±" not in t6
+    assert "| Total | large | 359.2 |" in t6
+    t5 = table5_md(recs)
+    assert "3 trials: 1 ran, 2 errored" in t5
+    assert "- A/square/large/1: RuntimeError: sim exit 1\n" in t5
+    assert "- A/star/large/0: ConfigError: bad" in t5
+    c = compare_md(compare([ran, err], [ran, {**err, "outcome": "drop"}]), "a", "b")
+    assert "- A/square/large/1: error -> drop 0.0" in c and "1 in a, 0 in b" in c

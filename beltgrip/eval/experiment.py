@@ -3,6 +3,8 @@
 Results go to `<out>/trials.jsonl` one line per finished trial (appended as each ends,
 so an interrupted run loses nothing and a rerun with the same --out skips what is done),
 then `results.json`, `table5.md`, `table6.md` and the plots (beltgrip.eval.report).
+A trial that raises, in-process or over the bus, becomes an `error_record` (its message,
+no angles) and the grid goes on; a rerun into the same --out runs it again.
 A trial is known there by method/object/size/trial only, so `<out>/settings.json` holds
 what else decides its result (goal, base seed, parameters, shapes): a rerun with other
 settings is refused rather than mixing two experiments in one table.
@@ -21,6 +23,7 @@ from typing import Any
 
 import msgspec
 
+from beltgrip.eval.report import ERROR
 from beltgrip.eval.trial import (
     TrialSpec,
     node_of_type,
@@ -167,22 +170,29 @@ def _init_worker(pipeline_file: str, goal_deg: float | None) -> None:
     _GOAL = goal_deg
 
 
+def error_record(spec: TrialSpec, exc: BaseException) -> dict[str, Any]:
+    """The record of a trial that raised instead of ending: outcome "error" with the
+    message, and None where a measurement would be (it measured nothing; a 0.0 would
+    read as an angle). beltgrip.eval.report keeps it out of every figure."""
+    return {
+        **asdict(spec),
+        "outcome": ERROR,
+        "detail": f"{type(exc).__name__}: {exc}",
+        "final_angle_deg": None,
+        "max_angle_deg": None,
+        "duration_s": None,
+        "frames": None,
+        "loop_fps": None,
+    }
+
+
 def _run_one(spec_d: dict[str, Any]) -> dict[str, Any]:
     assert _BASE is not None
     spec = TrialSpec(**spec_d)
     try:
         return run_in_process(trial_pipeline(_BASE, spec, _GOAL), spec).record()
     except Exception as exc:  # one broken trial must not end the experiment
-        return {
-            **spec_d,
-            "outcome": "error",
-            "detail": f"{type(exc).__name__}: {exc}",
-            "final_angle_deg": 0.0,
-            "max_angle_deg": 0.0,
-            "duration_s": 0.0,
-            "frames": 0,
-            "loop_fps": 0.0,
-        }
+        return error_record(spec, exc)
 
 
 def run_grid(
@@ -204,7 +214,8 @@ def run_grid(
     warning = claim_out(out, settings, len(done))
     if warning:
         print(f"beltgrip eval: warning: {warning}", file=sys.stderr)
-    todo = [s for s in specs if s.key not in done]
+    # an errored trial has no result: a rerun runs it again (its new line wins on load)
+    todo = [s for s in specs if s.key not in done or done[s.key]["outcome"] == ERROR]
     bar = Progress(len(specs), "eval")
     bar.done = len(specs) - len(todo)
     with log.open("a") as f:
@@ -232,7 +243,10 @@ def _results(
         base = load_pipeline(pipeline_file)
         for spec in todo:
             run_dir = out / "bus" / spec.key.replace("/", "_")
-            yield run_over_bus(trial_pipeline(base, spec, goal), spec, run_dir).record()
+            try:
+                yield run_over_bus(trial_pipeline(base, spec, goal), spec, run_dir).record()
+            except Exception as exc:  # as in-process: the grid goes on, the error is listed
+                yield error_record(spec, exc)
         return
     if jobs <= 1:
         _init_worker(pipeline_file, goal)

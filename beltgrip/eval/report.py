@@ -1,4 +1,9 @@
-"""Reports of an experiment: results.json, Tables 5 and 6 beside the paper's, plots."""
+"""Reports of an experiment: results.json, Tables 5 and 6 beside the paper's, plots.
+
+An errored trial (outcome "error": the trial did not run to an outcome, e.g. its
+pipeline failed) is no result: `split_errors` takes it out of every rate, angle, table
+cell, plot and summary figure here, and `errors_md` lists it apart with its message.
+"""
 
 from __future__ import annotations
 
@@ -12,16 +17,35 @@ from beltgrip.eval.paper import METHODS, TABLE5, TABLE6, TABLE6_TOTAL
 from beltgrip.eval.trial import record_key
 
 CASES = (("success", "Success"), ("stall", "Failure to rotate"), ("drop", "Dropping"))
+ERROR = "error"  # the outcome of a trial that did not run to an outcome (experiment.py)
+SIZES = ("large", "small", "custom")  # the order of the tables' rows
+
+
+def split_errors(
+    records: list[dict[str, Any]],
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """(trials that ran to an outcome, errored trials): the one place that tells them
+    apart, so that no report counts an error as a failure or its missing angle as 0."""
+    ran = [r for r in records if r["outcome"] != ERROR]
+    return ran, [r for r in records if r["outcome"] == ERROR]
+
+
+def _sizes(records: list[dict[str, Any]]) -> list[str]:
+    """The sizes the records have, in table order, then "total"."""
+    have = {r["size"] for r in records}
+    return [s for s in SIZES if s in have] + ["total"]
 
 
 def rates(records: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
-    """{case: {size|total: {method: % of trials}}}; timeouts and errors count in none of
-    the paper's three cases and are reported apart."""
+    """{case: {size|total: {method: % of the trials that ran}}}; timeouts ("other") count
+    in none of the paper's three cases and are reported apart; errored trials are in no
+    rate (a method/size whose trials all errored has none)."""
+    ran, _ = split_errors(records)
     out: dict[str, dict[str, dict[str, float]]] = {c: {} for c, _ in CASES}
     out["other"] = {}
-    for size in ("large", "small", "total"):
+    for size in _sizes(ran):
         for m in METHODS:
-            rs = [r for r in records if r["method"] == m and size in ("total", r["size"])]
+            rs = [r for r in ran if r["method"] == m and size in ("total", r["size"])]
             if not rs:
                 continue
             for case in out:
@@ -36,9 +60,9 @@ def rates(records: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]
 
 
 def angles(records: list[dict[str, Any]]) -> dict[tuple[str, str], dict[str, tuple[float, float]]]:
-    """{(object, size): {method: (mean, std) of the final angle}}."""
+    """{(object, size): {method: (mean, std) of the final angle}} of the trials that ran."""
     groups: dict[tuple[str, str, str], list[float]] = defaultdict(list)
-    for r in records:
+    for r in split_errors(records)[0]:
         groups[(r["object"], r["size"], r["method"])].append(r["final_angle_deg"])
     out: dict[tuple[str, str], dict[str, tuple[float, float]]] = defaultdict(dict)
     for (o, s, m), v in groups.items():
@@ -50,32 +74,58 @@ def _fmt(x: float | None, nd: int = 1) -> str:
     return "—" if x is None else f"{x:.{nd}f}"
 
 
+def _counts(records: list[dict[str, Any]]) -> str:
+    ran, errors = split_errors(records)
+    if not errors:
+        return f"{len(records)} trials."
+    return (
+        f"{len(records)} trials: {len(ran)} ran, {len(errors)} errored "
+        "(in no figure here; listed below)."
+    )
+
+
+def errors_md(records: list[dict[str, Any]]) -> str:
+    """The errored trials, one line each with its message (first line; the full one is
+    in results.json), or "" if none errored."""
+    errors = split_errors(records)[1]
+    if not errors:
+        return ""
+    lines = ["", f"## Errored trials ({len(errors)}): no result, in no table or rate", ""]
+    for r in errors:
+        msg = (str(r.get("detail") or "no message").splitlines() or ["no message"])[0]
+        lines.append(f"- {record_key(r)}: {msg}")
+    return "\n".join(lines) + "\n"
+
+
 def table5_md(records: list[dict[str, Any]]) -> str:
     r = rates(records)
     methods = [m for m in METHODS if any(m in v for v in r["success"].values())]
     head = "| Case | Size | " + " | ".join(f"{m} (ours) | {m} (paper)" for m in methods) + " |"
     lines = [
-        "# Table 5: success, failure to rotate, dropping (% of trials)",
+        "# Table 5: success, failure to rotate, dropping (% of the trials that ran)",
         "",
-        f"{len(records)} trials. Ours: this simulator; paper: the real hand (its Table 5).",
+        f"{_counts(records)} Ours: this simulator; paper: the real hand (its Table 5).",
         "",
         head,
         "|" + "---|" * (2 + 2 * len(methods)),
     ]
+    sizes = _sizes(split_errors(records)[0])
+    custom = "custom" in sizes  # the paper's totals are of its samples, not of these
     for case, label in CASES:
-        for size in ("large", "small", "total"):
+        for size in sizes:
             cells = []
             for m in methods:
-                cells += [_fmt(r[case].get(size, {}).get(m)), _fmt(TABLE5[case][size][m])]
+                paper = None if custom and size == "total" else TABLE5[case].get(size, {}).get(m)
+                cells += [_fmt(r[case].get(size, {}).get(m)), _fmt(paper)]
             lines.append(f"| {label} | {size} | " + " | ".join(cells) + " |")
     other = r["other"].get("total", {})
     if any(v > 0 for v in other.values()):
         lines += [
             "",
-            "Timeouts and errors (in none of the paper's cases), % of all trials: "
+            "Timeouts (in none of the paper's cases), % of the trials that ran: "
             + ", ".join(f"{m} {_fmt(v)}" for m, v in other.items()),
         ]
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + errors_md(records)
 
 
 def table6_md(records: list[dict[str, Any]]) -> str:
@@ -86,28 +136,36 @@ def table6_md(records: list[dict[str, Any]]) -> str:
         "",
         "**Bold**: every trial of that sample reached the goal. Paper: its Table 6.",
         "",
+        _counts(records),
+        "",
         "| Shape | Size | " + " | ".join(f"{m} (ours) | {m} (paper)" for m in methods) + " |",
         "|" + "---|" * (2 + 2 * len(methods)),
     ]
-    ok = defaultdict(lambda: True)
+    ok: dict[tuple[str, str, str], bool] = defaultdict(lambda: True)
+    n_err: dict[tuple[str, str, str], int] = defaultdict(int)
     for r in records:
         ok[(r["object"], r["size"], r["method"])] &= r["outcome"] == "success"
+        n_err[(r["object"], r["size"], r["method"])] += r["outcome"] == ERROR
     seen = list(dict.fromkeys((r["object"], r["size"]) for r in records))
     for o, s in seen:
         cells = []
         for m in methods:
-            mean_std = a[(o, s)].get(m)
+            mean_std = a.get((o, s), {}).get(m)
             txt = "—" if mean_std is None else f"{mean_std[0]:.1f} ± {mean_std[1]:.1f}"
             if mean_std is not None and ok[(o, s, m)]:
                 txt = f"**{txt}**"
+            if n_err[(o, s, m)]:  # the mean is of the others only, or there is none
+                txt = f"{txt} ({n_err[(o, s, m)]} errored)" if mean_std else "errored"
             p = TABLE6.get((o, s), {}).get(m)
             cells += [txt, "—" if p is None else f"{p[0]:.1f} ± {p[1]:.1f}"]
         lines.append(f"| {o} | {s} | " + " | ".join(cells) + " |")
-    for s in ("large", "small"):
+    for s in _sizes(split_errors(records)[0])[:-1] or ["large", "small"]:
         cells = []
         for m in methods:
             v = [x[m][0] for (o, sz), x in a.items() if sz == s and m in x]
-            cells += [_fmt(statistics.fmean(v), 1) if v else "—", f"{TABLE6_TOTAL[s][m][0]:.1f}"]
+            paper = TABLE6_TOTAL.get(s, {}).get(m)
+            ours = statistics.fmean(v) if v else None
+            cells += [_fmt(ours), _fmt(None if paper is None else paper[0])]
         lines.append(f"| Total | {s} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -278,8 +336,11 @@ def plot_angles(records: list[dict[str, Any]], path: Path) -> list[str]:
 
 
 def write_reports(records: list[dict[str, Any]], out: Path, meta: dict[str, Any]) -> None:
+    ran, errors = split_errors(records)
     summary = {
         "trials": len(records),
+        "ran": len(ran),
+        "errored": [{"trial": record_key(r), "detail": r.get("detail", "")} for r in errors],
         "rates": rates(records),
         "angles": {f"{o}/{s}": v for (o, s), v in angles(records).items()},
         "table6_agreement": table6_agreement(records),
@@ -287,7 +348,9 @@ def write_reports(records: list[dict[str, Any]], out: Path, meta: dict[str, Any]
     }
     (out / "results.json").write_text(json.dumps({"summary": summary, "trials": records}, indent=1))
     (out / "table5.md").write_text(table5_md(records))
-    (out / "table6.md").write_text(table6_md(records) + "\n" + table6_agreement_md(records))
+    (out / "table6.md").write_text(
+        table6_md(records) + "\n" + table6_agreement_md(records) + errors_md(records)
+    )
     plot_rates(records, out / "rates.png")
     plot_angles(records, out / "angles.png")
 
@@ -306,6 +369,14 @@ def load_records(folder: Path) -> list[dict[str, Any]]:
     raise ValueError(f"{folder}: no results.json or trials.jsonl")
 
 
+def outcome_text(r: dict[str, Any]) -> str:
+    """A trial's outcome and final angle, or "error" alone (an errored trial has no
+    angle; an old record's 0.0 there is no measurement)."""
+    if r["outcome"] == ERROR:
+        return ERROR
+    return f"{r['outcome']} {r['final_angle_deg']:.1f}"
+
+
 def compare(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> dict[str, Any]:
     """Two runs on the trials they share (same method, object, size, trial number): how
     many end with the same outcome, how many identically (final angle and frame count),
@@ -315,16 +386,14 @@ def compare(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> dict[str, Any]:
     keys = sorted(ka.keys() & kb.keys())
     common_a, common_b = [ka[k] for k in keys], [kb[k] for k in keys]
     differ = [
-        {
-            "trial": k,
-            "a": f"{ka[k]['outcome']} {ka[k]['final_angle_deg']:.1f}",
-            "b": f"{kb[k]['outcome']} {kb[k]['final_angle_deg']:.1f}",
-        }
+        {"trial": k, "a": outcome_text(ka[k]), "b": outcome_text(kb[k])}
         for k in keys
         if ka[k]["outcome"] != kb[k]["outcome"]
     ]
     identical = sum(
-        ka[k]["final_angle_deg"] == kb[k]["final_angle_deg"] and ka[k]["frames"] == kb[k]["frames"]
+        ERROR not in (ka[k]["outcome"], kb[k]["outcome"])
+        and ka[k]["final_angle_deg"] == kb[k]["final_angle_deg"]
+        and ka[k]["frames"] == kb[k]["frames"]
         for k in keys
     )
     return {
@@ -333,6 +402,8 @@ def compare(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> dict[str, Any]:
         "only_b": len(kb) - len(keys),
         "same_outcome": len(keys) - len(differ),
         "identical": identical,
+        "errored_a": len(split_errors(common_a)[1]),
+        "errored_b": len(split_errors(common_b)[1]),
         "rates_a": rates(common_a) if keys else {},
         "rates_b": rates(common_b) if keys else {},
         "differ": differ,
@@ -348,13 +419,17 @@ def compare_md(c: dict[str, Any], name_a: str, name_b: str) -> str:
         "(final angle and frames)",
         "",
     ]
+    if c.get("errored_a") or c.get("errored_b"):
+        lines[-1:-1] = [
+            f"errored (in no rate): {c['errored_a']} in {name_a}, {c['errored_b']} in {name_b}"
+        ]
     if c["common"]:
         lines += [f"| % of common trials | {name_a} | {name_b} |", "|---|---|---|"]
-        for case, label in (*CASES, ("other", "Timeout or error")):
+        for case, label in (*CASES, ("other", "Timeout")):
             for m in METHODS:
                 ra = c["rates_a"][case].get("total", {}).get(m)
                 rb = c["rates_b"][case].get("total", {}).get(m)
-                if ra is not None:
+                if ra is not None or rb is not None:
                     lines.append(f"| {label}, {m} | {_fmt(ra)} | {_fmt(rb)} |")
         lines.append("")
     for d in c["differ"]:
