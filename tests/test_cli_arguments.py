@@ -136,3 +136,21 @@ def test_replay_options_are_checked_before_the_bus(option: list[str], message: s
     r = _beltgrip("replay", str(RECORDING), *option, "--connect", nowhere, timeout=60)
     _bad_argument(r, message)
     assert "bus" not in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("verb", ["demo", "eval"])
+@pytest.mark.parametrize("where", ["under-a-file", "a-file", "proc"])
+def test_unwritable_out_is_a_bad_argument(verb: str, where: str, tmp_path: Path) -> None:
+    """Before: a traceback and exit 1 (the first writer failing, after the work). Now
+    exit 2 with the path named, before any trial or pipeline (as root too: /proc)."""
+    (tmp_path / "file").write_text("not a folder")
+    out = {
+        "under-a-file": tmp_path / "file" / "out",
+        "a-file": tmp_path / "file",
+        "proc": Path("/proc/beltgrip-out-test"),
+    }[where]
+    extra = QUICK if verb == "eval" else ["--object", "circle", "--method", "A", "--no-video"]
+    r = _beltgrip(verb, *extra, "--goal-deg", "15", "--out", str(out))
+    _bad_argument(r, f"--out {out}")
+    assert f"beltgrip {verb}: --out" in r.stderr
+    assert "cannot write there" in r.stderr or "is a file, not a folder" in r.stderr

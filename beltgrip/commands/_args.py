@@ -116,3 +116,30 @@ def inputs_exist(verb: str, paths: Iterable[str]) -> bool:
             print(f"beltgrip {verb}: {p}: not a file", file=sys.stderr)
             ok = False
     return ok
+
+
+def writable_out(verb: str, out: Path, stale: Iterable[str] = ()) -> bool:
+    """Make the --out folder and check that files can be written in it, removing the
+    `stale` outputs a previous run left there; False, after one line naming the path and
+    the reason, if not.
+
+    Why up front: an unwritable folder (under a file, in /proc, read-only) otherwise
+    surfaces minutes later as a traceback from whichever writer comes first, after the
+    run's work is done; it is a bad argument (exit 2). Why remove the stale outputs: a
+    rerun that writes fewer of them (demo --no-video, a run that fails) must not leave
+    the old run's files beside the new ones, as if they were its own."""
+    if out.exists() and not out.is_dir():
+        print(f"beltgrip {verb}: --out {out}: is a file, not a folder", file=sys.stderr)
+        return False
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".beltgrip-write-check-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+        for name in stale:
+            (out / name).unlink(missing_ok=True)
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        print(f"beltgrip {verb}: --out {out}: cannot write there ({why})", file=sys.stderr)
+        return False
+    return True

@@ -4,9 +4,15 @@ Launches pipelines/sim.toml as separate processes over Zenoh (simulator, percept
 controller, recorder; lock-step by default, --realtime for wall-clock pacing), shows the
 angle, loop rate and phase live, and writes into --out: recording.mcap (every topic),
 summary.json, camera.mp4 (the camera view with the perception overlay), plot.png
-(rotation, finger width and belt velocities against time) and nodes.log.
+(rotation, finger width and belt velocities against time) and nodes.log. A rerun into
+the same --out first removes these files, so none is left from an earlier run (e.g. the
+old camera.mp4 under --no-video). After the live line, each output being written is
+named with its time, as the plot and the video of a long run take minutes.
+--shapes-file F --object NAME rotates the outline NAME of F (simulator JSON) as drawn;
+--size does not apply to it (its size is "custom").
 Exit status: 0 when the run completed (whatever the outcome), 1 when the pipeline
-failed to start or run, 2 for bad arguments.
+failed to start or run, 2 for bad arguments (an unknown object, a bad shapes file, an
+--out that cannot be written, named).
 """
 
 from __future__ import annotations
@@ -14,10 +20,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-from beltgrip.commands._args import check_goal_deg, trial_seed_arg
+from beltgrip.commands._args import check_goal_deg, trial_seed_arg, writable_out
 from beltgrip.eval.bus_trial import Progress, run_over_bus
 from beltgrip.eval.paper import METHODS
 from beltgrip.eval.plots import plot_run
@@ -50,6 +59,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="", help="output folder (default runs/demo-TIME)")
 
 
+# Every file a run writes into --out (bus_trial: recording.mcap, nodes.log, pipeline.json):
+# removed before a rerun, so what is there afterwards is this run's.
+OUTPUTS = ("summary.json", "recording.mcap", "pipeline.json", "nodes.log", "plot.png", "camera.mp4")
+
+
+@contextmanager
+def _step(what: str, tty: bool) -> Iterator[None]:
+    """Name a post-processing step while it runs and say how long it took: after the
+    live line stops, writing the plot and the video of a long run takes minutes, which
+    looked like a hang. On a terminal the elapsed seconds count up in place."""
+    t0 = time.monotonic()
+    stop = threading.Event()
+    print(f"beltgrip demo: writing {what} ...", end="" if tty else "\n", file=sys.stderr)
+    sys.stderr.flush()
+
+    def tick() -> None:
+        while not stop.wait(1.0):
+            print(f"\rbeltgrip demo: writing {what} ... {time.monotonic() - t0:4.0f} s",
+                  end="", file=sys.stderr, flush=True)  # fmt: skip
+
+    ticker = threading.Thread(target=tick, daemon=True) if tty else None
+    if ticker:
+        ticker.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        if ticker:
+            ticker.join()
+        done = f"beltgrip demo: wrote {what} in {time.monotonic() - t0:.1f} s"
+        print(("\r" + done + " " * 8) if tty else done, file=sys.stderr, flush=True)
+
+
 def _line(p: Progress, t0: float, tty: bool, last: list[float]) -> None:
     now = time.monotonic()
     if now - last[0] < (0.1 if tty else 5.0):
@@ -74,6 +116,8 @@ def main(args: argparse.Namespace) -> int:
         print(f"beltgrip demo: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out or f"runs/demo-{time.strftime('%Y%m%d-%H%M%S')}").resolve()
+    if not writable_out("demo", out, OUTPUTS):
+        return 2
     clock = "real time" if args.realtime else "lock-step"
     print(
         f"beltgrip demo: {obj.name} ({size}), method {args.method}, {clock} -> {out}",
@@ -95,11 +139,13 @@ def main(args: argparse.Namespace) -> int:
         print(file=sys.stderr)
     mcap = out / "recording.mcap"
     outputs = {"mcap": str(mcap), "plot": str(out / "plot.png"), "log": str(out / "nodes.log")}
-    plot_run(mcap, out / "plot.png", f"{obj.name} ({size}), {args.method}: {result.outcome}")
+    with _step("plot.png", tty):
+        plot_run(mcap, out / "plot.png", f"{obj.name} ({size}), {args.method}: {result.outcome}")
     if not args.no_video:
         from beltgrip.recording.tools import export_mp4
 
-        export_mp4(mcap, out / "camera.mp4")
+        with _step(f"camera.mp4 ({result.frames} frames)", tty):
+            export_mp4(mcap, out / "camera.mp4")
         outputs["video"] = str(out / "camera.mp4")
     summary = {
         "outcome": result.outcome,

@@ -10,8 +10,13 @@ folder whose trials were run with other settings is refused (exit 2), never mixe
 
 Writes into --out: settings.json, trials.jsonl (one line per trial, as they finish),
 results.json, table5.md and table6.md beside the paper's figures, rates.png and angles.png.
+A trial that errored (it raised instead of ending: a pipeline that failed) is no result:
+it is in no table, rate or plot, but listed apart with its message (in the tables, in
+results.json's summary and on stderr), and a rerun into the same --out runs it again.
+--shapes-file F runs F's outlines as drawn (size "custom"; --sizes does not apply).
 Exit status: 0 when every trial ran (whatever the outcomes), 1 if a trial errored,
-2 for bad arguments.
+2 for bad arguments (an unknown method or object, a bad shapes file, an --out that
+cannot be written, named).
 
 `--compare A B` runs nothing: it compares two earlier --out folders on the trials they
 share (after a change of the simulator, perception or controller: what it changed), and
@@ -26,13 +31,16 @@ import sys
 import time
 from pathlib import Path
 
-from beltgrip.commands._args import check_goal_deg, positive_int
+from beltgrip.commands._args import check_goal_deg, positive_int, writable_out
 from beltgrip.eval.experiment import SettingsError, grid, run_grid
 from beltgrip.eval.paper import METHODS
-from beltgrip.eval.report import compare, compare_md, load_records, write_reports
+from beltgrip.eval.report import compare, compare_md, load_records, split_errors, write_reports
+from beltgrip.eval.trial import record_key
 from beltgrip.hand import ConfigError
 from beltgrip.pipeline import load_pipeline
 from beltgrip.sim.objects import SAMPLE_NAMES, ObjectError, load_custom
+
+SHOWN_ERRORS = 10  # errored trials printed on stderr; the tables list every one
 
 
 def _list(s: str) -> list[str]:
@@ -125,6 +133,8 @@ def main(args: argparse.Namespace) -> int:
         return 2
     trials = 1 if args.quick else args.trials
     out = Path(args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}")
+    if not writable_out("eval", out):  # trials.jsonl is kept: it is what a rerun resumes
+        return 2
     specs = grid(args.methods, objects, sizes, trials, args.seed, args.shapes_file)
     print(f"beltgrip eval: {len(specs)} trials -> {out}", file=sys.stderr)
     t0 = time.monotonic()
@@ -145,10 +155,19 @@ def main(args: argparse.Namespace) -> int:
     )
     print((out / "table5.md").read_text())
     print(f"beltgrip eval: results in {out}/ (results.json, table5.md, table6.md, *.png)")
-    errors = [r for r in records if r["outcome"] == "error"]
-    for r in errors[:5]:
+    errors = split_errors(records)[1]
+    if errors:
         print(
-            f"  error: {r['method']} {r['object']}/{r['size']}#{r['trial']}: {r['detail']}",
+            f"beltgrip eval: {len(errors)} of {len(records)} trial(s) errored (no result, in no "
+            "table or rate; rerun with the same --out to run them again):",
             file=sys.stderr,
         )
+        for r in errors[:SHOWN_ERRORS]:
+            first = (str(r["detail"]).splitlines() or [""])[0]
+            print(f"  {record_key(r)}: {first}", file=sys.stderr)
+        if len(errors) > SHOWN_ERRORS:
+            print(
+                f"  ... and {len(errors) - SHOWN_ERRORS} more: {out}/table5.md lists them all",
+                file=sys.stderr,
+            )
     return 1 if errors else 0
