@@ -4,7 +4,11 @@
 #   ./setup.sh test [ARGS]   the test suite (pytest ARGS)
 #   ./setup.sh lint          ruff check and format check
 #   ./setup.sh env           only set up; then use .venv/bin/beltgrip
-# Idempotent: a second run reuses .venv and reinstalls only when pyproject.toml changed.
+#   ./setup.sh lock          rewrite constraints.txt with the newest versions pyproject.toml
+#                            allows (then test them: docs/dependencies.md)
+# It installs the tested set, constraints.txt, so a fresh machine gets the versions the
+# tests passed with. Idempotent: a second run reuses .venv and reinstalls only when
+# pyproject.toml or constraints.txt changed.
 set -euo pipefail
 cd "$(dirname "$0")"
 verb=${1:-env}; shift || true
@@ -30,11 +34,31 @@ if [[ ! -x .venv/bin/python ]]; then
   echo "setup.sh: creating .venv"
   "$PY" -m venv .venv
 fi
+if [[ $verb == lock ]]; then
+  # The newest versions the lower bounds in pyproject.toml allow, resolved in a scratch
+  # venv so that .venv keeps the tested set until the new one is installed and tested.
+  echo "setup.sh: resolving the newest allowed versions in .venv-lock"
+  rm -rf .venv-lock
+  "$PY" -m venv .venv-lock
+  .venv-lock/bin/python -m pip install -q --upgrade pip
+  .venv-lock/bin/python -m pip install -q -e '.[test]'
+  {
+    sed -n '/^#/p' constraints.txt
+    .venv-lock/bin/python -m pip freeze --all --exclude-editable | grep -i '^pip=='
+    .venv-lock/bin/python -m pip freeze --exclude-editable
+  } >constraints.txt.new
+  mv constraints.txt.new constraints.txt
+  rm -rf .venv-lock
+  git --no-pager diff --stat -- constraints.txt 2>/dev/null || true
+  echo "setup.sh: constraints.txt rewritten; now ./setup.sh test, look at a demo frame, commit"
+  exit 0
+fi
+
 stamp=.venv/.beltgrip-installed
-if [[ ! -f $stamp || pyproject.toml -nt $stamp ]]; then
-  echo "setup.sh: installing beltgrip and its dependencies into .venv (a few minutes the first time)"
-  .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -e '.[test]'
+if [[ ! -f $stamp || pyproject.toml -nt $stamp || constraints.txt -nt $stamp ]]; then
+  echo "setup.sh: installing beltgrip and the tested dependency set (constraints.txt) into .venv (a few minutes the first time)"
+  .venv/bin/python -m pip install -q -c constraints.txt pip
+  .venv/bin/python -m pip install -q -c constraints.txt -e '.[test]'
   touch "$stamp"
 fi
 
@@ -43,5 +67,5 @@ case "$verb" in
   test) exec .venv/bin/python -m pytest "$@" ;;
   lint) .venv/bin/ruff check . && exec .venv/bin/ruff format --check . ;;
   env) echo "setup.sh: ready; run .venv/bin/beltgrip --help" ;;
-  *) echo "setup.sh: unknown verb '$verb' (demo, test, lint, env)" >&2; exit 2 ;;
+  *) echo "setup.sh: unknown verb '$verb' (demo, test, lint, env, lock)" >&2; exit 2 ;;
 esac
