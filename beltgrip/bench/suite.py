@@ -199,6 +199,7 @@ def eval_rate(trials_per_object: int, jobs_list: tuple[int, ...] = (1, 2)) -> di
     import tomllib
 
     from beltgrip.eval.experiment import grid, run_grid
+    from beltgrip.eval.report import split_errors
     from beltgrip.pipeline import PIPELINES_DIR
 
     doc = tomllib.loads((PIPELINES_DIR / "sim.toml").read_text())
@@ -219,6 +220,10 @@ def eval_rate(trials_per_object: int, jobs_list: tuple[int, ...] = (1, 2)) -> di
             t0 = time.monotonic()
             recs = run_grid(specs, Path(d), str(pipeline), jobs=jobs, goal_deg=EVAL_GOAL_DEG)
             wall = time.monotonic() - t0
+        recs, errored = split_errors(recs)
+        if errored:  # an errored trial has no frames or angle: never a figure
+            msg = errored[0].get("error", "")
+            raise RuntimeError(f"{len(errored)} of the benchmark's trials errored: {msg}")
         frames = sum(r["frames"] for r in recs)
         sim_s = sum(r["duration_s"] for r in recs)
         ok = [r for r in recs if r["outcome"] == "success"]
