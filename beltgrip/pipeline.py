@@ -183,8 +183,23 @@ def _check_one_direction(spec: PipelineSpec, params: dict[str, Any], path: Path)
         raise ConfigError(f"{path}: perception and controller must turn one way: {listed}")
 
 
-def load_pipeline(path: str | Path) -> Pipeline:
+def resolve_pipeline(path: str | Path) -> Path:
+    """The pipeline file `path` names: a path as given when it exists, else a name in
+    pipelines/ with or without its suffix (`sim`, `sim.toml`), as `launch --help` promises;
+    a user at the lab types the name, not the repository's layout. A name that is none of
+    these is a ConfigError listing the names there are."""
     p = Path(path)
-    if not p.exists() and not p.is_absolute() and (PIPELINES_DIR / p).exists():
-        p = PIPELINES_DIR / p
+    if p.exists() or p.is_absolute():
+        return p
+    for cand in (PIPELINES_DIR / p, PIPELINES_DIR / f"{p}.toml", PIPELINES_DIR / f"{p}.json"):
+        if cand.is_file():
+            return cand
+    names = ", ".join(sorted(f.stem for f in PIPELINES_DIR.glob("*.toml") if f.stem != "hand"))
+    raise ConfigError(
+        f"{path}: no such pipeline file, nor a name in {PIPELINES_DIR}/ (known: {names})"
+    )
+
+
+def load_pipeline(path: str | Path) -> Pipeline:
+    p = resolve_pipeline(path)
     return parse_pipeline(_read(p), p)

@@ -7,6 +7,7 @@ import os
 import re
 import signal
 import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -113,3 +114,57 @@ def test_bad_pipeline_file_names_the_field(tmp_path: Path) -> None:
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 2
     assert "nodes.cam.params" in out and "count" in out and "int" in out
+
+
+def _beltgrip(*argv: str, cwd: Path | None = None, timeout: float = 120) -> tuple[int, str]:
+    r = subprocess.run(
+        [sys.executable, "-m", "beltgrip.cli", *argv],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    return r.returncode, r.stdout + r.stderr
+
+
+def test_a_bare_name_in_pipelines_is_launched_as_the_help_promises(tmp_path: Path) -> None:
+    """`beltgrip launch sim` failed ("no such pipeline file") although the help says a
+    name in pipelines/ works; from any folder, with or without the suffix."""
+    for name in ("sim", "sim.toml"):
+        rc, out = _beltgrip("launch", name, "--check", cwd=tmp_path)
+        assert rc == 0, out
+        assert "sim: sim (workstation)" in out and "recorder: recorder" in out, out
+
+
+def test_an_unknown_pipeline_name_lists_the_known_ones(tmp_path: Path) -> None:
+    rc, out = _beltgrip("launch", "simm", "--check", cwd=tmp_path)
+    assert rc == 2, out
+    assert "simm: no such pipeline file" in out and "sim, " in out, out
+    assert "Traceback" not in out
+
+
+def test_a_relative_recorder_output_lands_in_the_working_directory(tmp_path: Path) -> None:
+    """A run's output is the user's: relative to where `launch` runs (the shipped
+    pipelines write runs/, ignored by git), never beside the pipeline file, which wrote
+    28 MB of sim recordings into the source tree's pipelines/recordings/."""
+    pipes, work = tmp_path / "pipes", tmp_path / "work"
+    pipes.mkdir()
+    work.mkdir()
+    pipeline, _ = write_pipeline(
+        pipes,
+        {
+            "cam": {
+                "type": "test_pattern",
+                "on_exit": "stop_all",
+                "params": {"count": 5, "width": 32, "height": 24, "start_delay_s": 1.0},
+            },
+            "recorder": {"type": "recorder", "params": {"output": "runs/rec-{time}.mcap"}},
+        },
+    )
+    rc, out = _beltgrip("launch", str(pipeline), cwd=work)
+    assert rc == 0, out
+    written = list(work.glob("runs/rec-*.mcap"))
+    assert len(written) == 1, (sorted(p.name for p in tmp_path.rglob("*")), out)
+    assert not (pipes / "runs").exists(), out
+    assert str(written[0]) in out  # the recorder says where it writes
