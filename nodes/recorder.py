@@ -36,9 +36,10 @@ STOP_RANK = 8  # after every node it records, before the router (9)
 
 
 class Params(msgspec.Struct, forbid_unknown_fields=True):
-    # Output file, relative to the pipeline file's folder; `{time}` becomes the start time
-    # (YYYYmmdd-HHMMSS) so repeated runs do not overwrite each other.
-    output: str = "recordings/session-{time}.mcap"
+    # Output file; a relative one is relative to the folder `beltgrip launch` was started
+    # in, as any output path of the command line is (see output_path); `{time}` becomes
+    # the start time (YYYYmmdd-HHMMSS) so repeated runs do not overwrite each other.
+    output: str = "runs/session-{time}.mcap"
     include: list[str] = []  # glob patterns on topic names or keys; empty: all
     exclude: list[str] = []
     compression: Literal["zstd", "lz4", "none"] = "zstd"
@@ -60,10 +61,17 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     progress_every_s: float = 5.0
 
 
-def output_path(ctx_dir: Path, template: str, now: float | None = None) -> Path:
+def output_path(template: str, now: float | None = None, cwd: Path | None = None) -> Path:
+    """Where the recorder writes: `template` with `{time}` filled in; a relative path is
+    resolved against the working directory (`cwd`, default the process's: the launcher's
+    children inherit it), not against the pipeline file's folder. A pipeline file's inputs
+    (hand file, shapes, a replayed file) travel with it and stay relative to it; a run's
+    output is the user's, so it lands where they ran it (the shipped pipelines write
+    `runs/`, which git ignores), as `demo --out` and `record -o` do. Relative to the
+    pipeline file, `launch pipelines/sim.toml` wrote 28 MB into the source tree."""
     stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now or time.time()))
-    p = Path(template.replace("{time}", stamp))
-    return p if p.is_absolute() else ctx_dir / p
+    p = Path(template.replace("{time}", stamp)).expanduser()
+    return p if p.is_absolute() else (cwd or Path.cwd()) / p
 
 
 def recorder_options(params: Params) -> RecorderOptions:
@@ -129,7 +137,7 @@ def run(ctx: NodeContext, params: Params) -> int:
             'publishers (schemas/topics.py); remove it or set "drop"'
         )
         return 2
-    out = output_path(ctx.pipeline_dir, params.output)
+    out = output_path(params.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     pipeline_file = (
         ctx.pipeline_dir / params.pipeline_file if params.pipeline_file else ctx.pipeline_path

@@ -118,3 +118,24 @@ def test_help_lists_every_verb_and_each_verb_has_help() -> None:
         [sys.executable, "-m", "beltgrip.cli", "fly"], capture_output=True, text=True, timeout=60
     )
     assert unknown.returncode == 2 and "unknown verb" in unknown.stderr
+
+
+def test_shipped_pipelines_record_under_runs_which_git_ignores() -> None:
+    """Run outputs go under runs/ (ignored), not into the source tree (issue 19)."""
+    root = PIPELINES_DIR.parent
+    outputs = []
+    for path in SHIPPED:
+        p = load_pipeline(path)
+        for name in p.names():
+            if p.spec.nodes[name].type == "recorder":
+                outputs.append((path.name, p.params[name].output))
+    assert outputs
+    for file, out in outputs:
+        assert out.startswith("runs/"), f"{file}: recorder output {out!r} is not under runs/"
+    probe = "runs/sim-20250101-000000.mcap"
+    r = subprocess.run(
+        ["git", "check-ignore", "-q", probe], cwd=root, capture_output=True, timeout=30
+    )
+    if r.returncode == 128:
+        pytest.skip("not a git checkout")
+    assert r.returncode == 0, f"{probe} is not ignored by .gitignore"

@@ -29,7 +29,7 @@ def _frames(path: Path) -> list:
 
 
 def test_recorder_node_and_replayer_node_round_trip(tmp_path: Path) -> None:
-    rec_params = {"output": "live.mcap", "chunk_duration_s": 0.2}
+    rec_params = {"output": str(tmp_path / "live.mcap"), "chunk_duration_s": 0.2}
     pipeline, _ = write_pipeline(
         tmp_path,
         {
@@ -76,7 +76,7 @@ def test_recorder_node_and_replayer_node_round_trip(tmp_path: Path) -> None:
                     "keyboard": False,
                 },
             },
-            "recorder": {"type": "recorder", "params": {"output": "again.mcap"}},
+            "recorder": {"type": "recorder", "params": {"output": str(sub / "again.mcap")}},
         },
     )
     proc = launch(pipeline2)
@@ -92,7 +92,8 @@ def test_beltgrip_record_beside_a_pipeline_recorder_has_its_own_status_key(
     """Both used to publish on `nodes/recorder/status`: two processes' heartbeats on one
     key, neither readable (and a lock-step simulator could take one for the other)."""
     pipeline, port = write_pipeline(
-        tmp_path, {"recorder": {"type": "recorder", "params": {"output": "pipe.mcap"}}}
+        tmp_path,
+        {"recorder": {"type": "recorder", "params": {"output": str(tmp_path / "pipe.mcap")}}},
     )
     proc = launch(pipeline)
     seen: dict[str, list[NodeStatus]] = {}

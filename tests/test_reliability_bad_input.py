@@ -85,7 +85,7 @@ def test_rogue_publisher_on_every_topic_is_counted_and_survived(tmp_path: Path) 
                 "type": "motor_bridge",
                 "params": {"emulate": True, "rx_timeout_ms": RX_TIMEOUT_MS},
             },
-            "recorder": {"type": "recorder", "params": {"output": "rogue.mcap"}},
+            "recorder": {"type": "recorder", "params": {"output": str(tmp_path / "rogue.mcap")}},
         },
     )
     proc = launch(pipeline)
