@@ -22,7 +22,7 @@ import msgspec
 import zenoh
 
 from beltgrip.nodes.runtime import NodeContext, publisher_qos
-from beltgrip.recording.reader import RecordingError, open_recording
+from beltgrip.recording.reader import McapFile, RecordingError, TopicFilter, open_recording
 from beltgrip.recording.replay import (
     Player,
     PlayerControl,
@@ -54,6 +54,18 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     keyboard: bool = True
     allow_damaged: bool = False
     exit_when_done: bool = True
+
+
+def recorded_topics(f: McapFile) -> list[str]:
+    """The topic names (the key where the topic table has none) of a scanned file."""
+    return sorted({ch.topic_name or ch.topic for ch in f.channels.values()})
+
+
+def select(f: McapFile, include: list[str], exclude: list[str]) -> list[str]:
+    """The topics of `f` a replay with these filters publishes (the schedule's filter, on
+    key and topic name), so that what goes onto the bus can be said before it does."""
+    keep = TopicFilter(include, exclude)
+    return sorted({ch.topic_name or ch.topic for ch in f.channels.values() if keep(ch)})
 
 
 def keyboard(ctl: PlayerControl, log) -> None:  # type: ignore[no-untyped-def]
@@ -103,6 +115,13 @@ def run(ctx: NodeContext, params: Params) -> int:
         return 2
     if f.report.damaged:
         ctx.log(f"replaying the readable part of a damaged file: {f.report.problems[:3]}")
+    recorded = recorded_topics(f)
+    published = select(f, params.include, params.exclude)
+    left = [t for t in recorded if t not in published]
+    ctx.log(
+        f"publishing {', '.join(published) or 'nothing'} from {path}"
+        + (f"; not published: {', '.join(left)}" if left else "")
+    )
     pubs: dict[str, zenoh.Publisher] = {}
 
     def publish(item: ReplayItem) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from helpers import write_pipeline
 from test_recording_data import session
 
 from beltgrip.recording.reader import open_recording
@@ -138,3 +139,80 @@ def test_bad_options_are_named() -> None:
         ReplayOptions(rate=0)
     with pytest.raises(KeyError, match="unknown topic"):
         ReplayOptions(mode="lockstep", answer="no.such")
+
+
+def _replay_onto_a_bus(tmp_path: Path, *options: str) -> tuple[int, str, set[str]]:
+    """`beltgrip replay` of a reference session onto a router; the keys that arrived."""
+    import subprocess
+    import sys
+    import threading
+
+    from helpers import client_session, endpoint, launch, stop_launch, wait_until
+
+    pipeline, port = write_pipeline(tmp_path, {"probe": {"type": "probe"}})
+    proc = launch(pipeline)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+    keys: set[str] = set()
+    if not wait_until(lambda: any("routing on" in x for x in lines), 60):
+        stop_launch(proc, lines)
+        raise AssertionError(lines)
+    bus = client_session(port)
+    try:
+        bus.declare_subscriber("hand0/**", lambda s: keys.add(str(s.key_expr)))
+        argv = [sys.executable, "-m", "beltgrip.cli", "replay", str(REFERENCE), "--fast"]
+        r = subprocess.run(
+            [*argv, "--duration", "0.3", *options, "--connect", endpoint(port)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        wait_until(lambda: "hand0/camera/color" in keys, 5)
+    finally:
+        bus.close()
+        stop_launch(proc, lines)
+    return r.returncode, r.stdout + r.stderr, {k for k in keys if not k.endswith("/status")}
+
+
+REFERENCE = Path(__file__).resolve().parent.parent / "recordings" / "drop.mcap"
+
+
+def test_replay_publishes_only_the_inputs_by_default(tmp_path: Path) -> None:
+    """Onto a live pipeline, the recorded outputs as well doubled perception.object and
+    control.command there ("LOST 192 messages"): by default only the inputs go out, and
+    the first line says what is published and what not."""
+    rc, out, keys = _replay_onto_a_bus(tmp_path)
+    assert rc == 0, out
+    assert keys == {"hand0/camera/color", "hand0/camera/info", "hand0/hand/state"}, out
+    assert "publishing camera.color, camera.info, hand.state: the recorded inputs" in out
+    assert "not published: control.command, control.state" in out, out
+
+
+def test_replay_all_publishes_the_outputs_too(tmp_path: Path) -> None:
+    rc, out, keys = _replay_onto_a_bus(tmp_path, "--all")
+    assert rc == 0, out
+    assert {"hand0/control/command", "hand0/perception/object"} <= keys, (keys, out)
+    assert "every recorded topic (--all)" in out
+
+
+def test_replay_without_matching_topics_says_what_is_recorded(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-m", "beltgrip.cli", "replay", str(REFERENCE), "--topic", "nope"]
+        + ["--connect", "tcp/127.0.0.1:9"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 2, r.stderr
+    assert "no recorded topic matches --topic nope" in r.stderr
+    assert "recorded: camera.color" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_replay_default_is_regress_inputs() -> None:
+    from beltgrip.commands.replay import INPUTS
+    from beltgrip.recording.regress import INPUTS as REGRESS_INPUTS
+
+    assert INPUTS == REGRESS_INPUTS

@@ -2,14 +2,21 @@
 
 Modes: at the recorded pace times --rate (default), --fast (as fast as the bus takes),
 or --lockstep (after each trigger message, a colour frame by default, wait until the
-pipeline has answered its seq on the answer topic, control.command by default). Only the
---topic selection is replayed; the rest of the pipeline runs live. Recorded node
-heartbeats are left out unless --topic selects them.
+pipeline has answered its seq on the answer topic, control.command by default).
+
+What is published: by default the recorded inputs of a pipeline (camera.color,
+camera.depth, camera.info, hand.state), since a replay feeds a live pipeline that computes
+the rest; publishing the recorded outputs as well doubled every perception and control
+topic there, and the live nodes counted the interleaved seqs as losses. --topic selects
+other topics, --all every recorded one (for a bus with no pipeline: a viewer, a
+recorder). Recorded node heartbeats are left out unless --topic selects them. The first
+line says which topics are published and which are left out.
 
 Keys on a terminal: space pause/resume, s one message while paused, q quit.
 
 Examples:
-  beltgrip replay run.mcap --connect tcp/127.0.0.1:7447
+  beltgrip replay run.mcap --connect tcp/127.0.0.1:7447          # the inputs
+  beltgrip replay run.mcap --connect tcp/127.0.0.1:7447 --all    # every recorded topic
   beltgrip replay run.mcap --pipeline pipelines/sim.toml --lockstep \
       --topic 'camera.*' --topic hand.state
   beltgrip replay run.mcap --connect tcp/127.0.0.1:7447 --rate 0.5 --start-offset 3 \
@@ -32,6 +39,10 @@ from beltgrip.commands._args import process_node_name
 from beltgrip.hand import ConfigError
 from beltgrip.recording.cli_common import add_bus_arguments, bus_from_args
 
+# What a pipeline consumes; its nodes compute the rest (beltgrip.recording.regress.INPUTS,
+# which is not imported here: it loads perception and the controller for a --help).
+INPUTS = ("camera.color", "camera.depth", "camera.info", "hand.state")
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", metavar="FILE", help="recording to replay")
@@ -43,14 +54,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="wait for the pipeline's answer to each trigger message",
     )
     parser.add_argument("--rate", type=float, default=1.0, help="pace multiplier (default 1)")
-    parser.add_argument(
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument(
         "--topic",
         "--topics",
         dest="include",
         action="append",
         default=[],
         metavar="GLOB",
-        help="replay only matching topics/keys (repeatable)",
+        help="replay only matching topics/keys (repeatable; default: the recorded inputs, "
+        + ", ".join(INPUTS)
+        + ")",
+    )
+    which.add_argument(
+        "--all",
+        action="store_true",
+        help="replay every recorded topic, outputs included (onto a bus with no pipeline)",
     )
     parser.add_argument(
         "--exclude",
@@ -99,8 +118,14 @@ def main(args: argparse.Namespace) -> int:
     mode = "fast" if args.fast else "lockstep" if args.lockstep else "pace"
     # check the file and the options before touching the bus: with no router there, a
     # bad value would otherwise show as a connect timeout, not as what is wrong
+    exclude = ["node.status"] if args.exclude is None else args.exclude
     try:
-        open_recording(args.file, allow_damaged=args.allow_damaged).close()
+        with open_recording(args.file, allow_damaged=args.allow_damaged) as f:
+            recorded = replayer.recorded_topics(f)
+            include = list(args.include)
+            if not include and not args.all:
+                include = [t for t in INPUTS if t in recorded]
+            published = replayer.select(f, include, exclude)
         ReplayOptions(
             mode=mode,
             rate=args.rate,
@@ -113,6 +138,21 @@ def main(args: argparse.Namespace) -> int:
         msg = str(exc).strip('"')  # a KeyError's text comes quoted
         print(f"beltgrip replay: {msg}", file=sys.stderr)
         return 2
+    if not published:
+        what = (
+            f"--topic {' '.join(args.include)}"
+            if args.include
+            else "--all"
+            if args.all
+            else f"the inputs {', '.join(INPUTS)}"
+        )
+        print(
+            f"beltgrip replay: {args.file}: no recorded topic matches {what} "
+            f"(recorded: {', '.join(recorded)}); choose with --topic, or --all",
+            file=sys.stderr,
+        )
+        return 2
+    print(f"beltgrip replay: {describe(recorded, published, args)}", flush=True)
     try:
         choice = bus_from_args(args)
         name = process_node_name("replay", args.name)
@@ -123,8 +163,8 @@ def main(args: argparse.Namespace) -> int:
         file=str(Path(args.file).absolute()),
         mode=mode,
         rate=args.rate,
-        include=args.include,
-        exclude=["node.status"] if args.exclude is None else args.exclude,
+        include=include,
+        exclude=exclude,
         start_offset_s=args.start_offset,
         duration_s=args.duration,
         loop=args.loop,
@@ -144,3 +184,19 @@ def main(args: argparse.Namespace) -> int:
         choice.hand,
         choice.pipeline_dir,
     )
+
+
+def describe(recorded: list[str], published: list[str], args: argparse.Namespace) -> str:
+    """The line that says what goes onto the bus and what does not, and why: a live
+    pipeline that also receives recorded outputs shows doubled topics and losses, with
+    nothing on the screen saying where they came from."""
+    left = [t for t in recorded if t not in published]
+    why = (
+        "every recorded topic (--all)"
+        if args.all
+        else "the selected topics (--topic)"
+        if args.include
+        else "the recorded inputs; the live pipeline computes the rest (--all replays them too)"
+    )
+    line = f"publishing {', '.join(published)}: {why}"
+    return line + (f"; not published: {', '.join(left)}" if left else "")
