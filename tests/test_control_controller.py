@@ -234,12 +234,28 @@ def test_cancellation_uses_observed_minus_belt_rotation() -> None:
 
 
 def test_proposed_deflection_follows_phi() -> None:
+    """phi of eq. (4) derived from the geometry, not read back from the controller: the
+    contacts of a w x h rectangle turned by a are diagonal corners, so w_o / (2 r) is the
+    cosine of the diagonal's angle to the belts, atan(h / w) - a."""
     c = Controller(ControllerParams(clamp_deflection=False), HAND)
     _, cs = c.step(observation(0, rect(0.3), 0.0), hand_state())
-    assert cs.delta_deflect_mm == pytest.approx(4.7 * math.sin(cs.phi_rad))
-    clamped = Controller(ControllerParams(), HAND)
-    _, cs2 = clamped.step(observation(0, rect(0.9), 0.0), hand_state())
-    assert cs2.delta_deflect_mm <= HAND.belt_rubber.max_deflection_mm
+    phi = math.atan2(20.0, 30.0) - 0.3
+    assert cs.phi_rad == pytest.approx(phi)
+    assert cs.delta_deflect_mm == pytest.approx(4.7 * math.sin(phi))
+
+
+def test_proposed_deflection_is_clamped_to_the_belt_travel() -> None:
+    """delta_w = 20 mm on the unturned 30 x 20 rectangle asks for 20 sin(atan(2/3)) =
+    11.1 mm, past the belt's travel less its thickness: the clamp caps it there."""
+    room = HAND.belt_rubber.max_deflection_mm - HAND.geometry.belt_thickness_mm
+    want = 20.0 * math.sin(math.atan2(20.0, 30.0))
+    assert want > room + 1.0  # the case exercises the clamp
+    free = Controller(ControllerParams(delta_w_mm=20.0, clamp_deflection=False), HAND)
+    _, cs = free.step(observation(0, rect(0.0), 0.0), hand_state())
+    assert cs.delta_deflect_mm == pytest.approx(want)
+    clamped = Controller(ControllerParams(delta_w_mm=20.0), HAND)
+    _, cs2 = clamped.step(observation(0, rect(0.0), 0.0), hand_state())
+    assert cs2.delta_deflect_mm == pytest.approx(room)
 
 
 @pytest.mark.parametrize("keep_factor", [1.0, PerceptionParams().contact_keep_factor])
