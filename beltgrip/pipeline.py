@@ -30,12 +30,12 @@ from typing import Any, Literal
 
 import msgspec
 
+from beltgrip.bus.runtime import BusConfig
 from beltgrip.control.workspace import goal_problem
 from beltgrip.hand import ConfigError, HandConfig, load_hand
-from beltgrip.nodes.runtime import BusConfig
 
 PIPELINES_DIR = Path(__file__).resolve().parent.parent / "pipelines"
-_NOT_NODE_TYPES = {"runtime", "__init__"}
+_NOT_NODE_TYPES = {"__init__"}
 
 
 class NodeSpec(msgspec.Struct, forbid_unknown_fields=True):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from beltgrip.bus.runtime import NodeContext
 from beltgrip.capture.realsense import (
     CameraDisconnected,
     CaptureError,
@@ -26,7 +27,6 @@ from beltgrip.capture.realsense import (
 from beltgrip.capture.settings import CaptureSettings
 from beltgrip.capture.timing import ClockMapper
 from beltgrip.hand import load_hand
-from beltgrip.nodes.runtime import NodeContext
 
 STOP_RANK = 0  # a source: stops first
 

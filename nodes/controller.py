@@ -31,9 +31,9 @@ from __future__ import annotations
 
 import time
 
+from beltgrip.bus.runtime import NodeContext
 from beltgrip.control.controller import ControllerParams
 from beltgrip.lockstep import ControlStep
-from beltgrip.nodes.runtime import NodeContext
 from beltgrip.schemas.messages import (
     ControllerState,
     Goal,

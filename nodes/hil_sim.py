@@ -36,8 +36,8 @@ from pathlib import Path
 
 import msgspec
 
+from beltgrip.bus.runtime import NodeContext
 from beltgrip.dynamixel.hil import HilSim
-from beltgrip.nodes.runtime import NodeContext
 from beltgrip.schemas.messages import Header, Message
 from beltgrip.sim.simulator import SimParams, simulator_for
 

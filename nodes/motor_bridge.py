@@ -25,10 +25,10 @@ import time
 
 import msgspec
 
+from beltgrip.bus.runtime import NodeContext
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.bridge import MotorBridge, StartupError
 from beltgrip.dynamixel.bus import BusError, SdkBus
-from beltgrip.nodes.runtime import NodeContext
 from beltgrip.schemas.messages import HandCommand, MotorRequest
 
 STOP_RANK = 1  # stops with the controller: belts stop and fingers hold before the bus goes

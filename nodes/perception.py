@@ -15,8 +15,8 @@ A thin shell around `beltgrip.perception.pipeline.Perception` (all logic lives t
 
 from __future__ import annotations
 
+from beltgrip.bus.runtime import NodeContext
 from beltgrip.lockstep import paired_depth
-from beltgrip.nodes.runtime import NodeContext
 from beltgrip.perception.pipeline import Perception, PerceptionParams
 from beltgrip.schemas.messages import CameraInfo, ControllerState, Image
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from beltgrip.nodes.runtime import NodeContext
+from beltgrip.bus.runtime import NodeContext
 
 STOP_RANK = 2
 

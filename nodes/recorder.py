@@ -20,7 +20,7 @@ from typing import Literal
 
 import msgspec
 
-from beltgrip.nodes.runtime import NodeContext
+from beltgrip.bus.runtime import NodeContext
 from beltgrip.recording.reader import TopicFilter
 from beltgrip.recording.writer import (
     Recorder,

@@ -21,7 +21,7 @@ from typing import Literal
 import msgspec
 import zenoh
 
-from beltgrip.nodes.runtime import NodeContext, publisher_qos
+from beltgrip.bus.runtime import NodeContext, publisher_qos
 from beltgrip.recording.reader import McapFile, RecordingError, TopicFilter, open_recording
 from beltgrip.recording.replay import (
     Player,

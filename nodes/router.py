@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import msgspec
 
+from beltgrip.bus.runtime import BusConfig, NodeContext
 from beltgrip.launch import ROUTER_RANK
-from beltgrip.nodes.runtime import BusConfig, NodeContext
 
 STOP_RANK = ROUTER_RANK  # the last to stop: every other node flushes through it first
 

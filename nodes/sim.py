@@ -46,7 +46,7 @@ from typing import Literal
 
 import msgspec
 
-from beltgrip.nodes.runtime import Event, NodeContext, Publisher
+from beltgrip.bus.runtime import Event, NodeContext, Publisher
 from beltgrip.schemas.messages import HandCommand, NodeStatus
 from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
 from beltgrip.validity import CommandLatch

@@ -15,7 +15,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from beltgrip.nodes.runtime import NodeContext
+from beltgrip.bus.runtime import NodeContext
 from beltgrip.schemas.messages import Header, Image
 
 STOP_RANK = 0

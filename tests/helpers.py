@@ -19,10 +19,10 @@ from typing import Any
 
 import zenoh
 
+from beltgrip.bus.runtime import BusConfig, zenoh_config
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.emulator import Emulator
 from beltgrip.hand import DEFAULT_HAND_FILE, load_hand
-from beltgrip.nodes.runtime import BusConfig, zenoh_config
 
 # How long the motor bridge waits for a status packet from an emulator that runs in a
 # test's own process: generous, since on a loaded CI machine a thread may not run for tens

@@ -1,4 +1,4 @@
-"""The node runtime's subscriptions (beltgrip.nodes.runtime.NodeContext), on a real
+"""The node runtime's subscriptions (beltgrip.bus.runtime.NodeContext), on a real
 Zenoh session (peer, loopback, its own port)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import time
 import zenoh
 from helpers import endpoint, free_port, wait_until
 
-from beltgrip.nodes.runtime import BusConfig, NodeContext, zenoh_config
+from beltgrip.bus.runtime import BusConfig, NodeContext, zenoh_config
 from beltgrip.schemas.messages import LR, HandCommand, Header
 
 

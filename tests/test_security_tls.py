@@ -24,8 +24,8 @@ import pytest
 import zenoh
 from helpers import RX_TIMEOUT_MS, free_port, launch, wait_matched, wait_until
 
+from beltgrip.bus.runtime import BusConfig, zenoh_config
 from beltgrip.hand import DEFAULT_HAND_FILE, ConfigError
-from beltgrip.nodes.runtime import BusConfig, zenoh_config
 from beltgrip.pipeline import PIPELINES_DIR, load_pipeline
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode, encode

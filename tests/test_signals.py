@@ -16,7 +16,7 @@ import time
 import zenoh
 from helpers import endpoint, free_port
 
-from beltgrip.nodes.runtime import BusConfig, NodeContext, _stop_on_signal, zenoh_config
+from beltgrip.bus.runtime import BusConfig, NodeContext, _stop_on_signal, zenoh_config
 from beltgrip.signals import StopSignals
 
 

@@ -54,11 +54,11 @@ import msgspec
 import numpy as np
 import zenoh
 
+from beltgrip.bus.runtime import BusConfig, NodeContext, run_node, zenoh_config
 from beltgrip.control.controller import Controller
 from beltgrip.eval.trial import IMAGE_NOISE_SIGMA
 from beltgrip.hand import load_hand
 from beltgrip.launch import Launcher
-from beltgrip.nodes.runtime import BusConfig, NodeContext, run_node, zenoh_config
 from beltgrip.perception.pipeline import Perception
 from beltgrip.pipeline import load_pipeline, parse_pipeline
 from beltgrip.recording.reader import McapFile

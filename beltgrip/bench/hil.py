@@ -33,7 +33,7 @@ import time
 import tomllib
 from pathlib import Path
 
-from beltgrip.nodes.runtime import BusConfig, zenoh_config
+from beltgrip.bus.runtime import BusConfig, zenoh_config
 from beltgrip.pipeline import PIPELINES_DIR
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode

@@ -83,8 +83,8 @@ class MotorRig:
     def __enter__(self) -> MotorRig:
         import zenoh
 
+        from beltgrip.bus.runtime import BusConfig, zenoh_config
         from beltgrip.launch import wait_for_endpoint
-        from beltgrip.nodes.runtime import BusConfig, zenoh_config
         from beltgrip.schemas import topics
 
         self.link = str(self.folder / "dxl")

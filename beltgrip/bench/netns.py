@@ -195,7 +195,7 @@ def observe(connect: str, certs: Path) -> int:
     the link to the workstation is down. Stops on SIGINT/SIGTERM or a closed stdout."""
     import zenoh
 
-    from beltgrip.nodes.runtime import BusConfig, zenoh_config
+    from beltgrip.bus.runtime import BusConfig, zenoh_config
     from beltgrip.schemas import topics
     from beltgrip.schemas.codec import decode
     from beltgrip.schemas.messages import HandCommand, HandState, NodeStatus, SimTruth

@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from beltgrip.bus.runtime import run_node
 from beltgrip.hand import ConfigError
-from beltgrip.nodes.runtime import run_node
 from beltgrip.pipeline import load_pipeline, node_module
 
 

@@ -49,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     import zenoh
 
-    from beltgrip.nodes.runtime import zenoh_config
+    from beltgrip.bus.runtime import zenoh_config
     from beltgrip.schemas import topics
     from beltgrip.schemas.codec import MessageError, decode, encode
     from beltgrip.schemas.messages import HandState, Header, MotorRequest

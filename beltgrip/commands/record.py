@@ -99,8 +99,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from beltgrip.bus.runtime import run_node
     from beltgrip.nodes import recorder
-    from beltgrip.nodes.runtime import run_node
 
     try:
         choice = bus_from_args(args)

@@ -110,8 +110,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from beltgrip.bus.runtime import run_node
     from beltgrip.nodes import replayer
-    from beltgrip.nodes.runtime import run_node
     from beltgrip.recording.reader import RecordingError, open_recording
     from beltgrip.recording.replay import ReplayError, ReplayOptions
 

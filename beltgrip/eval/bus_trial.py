@@ -19,9 +19,9 @@ from pathlib import Path
 import msgspec
 import zenoh
 
+from beltgrip.bus.runtime import BusConfig, zenoh_config
 from beltgrip.eval.trial import TrialResult, TrialSpec, node_of_type
 from beltgrip.launch import Launcher
-from beltgrip.nodes.runtime import BusConfig, zenoh_config
 from beltgrip.pipeline import Pipeline, parse_pipeline
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import MessageError, decode

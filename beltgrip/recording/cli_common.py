@@ -6,8 +6,8 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
+from beltgrip.bus.runtime import BusConfig
 from beltgrip.hand import DEFAULT_HAND_FILE, HandConfig, load_hand
-from beltgrip.nodes.runtime import BusConfig
 from beltgrip.schemas import topics
 
 

@@ -673,8 +673,8 @@ def regress_over_bus(
 
     import zenoh
 
+    from beltgrip.bus.runtime import BusConfig, zenoh_config
     from beltgrip.launch import wait_for_endpoint
-    from beltgrip.nodes.runtime import BusConfig, zenoh_config
     from beltgrip.schemas.messages import NodeStatus
 
     tol = tol or Tolerances()
