@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from beltgrip.control.controller import GOAL_TOLERANCE_DEG
 from beltgrip.hand import load_hand
 from beltgrip.schemas.messages import LR, HandCommand, Header
 from beltgrip.sim.objects import sample
+from beltgrip.sim.rules import GOAL_TOLERANCE_DEG
 from beltgrip.sim.simulator import SimParams, Simulator
 
 HAND = load_hand()

@@ -61,9 +61,9 @@ def check_goal_deg(base: Pipeline, goal_deg: float | None) -> None:
     passes."""
     if goal_deg is None:
         return
-    from beltgrip.control.controller import GOAL_TOLERANCE_DEG
     from beltgrip.control.workspace import goal_problem
     from beltgrip.eval.trial import node_of_type
+    from beltgrip.sim.rules import GOAL_TOLERANCE_DEG
 
     ctl = base.params[node_of_type(base, "controller")]
     direction = ctl.direction

@@ -36,14 +36,9 @@ from beltgrip.schemas.messages import (
     Header,
     ObjectObservation,
 )
+from beltgrip.sim.rules import GOAL_TOLERANCE_DEG  # the trial's rule, aimed inside
 
 Method = Literal["proposed", "A", "B"]
-
-GOAL_TOLERANCE_DEG = 1.0
-"""The tolerance on theta_goal that a trial is judged by (the simulator's success; the
-paper's Table 6 counts 359.07 deg as the 360 deg goal reached, i.e. within 1 deg). 1 deg:
-one pixel (distance_mm / fx = 0.16 mm) seen at a marker ~10 mm from the centroid is
-~0.9 deg, the orientation's resolution."""
 
 HOLD_TOLERANCE_DEG = GOAL_TOLERANCE_DEG / 2
 """The controller stops and holds once its estimate of the remaining rotation is within

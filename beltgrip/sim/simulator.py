@@ -30,7 +30,6 @@ import mujoco
 import numpy as np
 
 from beltgrip.camera_model import nominal_camera_info
-from beltgrip.control.controller import GOAL_TOLERANCE_DEG
 from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import (
     LR,
@@ -44,6 +43,7 @@ from beltgrip.schemas.messages import (
 from beltgrip.sim.camera import DEPTH_SCALE_M, Camera
 from beltgrip.sim.model import MM, build_xml
 from beltgrip.sim.objects import ObjectSpec, find_object
+from beltgrip.sim.rules import GOAL_TOLERANCE_DEG
 
 COLOR_FRAME_ID = "camera_color"
 DEPTH_FRAME_ID = "camera_depth"
@@ -87,7 +87,7 @@ class SimParams(msgspec.Struct, forbid_unknown_fields=True):
     friction_scale: float = 1.0  # multiplies the object's friction against the belts
     # trial
     # cumulative rotation for success (sign = direction), reached within
-    # GOAL_TOLERANCE_DEG (the controller holds inside it: HOLD_TOLERANCE_DEG, both there)
+    # GOAL_TOLERANCE_DEG (sim/rules.py; the controller holds inside it: HOLD_TOLERANCE_DEG)
     goal_deg: float = 360.0
     timeout_s: float = 120.0
     # failure to rotate ("stall"): still held, and no net rotation toward the goal beyond
