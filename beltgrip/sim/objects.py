@@ -549,7 +549,7 @@ def load_custom(path: str | Path, max_width_mm: float = 60.0) -> list[ObjectSpec
             raise ObjectError(f"{p}: object {name!r}: missing 'outline_mm'")
         try:
             spec = make_object(
-                "?",
+                name,
                 o["outline_mm"],
                 mass_g=o.get("mass_g"),
                 friction=o.get("friction"),
