@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from beltgrip.bus.runtime import NodeContext
 from beltgrip.lockstep import paired_depth
+from beltgrip.perception.overlay import Fig8
 from beltgrip.perception.pipeline import Perception, PerceptionParams
 from beltgrip.schemas.messages import CameraInfo, ControllerState, Image
 
@@ -32,6 +33,7 @@ class Params(PerceptionParams, forbid_unknown_fields=True):
 
 def run(ctx: NodeContext, params: Params) -> int:
     perception = Perception(params, ctx.hand)
+    fig8 = Fig8(params.direction)  # the overlay: theta counted from this run's first frame
     pub_obs = ctx.publisher("perception.object")
     pub_overlay = ctx.publisher("perception.overlay") if params.overlay_every > 0 else None
     ctx.subscribe("camera.info")
@@ -62,7 +64,7 @@ def run(ctx: NodeContext, params: Params) -> int:
             n += 1
             if pub_overlay is not None and n % params.overlay_every == 0:
                 try:
-                    pub_overlay.put(perception.overlay(msg, obs, ctrl))
+                    pub_overlay.put(fig8.image(msg, obs, ctrl, perception.last_projection))
                 except Exception as exc:  # drawing must not cost the observation
                     ctx.error(f"overlay not drawn: {type(exc).__name__}: {exc}")
     return 0

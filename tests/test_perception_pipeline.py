@@ -11,6 +11,7 @@ import pytest
 from beltgrip.bench.perception_accuracy import run_sample
 from beltgrip.hand import load_hand
 from beltgrip.perception import synthetic as syn
+from beltgrip.perception.overlay import Fig8
 from beltgrip.perception.pipeline import Perception, PerceptionParams
 from beltgrip.schemas.messages import ControllerState, Header, Image
 from beltgrip.sim.objects import sample
@@ -79,15 +80,19 @@ def test_overlay_draws_fig8_and_the_prediction() -> None:
     ctrl = ControllerState(
         header=d.image.header, method="proposed", phase="rotating", predicted_contour_mm=pred
     )
-    plain = np.frombuffer(p.overlay(d.image, o).data, np.uint8).reshape(480, 848, 3)
-    with_pred = np.frombuffer(p.overlay(d.image, o, ctrl).data, np.uint8).reshape(480, 848, 3)
+    fig8 = Fig8(p.params.direction)
+    plain = fig8.image(d.image, o, None, p.last_projection)
+    with_pred = fig8.image(d.image, o, ctrl, p.last_projection)
+    plain = np.frombuffer(plain.data, np.uint8).reshape(480, 848, 3)
+    with_pred = np.frombuffer(with_pred.data, np.uint8).reshape(480, 848, 3)
     src = np.frombuffer(d.image.data, np.uint8).reshape(480, 848, 3)
     u, v = (int(round(c)) for c in o.centroid_px)
     assert tuple(plain[v, u]) == (0, 255, 255)  # the yellow centroid dot
     changed = np.any(with_pred != plain, axis=2)
     assert changed.sum() > 200  # the magenta predicted contour
     assert np.any(plain != src)
-    lost = p.overlay(d.image, p.step(_img(np.zeros((480, 848, 3), np.uint8)), d.info))
+    lost_obs = p.step(_img(np.zeros((480, 848, 3), np.uint8)), d.info)
+    lost = fig8.image(d.image, lost_obs, None, p.last_projection)
     assert lost.header == d.image.header and lost.width == 848
 
 

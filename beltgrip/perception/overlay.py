@@ -23,6 +23,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from beltgrip.perception.pipeline import image_array
 from beltgrip.perception.projection import Projection, ProjectionError
 from beltgrip.schemas.messages import ControllerState, Image, ObjectObservation
 
@@ -285,8 +286,6 @@ class Fig8:
         proj: Projection | None,
     ) -> Image:
         """draw() of a camera Image, as a bgr8 Image with the frame's header."""
-        from beltgrip.perception.pipeline import image_array
-
         img = np.ascontiguousarray(self.draw(image_array(color, "bgr8"), obs, ctrl, proj))
         h, w = img.shape[:2]
         return Image(

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import cv2
 import msgspec
@@ -51,14 +51,10 @@ from beltgrip.perception.segmentation import (
 )
 from beltgrip.schemas.messages import (
     CameraInfo,
-    ControllerState,
     Header,
     Image,
     ObjectObservation,
 )
-
-if TYPE_CHECKING:
-    from beltgrip.perception.overlay import Fig8
 
 Window = tuple[int, int, int, int]  # x0, y0, x1, y1 (pixels, x1/y1 exclusive)
 
@@ -264,7 +260,6 @@ class Perception:
         self._theta: float | None = None
         self._window: Window | None = None
         self._contacts.reset()
-        self._fig8: Fig8 | None = None  # the overlay's, made on first use (its theta start)
 
     # -- helpers -----------------------------------------------------------------------------
     def _nominal_projection(self, info: CameraInfo) -> Projection:
@@ -488,15 +483,3 @@ class Perception:
         if dist is None:
             return nominal
         return projection_from_info(info, dist)
-
-    # -- overlay ------------------------------------------------------------------------------
-    def overlay(
-        self, color: Image, obs: ObjectObservation, ctrl: ControllerState | None = None
-    ) -> Image:
-        """The paper's Fig. 8 drawn on the frame (see overlay.Fig8), theta counted from
-        this trial's first measured orientation."""
-        from beltgrip.perception.overlay import Fig8
-
-        if self._fig8 is None:
-            self._fig8 = Fig8(self.params.direction)
-        return self._fig8.image(color, obs, ctrl, self.last_projection)
