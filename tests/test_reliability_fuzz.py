@@ -179,11 +179,12 @@ def test_any_outline_gives_an_object_or_object_error(
     tmp_path_factory: pytest.TempPathFactory, outline
 ) -> None:
     f = tmp_path_factory.mktemp("s") / "shapes.json"
-    f.write_text(json.dumps({"objects": [{"name": "x", "outline_mm": outline}]}))
+    f.write_text(json.dumps({"objects": [{"name": "zebra-7", "outline_mm": outline}]}))
     try:
         load_custom(f)
     except ObjectError as exc:
-        assert "'x'" in str(exc) or "x" in str(exc)
+        # the message names the file and the object, quoted
+        assert str(exc).startswith(f"{f}: ") and "'zebra-7'" in str(exc)
 
 
 @FAST
