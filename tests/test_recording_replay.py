@@ -117,20 +117,24 @@ def test_lockstep_waits_for_each_answer(rec) -> None:
 
 
 def test_pause_and_single_step(rec) -> None:
+    """Paused from the start, the player publishes nothing until stepped, one item per
+    step, and all the rest once resumed. The control is scripted on the player's own
+    waits (it waits only while paused), so the test needs no thread and no clock."""
     f, _ = rec
-    ctl = PlayerControl()
-    ctl.toggle()  # paused from the start
     sent: list[int] = []
+    at_wait: list[int] = []  # len(sent) each time the player waited, paused
+
+    class Scripted(PlayerControl):
+        def wait(self, timeout_s: float) -> None:
+            at_wait.append(len(sent))
+            # a spurious wake-up, two single steps, then resume
+            [lambda: None, self.step, self.step, self.toggle][len(at_wait) - 1]()
+
+    ctl = Scripted()
+    ctl.toggle()  # paused from the start
     opts = ReplayOptions(mode="fast", include=("hand.state",))
-
-    def publish(i) -> None:
-        sent.append(i.sequence)
-        if len(sent) == 3:
-            ctl.toggle()  # resume after three steps
-
-    for _ in range(3):
-        ctl.step()
-    Player(schedule(f, opts), opts, publish, control=ctl).run()
+    Player(schedule(f, opts), opts, lambda i: sent.append(i.sequence), control=ctl).run()
+    assert at_wait == [0, 0, 1, 2]
     assert sent == list(range(20))
 
 
