@@ -9,6 +9,10 @@ import cannot hide a dependency.
   launcher, above the nodes, not logic below them.
 - The simulator, which judges a trial, does not import the controller it judges (its
   rules: beltgrip.sim.rules).
+- The contact analysis is perception's (perception/contacts.py: computed from the hull
+  the camera sees, carried by the observation, measured by the accuracy bench); the
+  controller reads it. Perception uses of control only `control.equations`, the paper's
+  equations as pure functions importing nothing of the package (eq. 3's rotation).
 - No import cycles between modules, counting function-local imports too: a local import
   defers the cost of loading a module, not the dependency, and none is needed to break a
   cycle. Imports under `if TYPE_CHECKING:` are not counted (never run).
@@ -132,6 +136,20 @@ def test_the_simulator_does_not_import_the_controller() -> None:
     _, edges = _graph()
     bad = [str(e) for e in edges if _in(e.src, "beltgrip.sim") and _in(e.dst, "beltgrip.control")]
     assert not bad, "the judge imports the judged:\n" + "\n".join(bad)
+
+
+def test_perception_uses_only_the_equations_of_control() -> None:
+    _, edges = _graph()
+    bad = [
+        str(e)
+        for e in edges
+        if _in(e.src, "beltgrip.perception")
+        and _in(e.dst, "beltgrip.control")
+        and e.dst != "beltgrip.control.equations"
+    ]
+    assert not bad, "perception depends on the controller:\n" + "\n".join(bad)
+    eq = [str(e) for e in edges if e.src == "beltgrip.control.equations"]
+    assert not eq, "control.equations must stay a leaf:\n" + "\n".join(eq)
 
 
 def _cycles(nodes: set[str], edges: list[Edge]) -> list[list[str]]:
