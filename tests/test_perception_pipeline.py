@@ -11,7 +11,7 @@ import pytest
 from beltgrip.bench.perception_accuracy import run_sample
 from beltgrip.hand import load_hand
 from beltgrip.perception import synthetic as syn
-from beltgrip.perception.overlay import Fig8
+from beltgrip.perception.overlay import BLUE, GREEN, MAGENTA, ORANGE, PINK, YELLOW, Fig8
 from beltgrip.perception.pipeline import Perception, PerceptionParams
 from beltgrip.schemas.messages import ControllerState, Header, Image
 from beltgrip.sim.objects import sample
@@ -72,25 +72,75 @@ def test_auto_mode_needs_no_object_colour(bgr: tuple[int, int, int]) -> None:
     )
 
 
+def _near(img: np.ndarray, pt, color, r: int = 1) -> int:
+    """The smallest L1 distance to `color` of the pixels within r of pt: 0 where it is
+    drawn solid, tens where anti-aliasing blends a 1 px line, hundreds where it is not."""
+    u, v = int(round(pt[0])), int(round(pt[1]))
+    win = img[v - r : v + r + 1, u - r : u + r + 1].astype(int)
+    return int(np.abs(win - np.array(color)).sum(axis=2).min())
+
+
+def _along(poly) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(a, b, point) at 30, 50 and 70 % along each edge a-b of a closed polygon."""
+    a = np.asarray(poly, float)
+    return [
+        (p, q, p + t * (q - p))
+        for p, q in zip(a, np.roll(a, -1, 0), strict=True)
+        for t in (0.3, 0.5, 0.7)
+    ]
+
+
 def test_overlay_draws_fig8_and_the_prediction() -> None:
+    """The hull in green along its edges (orange on each contact's beta edge, the segment
+    to the next contact), the contacts as blue and pink dots, the centroid yellow; the
+    prediction's contour and crosses magenta where the projection puts them, and only
+    when there is a prediction."""
     d = syn.draw(HAND, syn.square(), theta=0.3)
     p = Perception(PerceptionParams(), HAND)
     o = p.step(d.image, d.info)
-    pred = [(x + 5.0, y) for x, y in o.hull_mm]
+
+    def shift(q: tuple[float, float]) -> tuple[float, float]:
+        return (q[0] + 5.0, q[1])
+
+    pred = [shift(q) for q in o.hull_mm]
     ctrl = ControllerState(
-        header=d.image.header, method="proposed", phase="rotating", predicted_contour_mm=pred
+        header=d.image.header,
+        method="proposed",
+        phase="rotating",
+        predicted_contour_mm=pred,
+        predicted_contact_left_mm=shift(o.contact_left_mm),
+        predicted_contact_right_mm=shift(o.contact_right_mm),
+        predicted_centroid_mm=shift(o.centroid_mm),
     )
     fig8 = Fig8(p.params.direction)
-    plain = fig8.image(d.image, o, None, p.last_projection)
-    with_pred = fig8.image(d.image, o, ctrl, p.last_projection)
+    proj = p.last_projection
+    assert proj is not None
+    plain = fig8.image(d.image, o, None, proj)
+    with_pred = fig8.image(d.image, o, ctrl, proj)
     plain = np.frombuffer(plain.data, np.uint8).reshape(480, 848, 3)
     with_pred = np.frombuffer(with_pred.data, np.uint8).reshape(480, 848, 3)
     src = np.frombuffer(d.image.data, np.uint8).reshape(480, 848, 3)
-    u, v = (int(round(c)) for c in o.centroid_px)
-    assert tuple(plain[v, u]) == (0, 255, 255)  # the yellow centroid dot
-    changed = np.any(with_pred != plain, axis=2)
-    assert changed.sum() > 200  # the magenta predicted contour
-    assert np.any(plain != src)
+    line = 60  # an anti-aliased 1 px line's centre, within a pixel of the true edge
+
+    beta_edges = {
+        frozenset({tuple(o.contact_left_px), tuple(o.next_left_px)}),
+        frozenset({tuple(o.contact_right_px), tuple(o.next_right_px)}),
+    }
+    for a, b, pt in _along(o.hull_px):
+        color = ORANGE if frozenset({tuple(a), tuple(b)}) in beta_edges else GREEN
+        assert _near(src, pt, color) > 3 * line  # not already in the scene
+        assert _near(plain, pt, color) < line, (a, b, color)
+    assert _near(plain, o.contact_left_px, BLUE, r=0) == 0
+    assert _near(plain, o.contact_right_px, PINK, r=0) == 0
+    assert _near(plain, o.centroid_px, YELLOW, r=0) == 0
+
+    pred_px = proj.mm_to_px(np.array(pred))
+    for _, _, pt in _along(pred_px):
+        assert _near(with_pred, pt, MAGENTA) < line
+        assert _near(plain, pt, MAGENTA) > 3 * line  # no prediction, none drawn
+    for q in (ctrl.predicted_contact_left_mm, ctrl.predicted_contact_right_mm):
+        c = proj.mm_to_px(np.array([q]))[0]
+        assert _near(with_pred, c, MAGENTA) < line  # the cross's centre
     lost_obs = p.step(_img(np.zeros((480, 848, 3), np.uint8)), d.info)
     lost = fig8.image(d.image, lost_obs, None, p.last_projection)
     assert lost.header == d.image.header and lost.width == 848
