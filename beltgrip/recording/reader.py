@@ -1,4 +1,13 @@
-"""Reading recordings: a tolerant streamed MCAP reader.
+"""Reading recordings: the file's own index when it is intact, a tolerant pass when not.
+
+An intact file (footer, summary and chunk indexes that point at chunk records) is read
+through its index: `mcap.reader` gives the summary (channels, schemas, chunk indexes),
+the header and the metadata records without a pass, and a topic-filtered read decodes
+only the chunks whose message indexes list a wanted channel. Each chunk is still decoded
+and CRC-checked by this module's chunk parser, so a corrupt chunk in a file with an intact
+tail is skipped and reported exactly as the tolerant pass reports it. Everything else
+(no footer, no summary, an index pointing at something that is not a chunk) goes through
+the tolerant pass described below.
 
 Why not just `mcap.reader`: its seeking reader needs the summary at the end of the file,
 which a crashed recorder never wrote, and its stream reader raises at the first bad byte,
@@ -27,7 +36,9 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import mcap.reader
 from mcap.opcode import Opcode
+from mcap.summary import Summary
 
 from beltgrip.recording.writer import MAGIC, META_START, META_STOP
 
@@ -219,6 +230,14 @@ class McapFile:
         self.metadata: list[tuple[str, dict[str, str]]] = []
         self.report = ReadReport(size=size)
         self._scanned = False
+        self._index_metadata: list[tuple[str, dict[str, str]]] = []
+        self._summary = self._read_index()
+
+    @property
+    def indexed(self) -> bool:
+        """True when reads go through the file's index (an intact file), False when they
+        go through the tolerant pass."""
+        return self._summary is not None
 
     # -- context manager ---------------------------------------------------------------------
     def __enter__(self) -> McapFile:
@@ -245,10 +264,14 @@ class McapFile:
 
     def meta(self, name: str) -> dict[str, str] | None:
         """The last metadata record called `name` (the recorder writes `beltgrip` and
-        `beltgrip.stop`)."""
-        self.scan()
+        `beltgrip.stop`). An intact file's metadata index answers without a pass."""
+        if self._summary is not None:
+            records = self._index_metadata
+        else:
+            self.scan()
+            records = self.metadata
         found = None
-        for n, d in self.metadata:
+        for n, d in records:
             if n == name:
                 found = d
         return found
@@ -271,7 +294,88 @@ class McapFile:
         return self.meta(META_START) or {}
 
     def messages(self, keep: TopicFilter | None = None) -> Iterator[RecordedMessage]:
-        """Every readable message in file order (= receive order for our recorder)."""
+        """Every readable message in file order (= receive order for our recorder), through
+        the index when the file is intact, else through the tolerant pass."""
+        if self._summary is not None:
+            yield from self._indexed_messages(self._summary, keep)
+            return
+        yield from self._tolerant_messages(keep)
+
+    # -- the indexed read --------------------------------------------------------------------
+    def _read_index(self) -> Summary | None:
+        """The summary when the file's tail and index can be trusted, else None (then every
+        read is the tolerant pass). Only the tail and the chunk indexes' targets are checked
+        here; the chunks themselves are CRC-checked as they are read."""
+        try:
+            self._fh.seek(0)
+            reader = mcap.reader.make_reader(self._fh)
+            summary = reader.get_summary()
+            if summary is None or not summary.chunk_indexes or summary.statistics is None:
+                return None
+            if summary.statistics.chunk_count != len(summary.chunk_indexes):
+                return None
+            for ci in summary.chunk_indexes:
+                pos, end = ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length
+                if pos < len(MAGIC) or end > self.size or self._buf[pos] != Opcode.CHUNK:
+                    return None
+                (length,) = struct.unpack_from("<Q", self._buf, pos + 1)
+                if pos + 9 + length != end:
+                    return None
+            header = reader.get_header()
+            metadata = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
+        except Exception:  # noqa: BLE001
+            # whatever a damaged tail or index makes mcap raise (McapError, EOFError,
+            # struct.error, KeyError, ...): the tolerant pass reads what is there
+            return None
+        self.profile, self.library = header.profile, header.library
+        self._index_metadata = metadata
+        for sid, sc in summary.schemas.items():
+            self.schemas[sid] = (sc.name, sc.encoding, bytes(sc.data))
+        for cid, c in summary.channels.items():
+            sname, senc, sdata = self.schemas.get(c.schema_id, ("", "", b""))
+            self.channels[cid] = ChannelInfo(
+                cid, c.topic, c.message_encoding, dict(c.metadata), c.schema_id, sname, senc, sdata
+            )
+        return summary
+
+    def _indexed_messages(
+        self, summary: Summary, keep: TopicFilter | None
+    ) -> Iterator[RecordedMessage]:
+        """The chunks in file order, skipping those whose message indexes name no wanted
+        channel. `report` describes the chunks read: a filtered read neither counts the
+        messages nor judges the CRCs of the chunks it skips (an unfiltered one reads all)."""
+        rep = ReadReport(size=self.size, complete=True)
+        self.report = rep
+        self.metadata = list(self._index_metadata)
+        wanted = None if keep is None else {c for c, ch in self.channels.items() if keep(ch)}
+        for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            if wanted is not None and ci.message_index_offsets:
+                if wanted.isdisjoint(ci.message_index_offsets):
+                    continue
+            pos = ci.chunk_start_offset
+            chunk = self._chunk(rep, pos, pos + ci.chunk_length)
+            if chunk is not None:
+                yield from self._chunk_messages(chunk.records, keep)
+        self._scanned = True
+
+    def _chunk(self, rep: ReadReport, pos: int, end: int) -> _Chunk | None:
+        """The chunk record at `pos`, or None (counted and listed as a problem) when it does
+        not decode or check: the one place both reads judge a chunk."""
+        try:
+            chunk = _parse_chunk(self._buf, pos + 9, end)
+        except ValueError as exc:
+            rep.chunks_bad += 1
+            rep.bytes_unreadable += end - pos
+            rep.problems.append(
+                f"byte {pos}: chunk of {end - pos - 9} bytes unreadable ({exc}), skipped"
+            )
+            return None
+        rep.chunks_ok += 1
+        return chunk
+
+    # -- the tolerant pass -------------------------------------------------------------------
+    def _tolerant_messages(self, keep: TopicFilter | None) -> Iterator[RecordedMessage]:
+        """Walk every record from the start (see the module docstring)."""
         rep = ReadReport(size=self.size)
         self.report = rep
         self.metadata = []
@@ -307,18 +411,9 @@ class McapFile:
                 continue
             try:
                 if op == Opcode.CHUNK:
-                    try:
-                        chunk = _parse_chunk(buf, body, end)
-                    except ValueError as exc:
-                        rep.chunks_bad += 1
-                        rep.bytes_unreadable += end - pos
-                        rep.problems.append(
-                            f"byte {pos}: chunk of {length} bytes unreadable ({exc}), skipped"
-                        )
-                        pos = end
-                        continue
-                    rep.chunks_ok += 1
-                    yield from self._chunk_messages(chunk.records, keep)
+                    chunk = self._chunk(rep, pos, end)
+                    if chunk is not None:
+                        yield from self._chunk_messages(chunk.records, keep)
                 elif op == Opcode.MESSAGE:
                     m = self._message(buf, body, end, keep)
                     if m is not None:
