@@ -1,9 +1,11 @@
 """Show what a recording holds: topics, types, counts, rates, duration, gaps, losses.
 
-Reads the whole file (a streamed pass, so truncated and damaged files work too): counts,
-rates and seq gaps are measured from the messages themselves; the recorder's own
-received/written counts come from the file's metadata. Damage (truncation, unreadable
-chunks) is listed with byte offsets.
+Reads every message: counts, rates and seq gaps are measured from the messages themselves,
+so every chunk is decoded. An intact file is read through its index (channels, metadata
+and the chunk list from the summary, no record walk); a truncated or damaged one through
+the tolerant pass, which reads what is left. The report is the same either way. The
+recorder's own received/written counts come from the file's metadata. Damage (truncation,
+unreadable chunks) is listed with byte offsets.
 
 A loss is a message published and never received (a seq gap, shown with the time it
 spans) or received and not written. Seqs a node skipped on purpose (perception's
