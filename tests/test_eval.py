@@ -50,7 +50,16 @@ def test_eval_command_writes_tables(tmp_path: Path) -> None:
     res = json.loads((out / "results.json").read_text())
     assert res["summary"]["trials"] == 1 and len(res["trials"]) == 1
     t5 = (out / "table5.md").read_text()
-    assert "| Success | large |" in t5 and "50.0" in t5  # the paper's figure beside ours
+    rows = [
+        [c.strip() for c in line.strip("|").split("|")]
+        for line in t5.splitlines()
+        if line.startswith("| ")
+    ]
+    head, success = rows[0], next(r for r in rows if r[:2] == ["Success", "large"])
+    assert head == ["Case", "Size", "A (ours)", "A (paper)"]
+    ours = 100.0 * (res["trials"][0]["outcome"] == "success")
+    # our rate beside the paper's Table 5 figure for Method A, large samples
+    assert success[2:] == [f"{ours:.1f}", "50.0"]
     assert "| circle | large |" in (out / "table6.md").read_text()
     assert (out / "rates.png").stat().st_size > 0
 
