@@ -42,6 +42,7 @@ from beltgrip.perception.pipeline import Perception, PerceptionParams
 from beltgrip.schemas.messages import CameraInfo, Header, Image
 from beltgrip.sim.camera import DEPTH_SCALE_M, Camera
 from beltgrip.sim.objects import SAMPLE_NAMES, sample
+from beltgrip.sim.rules import LOOP_RATE_HZ
 
 
 def densify(outline: np.ndarray, step_mm: float = 0.05) -> np.ndarray:
@@ -95,7 +96,9 @@ def run_sample(hand, obj, modes, step_deg, noise, blur, seed, depth) -> dict:
         world = outline @ R.T + (x, y)
         mk = R @ marker + (x, y)
         fx = (float(world[:, 0].min()), float(world[:, 0].max()))
-        img, dep = cam.render(world, tuple(mk), fx, zeros, seg_y, obj.color_bgr, k, k / 43.6, depth)
+        img, dep = cam.render(
+            world, tuple(mk), fx, zeros, seg_y, obj.color_bgr, k, k / LOOP_RATE_HZ, depth
+        )
         w, h = img.shape[1], img.shape[0]
         color = Image(Header(seq=k, stamp_ns=k), w, h, "bgr8", w * 3, img.tobytes())
         dimg = (

@@ -36,7 +36,7 @@ from beltgrip.schemas.messages import (
     Header,
     ObjectObservation,
 )
-from beltgrip.sim.rules import GOAL_TOLERANCE_DEG  # the trial's rule, aimed inside
+from beltgrip.sim.rules import CONTROL_PERIOD_S, GOAL_TOLERANCE_DEG  # the trial's rules
 
 Method = Literal["proposed", "A", "B"]
 
@@ -78,8 +78,8 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     # reset() or a new goal ("start": the paper's "rotate to 1 revolution"), or is compared
     # with the perception's cumulative theta as is ("absolute").
     theta_reference: Literal["start", "absolute"] = "start"
-    nominal_period_s: float = 1.0 / 43.6  # paper VI-C frame rate; first frame only
-    observation_timeout_s: float = 0.25  # ~10 frames at 43.6 fps
+    nominal_period_s: float = CONTROL_PERIOD_S  # the paper's loop rate; first frame only
+    observation_timeout_s: float = 0.25  # ~10 frames at the paper's loop rate
     # deadline = stamp + this; 0 means the hand's motors.command_timeout_ms.
     command_validity_s: float = 0.0
     # Below this rotational radius the contact pair is degenerate (a point, a failed

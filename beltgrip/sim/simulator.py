@@ -43,7 +43,7 @@ from beltgrip.schemas.messages import (
 from beltgrip.sim.camera import DEPTH_SCALE_M, Camera
 from beltgrip.sim.model import MM, build_xml
 from beltgrip.sim.objects import ObjectSpec, find_object
-from beltgrip.sim.rules import GOAL_TOLERANCE_DEG
+from beltgrip.sim.rules import CONTROL_PERIOD_S, GOAL_TOLERANCE_DEG
 
 COLOR_FRAME_ID = "camera_color"
 DEPTH_FRAME_ID = "camera_depth"
@@ -52,7 +52,7 @@ DEPTH_FRAME_ID = "camera_depth"
 class SimParams(msgspec.Struct, forbid_unknown_fields=True):
     """Everything about a trial that is not the hand or the object. All defaulted."""
 
-    control_period_s: float = 1 / 43.6  # the paper's loop rate, Proposed method (VI-C)
+    control_period_s: float = CONTROL_PERIOD_S  # the paper's loop rate (sim.rules)
     # The belt's discretisation and the physics step, chosen together (issue 17,
     # results/belt-convergence/README.md). The segment's numerical mass grows as the step
     # squared over its length (model.py, belt_segment_mass_kg), so the two set the belt's
