@@ -3,8 +3,6 @@ Zenoh session (peer, loopback, its own port)."""
 
 from __future__ import annotations
 
-import time
-
 import zenoh
 from helpers import endpoint, free_port, wait_until
 
@@ -32,6 +30,10 @@ def test_unsubscribe_stops_a_topic_and_drops_what_is_queued() -> None:
     try:
         ctx.subscribe("node.status")
         ctx.subscribe("control.command")
+        # a second, raw subscriber on the same session: it sees each status sample the
+        # moment the unsubscribed one would have
+        witness: list[int] = []
+        ctx.subscribe_raw("**/nodes/runtime-test/status", lambda k, b, t: witness.append(t))
         cmd_pub = ctx.publisher("control.command")
         cmd = HandCommand(Header(0, 0), LR(0.0, 0.0), LR(0.0, 0.0), 10**9)
         ctx.publish_status("running")
@@ -41,10 +43,11 @@ def test_unsubscribe_stops_a_topic_and_drops_what_is_queued() -> None:
 
         ctx.unsubscribe("node.status")
         received = ctx.counters["received:node.status"]
+        seen = len(witness)
         ctx.publish_status("running")
         cmd_pub.put(cmd)
         assert wait_until(lambda: ctx.counters.get("received:control.command", 0) >= 1, 10.0)
-        time.sleep(0.2)  # a status sample still in flight would land by now
+        assert wait_until(lambda: len(witness) > seen, 10.0)  # the new status has landed
         topics_seen = _drain(ctx)
         assert topics_seen == ["control.command"]
         assert ctx.counters["received:node.status"] == received
