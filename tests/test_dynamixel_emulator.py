@@ -138,8 +138,13 @@ def test_reg_write_applies_on_action(bus) -> None:
     assert ph.regWriteTxRx(port, 1, 65, 1, [1]) == (OK, 0)
     assert emu.motors[1].get("led") == 0 and emu.motors[1].get("registered_instruction") == 1
     assert ph.action(port, 1) == OK
-    time.sleep(0.02)  # action to a unicast ID is answered; the SDK does not wait for it
+    # action to a unicast ID is answered, but the SDK does not wait for the answer: wait
+    # for its effect, with a bound
+    deadline = time.monotonic() + 5.0
+    while emu.motors[1].get("led") != 1 and time.monotonic() < deadline:
+        time.sleep(0.005)
     assert emu.motors[1].get("led") == 1
+    assert emu.motors[1].get("registered_instruction") == 0
 
 
 def test_hardware_error_sets_the_alert_bit_and_reboot_clears_it(bus) -> None:
