@@ -131,3 +131,12 @@ def test_an_outline_too_large_to_measure_is_refused() -> None:
 
     with pytest.raises(ObjectError, match="exceeds"):
         make_object("huge", [(0, 0), (1e308, 0), (0, 1e308)])
+
+
+def test_the_default_opening_is_the_hand_files() -> None:
+    """MAX_WIDTH_MM restates pipelines/hand.toml's opening for the hand-free catalogue;
+    if the hand file changed alone, samples would be checked against the old hand."""
+    from beltgrip.hand import load_hand
+    from beltgrip.sim.objects import MAX_WIDTH_MM
+
+    assert MAX_WIDTH_MM == load_hand().geometry.max_width_mm

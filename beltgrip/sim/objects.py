@@ -51,6 +51,11 @@ MARKER_RADIUS_MM = 2.5  # a printed/stuck dot; CHOICE, small enough for the smal
 # Rubber on PLA, dry: 0.8-1.0 in published tables; the hand file holds the value used.
 DEFAULT_FRICTION = 0.9
 CURVE_TOLERANCE_MM = 0.05  # objects.md: polygon error of curved outlines under 0.05 mm
+MAX_WIDTH_MM = 60.0
+"""The finger opening an object must turn in (paper Table 1), the default of every
+constructor here. It is the paper hand's `geometry.max_width_mm` (pipelines/hand.toml),
+written here once rather than read from the hand file because the catalogue is built
+by name, cached, without a hand; a caller that has a hand passes its own width."""
 
 
 class ObjectError(ValueError):
@@ -328,7 +333,7 @@ def make_object(
     friction: float | None = None,
     marker_mm: Pt | None = None,
     color_bgr: tuple[int, int, int] | None = None,
-    max_width_mm: float = 60.0,
+    max_width_mm: float = MAX_WIDTH_MM,
     thickness_mm: float = 20.0,
     size: str = "custom",
     marker_in_input_frame: bool = True,
@@ -497,7 +502,7 @@ def _large_outline(name: str) -> list[Pt]:
 
 
 @functools.cache
-def sample(name: str, size: str = "large", max_width_mm: float = 60.0) -> ObjectSpec:
+def sample(name: str, size: str = "large", max_width_mm: float = MAX_WIDTH_MM) -> ObjectSpec:
     """One of the 32 samples (objects.md) by name and size ("large" d=30, "small" d=22.5)."""
     if size not in SIZES:
         raise ObjectError(f"sample {name!r}: size must be 'large' or 'small', got {size!r}")
@@ -518,7 +523,7 @@ def sample(name: str, size: str = "large", max_width_mm: float = 60.0) -> Object
     )
 
 
-def load_custom(path: str | Path, max_width_mm: float = 60.0) -> list[ObjectSpec]:
+def load_custom(path: str | Path, max_width_mm: float = MAX_WIDTH_MM) -> list[ObjectSpec]:
     """Objects from a JSON file `{"objects": [{"name", "outline_mm", "mass_g"?, "friction"?,
     "marker_mm"?, "color_bgr"?}]}`; outlines used as given (no scaling)."""
     p = Path(path)
