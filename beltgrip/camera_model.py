@@ -32,13 +32,48 @@ def T_hand_camera(hand: HandConfig) -> list[float]:
     ]  # fmt: skip
 
 
+def hand_camera_info(
+    hand: HandConfig,
+    header: Header,
+    *,
+    width: int,
+    height: int,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    distortion: list[float],
+    depth_scale_m: float,
+) -> CameraInfo:
+    """CameraInfo of the hand's camera with the given intrinsics.
+
+    The one place a CameraInfo is assembled: whoever supplies the intrinsics (the hand
+    file's nominal ones here, a device's own in capture), the pose and the face's distance
+    come from the hand file, so the simulator and the real camera cannot disagree on them.
+    """
+    return CameraInfo(
+        header=header,
+        width=width,
+        height=height,
+        fx=fx,
+        fy=fy,
+        cx=cx,
+        cy=cy,
+        distortion=distortion,
+        depth_scale_m=depth_scale_m,
+        T_hand_camera=T_hand_camera(hand),
+        plane_distance_mm=hand.camera.distance_mm,
+    )
+
+
 def nominal_camera_info(
     hand: HandConfig, header: Header | None = None, depth_scale_m: float = D405_DEPTH_SCALE_M
 ) -> CameraInfo:
     """CameraInfo of the hand file's camera: its intrinsics, no distortion."""
     c = hand.camera
-    return CameraInfo(
-        header=header or Header(seq=0, stamp_ns=0),
+    return hand_camera_info(
+        hand,
+        header or Header(seq=0, stamp_ns=0),
         width=c.width,
         height=c.height,
         fx=c.fx,
@@ -47,6 +82,4 @@ def nominal_camera_info(
         cy=c.cy,
         distortion=[0.0] * 5,
         depth_scale_m=depth_scale_m,
-        T_hand_camera=T_hand_camera(hand),
-        plane_distance_mm=c.distance_mm,
     )

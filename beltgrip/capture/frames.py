@@ -1,8 +1,9 @@
 """Bus messages from captured pixels: pure logic, no SDK.
 
 `Intrinsics` is the SDK-free copy of a stream's pinhole model. `camera_info()` builds the
-CameraInfo, `images()` the colour and depth Image messages, `T_hand_camera()` the camera's
-pose in the hand frame, and `FramePairer` matches colour and depth frames of one exposure.
+CameraInfo from it (through `camera_model.hand_camera_info`, which adds the camera's pose
+in the hand frame), `images()` the colour and depth Image messages, and `FramePairer`
+matches colour and depth frames of one exposure.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
-from beltgrip.camera_model import T_hand_camera
+from beltgrip.camera_model import hand_camera_info
 from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import CameraInfo, Header, Image
 
@@ -35,8 +36,9 @@ def camera_info(
     """CameraInfo of the colour stream (depth is aligned to it, so it shares these)."""
     if not depth_scale_m >= 0:
         raise ValueError(f"depth scale must be >= 0 m per unit, got {depth_scale_m}")
-    return CameraInfo(
-        header=header,
+    return hand_camera_info(
+        hand,
+        header,
         width=intr.width,
         height=intr.height,
         fx=intr.fx,
@@ -45,8 +47,6 @@ def camera_info(
         cy=intr.cy,
         distortion=[float(c) for c in intr.coeffs],
         depth_scale_m=float(depth_scale_m),
-        T_hand_camera=T_hand_camera(hand),
-        plane_distance_mm=hand.camera.distance_mm,
     )
 
 
