@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import msgspec
 import numpy as np
@@ -383,25 +383,21 @@ class Controller:
         db = eq.eq11_belt_displacement_mm(p.K_b_pos, self.Y_goal_mm, cpos[1], R, tb_l, tb_r)
 
         cmd, fdisp, bdisp = self._command(obs.header, state, df, db, dt)
-        cs = ControllerState(
-            header=obs.header,
-            method=p.method,
-            phase="rotating",
-            dt_s=dt,
-            R_mm=R,
-            beta_left_rad=c.beta_left_rad,
-            beta_right_rad=c.beta_right_rad,
-            contact_left_mm=c.left,
-            contact_right_mm=c.right,
-            rot_center_mm=c_rot,
-            psi_rad=psi,
+        cs = self._rotating_state(
+            obs.header,
+            c,
+            R,
+            dt,
+            psi,
+            deflect,
+            fdisp,
+            bdisp,
             dtheta_f_max_rad=dth_f,
             dtheta_b_max_rad=dth_b,
             dtheta_max_rad=dth_max,
             dtheta_goal_rad=s * dtheta_goal,
             dtheta_hat_rad=dtheta_hat,
             phi_rad=phi,
-            delta_deflect_mm=deflect,
             dtheta_obs_rad=dtheta_obs,
             dtheta_b_rad=dtheta_b,
             dtheta_hat_b_left_rad=tb_l,
@@ -410,8 +406,6 @@ class Controller:
             predicted_contact_left_mm=pcl,
             predicted_contact_right_mm=pcr,
             predicted_centroid_mm=cpos,
-            finger_disp_mm=fdisp,
-            belt_disp_mm=bdisp,
         )
         return cmd, cs
 
@@ -422,17 +416,36 @@ class Controller:
         p = self.params
         f_l, f_r = self._finger_positions(state)
         cx, cy = obs.centroid_mm
+        deflect = self._clamp_deflection(p.X_m_mm)
         df = eq.eq13_method_b_finger_displacement_mm(
-            p.K_f_pos, self.X_goal_mm, cx, c.left[0], c.right[0], f_l, f_r,
-            self._clamp_deflection(p.X_m_mm),
-        )  # fmt: skip
+            p.K_f_pos, self.X_goal_mm, cx, c.left[0], c.right[0], f_l, f_r, deflect
+        )
         db = eq.eq14_method_b_belt_displacement_mm(
             p.K_b_pos, self.Y_goal_mm, cy, p.method_b_belt_mm_s, dt, self.s
         )
         cmd, fdisp, bdisp = self._command(obs.header, state, df, db, dt)
-        cs = ControllerState(
-            header=obs.header,
-            method=p.method,
+        psi = eq.contact_line_angle_rad(c.left, c.right, self.s)
+        return cmd, self._rotating_state(obs.header, c, R, dt, psi, deflect, fdisp, bdisp)
+
+    def _rotating_state(
+        self,
+        header: Header,
+        c: Contacts,
+        R: float,
+        dt: float,
+        psi: float,
+        deflect: float,
+        fdisp: LR,
+        bdisp: LR,
+        **plan: Any,
+    ) -> ControllerState:
+        """The state of a rotating frame: the fields every method reports (the present
+        contacts, the step, the deflection and the displacements commanded), plus `plan`,
+        a method's own terms. One builder, so that the methods' records mean the same in
+        the fields they share, which the evaluation compares side by side."""
+        return ControllerState(
+            header=header,
+            method=self.params.method,
             phase="rotating",
             dt_s=dt,
             R_mm=R,
@@ -441,12 +454,12 @@ class Controller:
             contact_left_mm=c.left,
             contact_right_mm=c.right,
             rot_center_mm=c.rot_center,
-            psi_rad=eq.contact_line_angle_rad(c.left, c.right, self.s),
-            delta_deflect_mm=self._clamp_deflection(p.X_m_mm),
+            psi_rad=psi,
+            delta_deflect_mm=deflect,
             finger_disp_mm=fdisp,
             belt_disp_mm=bdisp,
+            **plan,
         )
-        return cmd, cs
 
     def _clamp_deflection(self, d: float) -> float:
         """delta_deflect, at most the belt's travel less the squeeze the belt thickness
