@@ -45,13 +45,17 @@ def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
         pub_state = session.declare_publisher(topics.key("hand.state"))
         pub_obs = session.declare_publisher(topics.key("perception.object"))
         # The node is in its loop (subscribed) once it reports itself running.
-        running: list[bool] = []
+        status: list[NodeStatus] = []
         subs.append(session.declare_subscriber(
             topics.key("node.status", node="ctrl"),
-            lambda smp: running.append(
-                decode(NodeStatus, smp.payload.to_bytes()).state == "running"),
+            lambda smp: status.append(decode(NodeStatus, smp.payload.to_bytes())),
         ))  # fmt: skip
-        assert wait_until(lambda: any(running), 30), lines
+        assert wait_until(lambda: any(st.state == "running" for st in status), 30), lines
+
+        def heard(n: int) -> bool:
+            """The node's heartbeat reports at least n hand states received."""
+            return bool(status) and status[-1].counters.get("received:hand.state", 0) >= n
+
         # No observation yet: nothing to hold (the motor bridge keeps the hand still).
         assert not cmds
 
@@ -63,13 +67,16 @@ def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
         pub_obs.put(b"\x00not a message")  # counted and dropped by the runtime
         # A new publisher's first samples can race its declaration through the router:
         # send the first hand state early (hand.state keeps only the latest anyway).
+        assert wait_matched(pub_state) and wait_matched(pub_obs), lines
         pub_state.put(encode(frames[0][0]))
-        time.sleep(0.5)
+        assert wait_until(lambda: heard(1), 30), lines
         for k, (hs, obs) in enumerate(frames):
             pub_state.put(encode(hs))
             # Zenoh orders samples per key, not across keys: in lock-step the frame's
             # hand state leads its observation by perception's processing time; stand in
-            # for it so that "pair with the latest hand state" pairs the same frame.
+            # for it so that "pair with the latest hand state" pairs the same frame. (Not
+            # a wait on the heartbeat's counters: that lags a second, past the node's
+            # observation_timeout_s, and changes what it computes.)
             time.sleep(0.03)
             pub_obs.put(encode(obs))
             assert wait_until(
