@@ -246,7 +246,11 @@ def test_run_time_fault_commands(bus) -> None:
     emu, port, ph = bus
     emu.command("delay 3 400")
     assert ph.ping(port, 3)[1] == sdk.COMM_RX_TIMEOUT
-    time.sleep(0.5)  # the late reply goes out (and is flushed by the next ping)
+    # the late reply goes out (and is flushed by the next ping): wait for its bytes
+    deadline = time.monotonic() + 5.0
+    while port.getBytesAvailable() == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert port.getBytesAvailable() > 0
     emu.command("clear 3")
     assert ph.ping(port, 3)[1] == OK
     emu.command("absent 2 1")
