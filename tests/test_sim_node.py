@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import signal
 import threading
-import time
 from pathlib import Path
 
 import msgspec
@@ -169,10 +168,19 @@ def test_lockstep_holds_frame_0_until_the_recorder_has_subscribed(tmp_path: Path
             pub.put(encode(answer(m.header.seq, m.header.stamp_ns)))
 
     sub = session.declare_subscriber(topics.key("camera.color"), on_color)
+    # the sim's heartbeats: one counting a node.status it received shows the sim set up
+    # and listening for its recorders, its frames free to flow were it not holding them
+    sim_heard: list[int] = []
+    status_sub = session.declare_subscriber(
+        topics.key("node.status", node="sim"),
+        lambda s: sim_heard.append(
+            decode(NodeStatus, s.payload.to_bytes()).counters.get("received:node.status", 0)
+        ),
+    )
     rec_proc = None
     rec_lines: list[str] = []
     try:
-        time.sleep(2.0)  # the sim is up (or starting); the recorder is not
+        assert wait_until(lambda: any(n > 0 for n in sim_heard), 60), "".join(lines)
         assert seen == [], f"frames before the recorder subscribed: {seen}" + "".join(lines)
         rec_proc = launch(pipeline, "--only", "workstation")
         threading.Thread(target=lambda: rec_lines.extend(rec_proc.stdout), daemon=True).start()
@@ -190,6 +198,7 @@ def test_lockstep_holds_frame_0_until_the_recorder_has_subscribed(tmp_path: Path
         assert all(s == 0 for s in first.values()), first
     finally:
         sub.undeclare()
+        status_sub.undeclare()
         session.close()
         for p in (sim_proc, rec_proc):
             if p is not None and p.poll() is None:
