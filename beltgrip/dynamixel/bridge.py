@@ -52,7 +52,7 @@ from beltgrip.dynamixel import safety, units
 from beltgrip.dynamixel.bus import BusError, MotorBus
 from beltgrip.dynamixel.health import HealthMonitor, MotorRead, describe_hw_error
 from beltgrip.hand import HandConfig
-from beltgrip.schemas.messages import LR, HandCommand, HandState, Header
+from beltgrip.schemas.messages import LR, HandCommand, HandState, Header, MotorHealth
 
 FINGER_MODE = ct.MODE_CURRENT_BASED_POSITION
 BELT_MODE = ct.MODE_VELOCITY
@@ -374,10 +374,13 @@ class MotorBridge:
             )
         return reads, failures
 
-    def _state(self, now_ns: int) -> HandState:
+    def _state(self, now_ns: int, health: dict[str, MotorHealth] | None = None) -> HandState:
+        """The HandState of the last read; `health` as the cycle's update returned it
+        (computed here when not given, as at start-up)."""
         self.seq += 1
         j, pr = self.joints, self.present
-        health = self.health.health(now_ns)
+        if health is None:
+            health = self.health.health(now_ns)
 
         def mm(role: str) -> float:
             pos = pr[role][0] - self.belt_zero.get(role, 0)
@@ -465,8 +468,8 @@ class MotorBridge:
             reads.update(more)
             faults.update(more_faults)
             self.fresh |= set(more)
-        self.health.update(now, reads, faults)
-        faults = {r: h.reason for r, h in self.health.health(now).items() if h.state != "ok"}
+        health = self.health.update(now, reads, faults)
+        faults = {r: h.reason for r, h in health.items() if h.state != "ok"}
         expired = self.health.watchdog_expired(reads)
         t1 = time.perf_counter()
         writes, holding = self.goals(now)
@@ -490,7 +493,7 @@ class MotorBridge:
             self.counters["cycles_with_faults"] += 1
             for role in faults:
                 self.counters[f"fault:{role}"] += 1
-        return CycleReport(self._state(now), faults, t1 - t0, t2 - t1, holding, goals)
+        return CycleReport(self._state(now, health), faults, t1 - t0, t2 - t1, holding, goals)
 
     def _role_of(self, dxl_id: int) -> str:
         return next(r for r, i in self.ids.items() if i == dxl_id)
