@@ -3,10 +3,12 @@ Zenoh session (peer, loopback, its own port)."""
 
 from __future__ import annotations
 
+import json
+
 import zenoh
 from helpers import endpoint, free_port, wait_until
 
-from beltgrip.bus.runtime import BusConfig, NodeContext, zenoh_config
+from beltgrip.bus.runtime import TRACE_ENV, BusConfig, NodeContext, zenoh_config
 from beltgrip.schemas.messages import LR, HandCommand, Header
 
 
@@ -54,3 +56,32 @@ def test_unsubscribe_stops_a_topic_and_drops_what_is_queued() -> None:
     finally:
         ctx.close()
         session.close()
+
+
+def test_a_traced_node_writes_each_instant_of_a_message_in_order(tmp_path, monkeypatch) -> None:
+    """BELTGRIP_TRACE_DIR: on close, the node's trace file gives, for the message it
+    published and received back (topic, header seq), put start/end, arrival on Zenoh's
+    thread, decode and the loop's take, in that order: what the bench's stage breakdown
+    joins across processes."""
+    monkeypatch.setenv(TRACE_ENV, str(tmp_path))
+    bus = BusConfig(mode="peer", listen=(endpoint(free_port()),))
+    session = zenoh.open(zenoh_config(bus))
+    ctx = NodeContext("traced", session, "", None, None)
+    try:
+        ctx.subscribe("control.command")
+        pub = ctx.publisher("control.command")
+        pub.put(HandCommand(Header(7, 1), LR(0.0, 0.0), LR(0.0, 0.0), 10**9))
+        for ev in ctx.events(timeout_s=5.0):
+            assert ev.topic == "control.command" and ev.msg.header.seq == 7
+            break
+    finally:
+        ctx.close()
+        session.close()
+    events = json.loads((tmp_path / "traced.trace.json").read_text())["events"]
+    mine = [(what, t) for topic, seq, what, t in events if (topic, seq) == ("control.command", 7)]
+    by_what = dict(mine)
+    assert set(by_what) == {"put_start", "put_end", "arrived", "decoded", "dequeued"}
+    order = ["put_start", "arrived", "decoded", "dequeued"]
+    assert [by_what[w] for w in order] == sorted(by_what[w] for w in order)
+    assert by_what["put_start"] <= by_what["put_end"]
+    assert not any(topic == "node.status" for topic, *_ in events)  # heartbeats left out

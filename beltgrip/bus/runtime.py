@@ -25,6 +25,14 @@ DROP (schemas/topics.py), so a node that stalls (stopped, swapped out, on a slow
 loses its own samples in the router rather than holding up the publisher; this counter is
 where a user sees that it did. Topics that copy a frame's header are not counted: a gap
 there is a frame the upstream node skipped, not a loss.
+
+With `BELTGRIP_TRACE_DIR` set, every node writes `<dir>/<node>.trace.json` when it stops:
+for each message it received or published, keyed by topic and header seq, the
+CLOCK_REALTIME instants it arrived on Zenoh's thread, was decoded, was taken by the node's
+loop, and began and finished being published. Messages derived from a frame copy its
+header, so one seq follows one frame through every process on a host; `beltgrip bench`'s
+stage breakdown (beltgrip/bench/stages.py) joins the files. Off, it costs one test per
+message.
 """
 
 from __future__ import annotations
@@ -52,6 +60,7 @@ from beltgrip.schemas.codec import MessageError, decode, encode
 from beltgrip.schemas.messages import Header, Message, NodeStatus
 from beltgrip.signals import StopSignals
 
+TRACE_ENV = "BELTGRIP_TRACE_DIR"
 _ENV_REF = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 
 
@@ -116,7 +125,8 @@ class Event:
     topic: str
     key: str
     msg: Message | None
-    received_ns: int = 0
+    received_ns: int = 0  # decoded and queued (CLOCK_REALTIME)
+    arrived_ns: int = 0  # on Zenoh's thread, before the payload was copied and decoded
 
 
 def publisher_qos(t: topics.Topic, paced_by_consumers: bool = False) -> dict[str, Any]:
@@ -161,7 +171,12 @@ class Publisher:
             raise TypeError(
                 f"{self.key} carries {self.topic.type.__name__}, not {type(msg).__name__}"
             )
+        ctx = self._ctx
+        t0 = time.time_ns() if ctx.tracing else 0
         self.put_bytes(encode(msg))
+        if ctx.tracing:
+            ctx.trace(self.topic.name, msg.header.seq, "put_start", t0)
+            ctx.trace(self.topic.name, msg.header.seq, "put_end", time.time_ns())
 
     def put_bytes(self, data: bytes) -> None:
         """Publish already-encoded bytes (the replayer forwards recorded payloads as-is)."""
@@ -210,6 +225,10 @@ class NodeContext:
         self._warned: set[str] = set()
         self._lock = threading.Lock()
         self._status_seq = 0
+        trace_dir = os.environ.get(TRACE_ENV, "")
+        self._trace_dir = Path(trace_dir) if trace_dir else None
+        self._trace: list[tuple[str, int, str, int]] = []
+        self.tracing = self._trace_dir is not None
         self._status_pub = Publisher(self, "node.status", node=name)
         self._heartbeat_s = heartbeat_s
         self._hb_thread = threading.Thread(target=self._heartbeat, daemon=True)
@@ -229,6 +248,22 @@ class NodeContext:
         """A rate for NodeStatus.rates_hz (a loop rate measured by the node)."""
         with self._lock:
             self.rates_hz[name] = float(hz)
+
+    def trace(self, topic_name: str, seq: int, what: str, t_ns: int) -> None:
+        """One instant of message (`topic_name`, `seq`) in the trace (see the module
+        docstring); nothing when tracing is off."""
+        if self.tracing and topic_name != "node.status":
+            self._trace.append((topic_name, seq, what, t_ns))
+
+    def _write_trace(self) -> None:
+        if self._trace_dir is None:
+            return
+        try:
+            self._trace_dir.mkdir(parents=True, exist_ok=True)
+            path = self._trace_dir / f"{self.name}.trace.json"
+            path.write_text(json.dumps({"node": self.name, "events": self._trace}))
+        except OSError as exc:
+            self.log(f"trace not written: {exc}")
 
     def log(self, text: str) -> None:
         print(f"[{self.name}] {text}", file=sys.stderr, flush=True)
@@ -283,6 +318,7 @@ class NodeContext:
         seqs: dict[str, SeqCount] = {}  # per concrete key: lost:<topic> from seq gaps
 
         def on_sample(sample: zenoh.Sample) -> None:
+            arrived = time.time_ns()
             key = str(sample.key_expr)
             try:
                 msg = decode(t.type, sample.payload.to_bytes(), where=key)
@@ -301,7 +337,11 @@ class NodeContext:
                 sc.count_seq(msg.header.seq, msg.header.stamp_ns)
                 if sc.seq_gaps > before:
                     self.count(f"lost:{t.name}", sc.seq_gaps - before)
-            self._push(Event(t.name, key, msg, time.time_ns()), latest)
+            decoded = time.time_ns()
+            if self.tracing:
+                self.trace(t.name, msg.header.seq, "arrived", arrived)
+                self.trace(t.name, msg.header.seq, "decoded", decoded)
+            self._push(Event(t.name, key, msg, decoded, arrived), latest)
 
         sub = self.session.declare_subscriber(ke, on_sample)
         self._subs.append(sub)
@@ -348,7 +388,11 @@ class NodeContext:
                 ev = self._queue.popleft() if self._queue else None
             if self.stopping.is_set():
                 return
-            yield ev if ev is not None else Event("tick", "", None, time.time_ns())
+            if ev is None:
+                ev = Event("tick", "", None, time.time_ns())
+            elif self.tracing and ev.msg is not None:
+                self.trace(ev.topic, ev.msg.header.seq, "dequeued", time.time_ns())
+            yield ev
 
     def wake(self) -> None:
         with self._cv:
@@ -363,6 +407,7 @@ class NodeContext:
                 s.undeclare()
         self._subs.clear()
         self._subs_by_topic.clear()
+        self._write_trace()
 
 
 def _stop_on_signal(ctx: NodeContext, signals: StopSignals, poll_s: float = 0.02) -> None:
@@ -377,6 +422,26 @@ def _stop_on_signal(ctx: NodeContext, signals: StopSignals, poll_s: float = 0.02
         time.sleep(poll_s)
 
 
+def lower_priority() -> None:
+    """This thread to the idle scheduling class (Linux SCHED_IDLE), or to nice 19 where
+    there is none; the threads it starts afterwards (Zenoh's, the node's) inherit it.
+
+    Idle rather than nice 19: a normal thread that wakes preempts a SCHED_IDLE one at
+    once, where a nice-19 one may keep its slice; the e2e bench measured no difference
+    between the two on two cores (what the recorder still costs the loop there is its
+    share of the caches and memory, not CPU slices: docs/benchmarks.md), so this is for
+    busier machines. A failure is logged, not fatal: the node still runs."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        return
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(19 - os.nice(0))
+    except (AttributeError, OSError) as exc:
+        print(f"cpu priority not lowered: {exc}", file=sys.stderr, flush=True)
+
+
 def run_node(
     name: str,
     node_type: str,
@@ -389,11 +454,20 @@ def run_node(
     pipeline_path: Path | None = None,
     hand_path: Path | None = None,
     pipeline_nodes: Mapping[str, str] | None = None,
+    background: bool = False,
 ) -> int:
     """Open the session, run the node until it returns or a signal stops it, close cleanly.
 
+    `background`: the node runs at the lowest CPU priority (nice 19), set before the
+    session opens so that Zenoh's threads and the node's own inherit it. For a node off
+    the control path that must never take CPU time from it (the recorder, whose
+    compression would otherwise take a core's time slices from perception on two cores):
+    it still gets every cycle the loop leaves idle, and its queue absorbs the rest.
+
     A bus that cannot be opened (router unreachable, a TLS key file missing or refused)
     is reported in one line naming the node and exits 2, not with a traceback."""
+    if background:
+        lower_priority()
     try:
         session = zenoh.open(zenoh_config(bus))
     except Exception as exc:
