@@ -13,7 +13,8 @@ import sys
 
 import pytest
 
-from beltgrip.bench import e2e, suite
+from beltgrip.bench import e2e, stages, suite
+from beltgrip.bench.recorder import COMPARED
 
 
 def _bench(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
@@ -27,11 +28,11 @@ def _bench(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]
 
 def test_bench_tiny_budget_prints_json_and_table(tmp_path) -> None:
     out = tmp_path / "figures.json"
-    p = _bench("--only", "io,sim,motor_bridge", "--scale", "0.02", "--out", str(out))
+    p = _bench("--only", "io,sim,motor_bridge,recorder", "--scale", "0.02", "--out", str(out))
     assert p.returncode == 0, p.stderr[-3000:]
     doc = json.loads(p.stdout)
     assert json.loads(out.read_text()) == doc
-    assert list(doc["sections"]) == ["io", "sim", "motor_bridge"]
+    assert list(doc["sections"]) == ["io", "sim", "motor_bridge", "recorder"]
     for name, sec in doc["sections"].items():
         assert sec["ok"], (name, sec)
     assert doc["sections"]["io"]["result"]["write_fsync_MB_s_median"] > 0
@@ -44,11 +45,18 @@ def test_bench_tiny_budget_prints_json_and_table(tmp_path) -> None:
     }
     assert doc["sections"]["motor_bridge"]["result"]["cycles"] == 100
     # targets not run are "not measured", never a pass
-    assert doc["targets"]["perception_p50_ms<=1"]["met"] is None
-    assert doc["targets"]["sim_realtime>=50"]["met"] in (True, False)
+    assert doc["targets"]["perception_p50<=0.25x_opencv"]["met"] is None
+    assert doc["targets"]["e2e_90fps_within_floor+1ms_p50_2x_p99_0_lost"]["met"] is None
+    rec = doc["targets"]["recorder_0_lost_at_90fps_colour_depth_<=30%_core"]
+    assert rec["met"] in (True, False) and len(rec["value"]["lost"]) == 2
+    # the compression the recorder's default is chosen by, each measured
+    compared = doc["sections"]["recorder"]["result"]["compressions"]
+    assert [(c["compression"], c["level"]) for c in compared] == list(COMPARED)
+    assert all(c["core_fraction"] > 0 and c["compression_ratio"] >= 1 for c in compared)
     # the readable table on stderr names the figures
     assert "sim square x real time" in p.stderr
-    assert re.search(r"target perception_p50_ms<=1\s+not measured", p.stderr)
+    assert re.search(r"target perception_p50<=0.25x_opencv\s+not measured", p.stderr)
+    assert "recorder noisy 90 fps none 0: ratio, CPU" in p.stderr
 
 
 def test_bench_unknown_section_is_a_clear_error() -> None:
@@ -86,3 +94,25 @@ def test_e2e_plan_and_playback() -> None:
         e2e.plan([0.0], seconds=1.0, warmup_s=0.0)
     with pytest.raises(ValueError):
         e2e.playback_order(0, 3)
+
+
+def test_e2e_bench_breaks_each_answered_frame_into_its_stages() -> None:
+    """The real pipeline's nodes trace each frame (BELTGRIP_TRACE_DIR); the bench joins
+    the traces of four processes by seq, and the stages of a frame add up to its whole
+    path, which is the latency the motor side measured."""
+    p = subprocess.run(
+        [sys.executable, "-m", "beltgrip.bench.e2e", "--rates", "30", "--seconds", "1"]
+        + ["--warmup", "0.5", "--pool", "4"],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    ph = json.loads(p.stdout)["phases"]["30fps"]
+    st = ph["stages"]
+    assert st["frames"] > 0 and st["frames"] + st["incomplete"] == ph["published"]
+    assert list(st["stages"]) == [name for name, _, _ in stages.STAGES]
+    total = sum(v["mean_ms"] for v in st["stages"].values())
+    assert abs(total - st["whole_path"]["mean_ms"]) < 0.001 * len(st["stages"])
+    if st["incomplete"] == 0:
+        assert abs(st["whole_path"]["mean_ms"] - ph["frame_to_command"]["mean_ms"]) < 0.002

@@ -54,7 +54,8 @@ import msgspec
 import numpy as np
 import zenoh
 
-from beltgrip.bus.runtime import BusConfig, NodeContext, run_node, zenoh_config
+from beltgrip.bench import stages
+from beltgrip.bus.runtime import TRACE_ENV, NodeContext, run_node, zenoh_config
 from beltgrip.control.controller import Controller
 from beltgrip.eval.trial import IMAGE_NOISE_SIGMA
 from beltgrip.hand import load_hand
@@ -254,6 +255,7 @@ def publisher_run(ctx: NodeContext, p: PublisherParams) -> int:
                 pub_info.put(info)
             idx = order[seq]
             stamp = time.time_ns()
+            ctx.trace("camera.color", seq, "stamp", stamp)
             hdr = Header(seq=seq, stamp_ns=stamp, frame_id="camera_color")
             pub_state.put(msgspec.structs.replace(states[idx], header=hdr))
             pub_color.put(Image(hdr, w, h, "bgr8", w * 3, datas[idx]))
@@ -280,7 +282,9 @@ def _pipeline(folder: Path, port: int, overlay_every: int, recorder: bool = True
     if recorder:
         nodes["recorder"]["params"]["output"] = str(folder / "e2e.mcap")
         nodes["recorder"]["params"]["progress_every_s"] = 3600.0
-    doc = {"hand": str(base.hand_path()), "bus": {"connect": [ep]}, "nodes": nodes}
+    # sim.toml's bus (its mode: peers on one host), on this run's port
+    bus = {**msgspec.to_builtins(base.spec.bus), "connect": [ep]}
+    doc = {"hand": str(base.hand_path()), "bus": bus, "nodes": nodes}
     path = folder / "e2e.json"
     path.write_text(json.dumps(doc, indent=2))
     parse_pipeline(json.loads(path.read_text()), path)  # fail here, not in a child
@@ -293,6 +297,7 @@ class _MotorSide:
     def __init__(self, session: zenoh.Session, ns: str) -> None:
         self.lock = threading.Lock()
         self.cmd: dict[int, float] = {}  # seq -> latency ms (first answer)
+        self.cmd_arrived: dict[int, int] = {}  # seq -> CLOCK_REALTIME ns (first answer)
         self.obs: set[int] = set()
         self.obs_found = 0
         self.proc_ms: list[float] = []
@@ -315,6 +320,7 @@ class _MotorSide:
             return
         with self.lock:
             self.cmd.setdefault(msg.header.seq, (t - msg.header.stamp_ns) / 1e6)
+            self.cmd_arrived.setdefault(msg.header.seq, t)
 
     def _on_obs(self, sample: zenoh.Sample) -> None:
         try:
@@ -382,17 +388,16 @@ def measure(
         port = _free_port()
         pipeline_file = _pipeline(folder, port, overlay_every, recorder)
         pipeline = load_pipeline(pipeline_file)
+        # every node of the run (and the bench camera) writes its trace here on stop
+        trace_dir = folder / "trace"
+        os.environ[TRACE_ENV] = str(trace_dir)
         log = io.StringIO()
         launcher = Launcher(pipeline, pipeline_file, out=log)
         done = threading.Event()
         lt = threading.Thread(target=launcher.run, kwargs={"until": done}, daemon=True)
         lt.start()
-        bus = BusConfig(
-            mode="client",
-            connect=(f"tcp/127.0.0.1:{port}",),
-            zenoh_config={"connect/timeout_ms": 20000},
-        )
-        session = zenoh.open(zenoh_config(bus))
+        # the motor side joins as a node of the pipeline would (peer or client)
+        session = zenoh.open(zenoh_config(pipeline.bus()))
         side = _MotorSide(session, ns)
         pub: subprocess.Popen[str] | None = None
         try:
@@ -417,8 +422,8 @@ def measure(
                     "-m",
                     "beltgrip.bench.e2e",
                     "publish",
-                    "--port",
-                    str(port),
+                    "--pipeline",
+                    str(pipeline_file),
                     "--params",
                     json.dumps(msgspec.to_builtins(params)),
                 ],
@@ -458,6 +463,13 @@ def measure(
                 round(rec_path.stat().st_size / 1e6, 1) if rec_path.exists() else None
             )
         out["launcher_exit_codes"] = dict(launcher.exit_codes)
+        os.environ.pop(TRACE_ENV, None)
+        instants = stages.read_traces(
+            trace_dir,
+            {"camera": "bench_camera", "perception": "perception", "controller": "controller"},
+        )
+        for seq, t in side.cmd_arrived.items():
+            instants[("motor_side", "control.command", seq, "arrived")] = t
     measured = [ph for ph in sent if ph["name"] != "warmup"]
     for ph in measured:
         seqs = range(ph["first_seq"], ph["first_seq"] + ph["count"])
@@ -471,6 +483,7 @@ def measure(
             "lost_at_controller": sum(1 for s in seqs if s not in side.cmd),
             "frame_to_command": stats_ms(lat),
             "slow_runs": stall_episodes(lat, 20.0),
+            "stages": stages.breakdown(instants, seqs),
         }
     all_seqs = range(sent[0]["first_seq"], sent[-1]["first_seq"] + sent[-1]["count"])
     rec = out.get("recorder_file", {})
@@ -490,11 +503,8 @@ def measure(
 
 def _publish_main(a: argparse.Namespace) -> int:
     params = msgspec.convert(json.loads(a.params), PublisherParams)
-    bus = BusConfig(
-        mode="client",
-        connect=(f"tcp/127.0.0.1:{a.port}",),
-        zenoh_config={"connect/timeout_ms": 20000},
-    )
+    # a node of the pipeline on this host, as the camera node would be: its bus settings
+    bus = load_pipeline(a.pipeline).bus()
     hand = load_hand()
     return run_node(
         "bench_camera", "bench_camera", publisher_run, params, bus, "hand0", hand, Path.cwd()
@@ -505,7 +515,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd")
     pp = sub.add_parser("publish", help="(internal) the bench camera process")
-    pp.add_argument("--port", type=int, required=True)
+    pp.add_argument("--pipeline", required=True, help="the run's pipeline file")
     pp.add_argument("--params", required=True, help="PublisherParams as JSON")
     ap.add_argument("--rates", default="30,60,90", help="comma-separated frame rates (Hz)")
     ap.add_argument("--seconds", type=float, default=8.0, help="seconds per rate")

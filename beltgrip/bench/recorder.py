@@ -2,12 +2,18 @@
 
 Feeds `Recorder.receive` from a producer thread at the camera's rate (hand.toml [camera])
 for `--seconds`, as the Zenoh subscriber thread would, then reports input MB/s, file
-MB/s, losses (received - written), the largest queue and whether the producer was ever
-held back. Two image contents bracket reality: `noisy` (a scene plus +-3 levels of sensor
-noise: compresses like a real sensor, the hard case) and `flat` (a clean render, as from
-the simulator). A last run is unpaced, to show the headroom.
+MB/s, losses (received - written), the largest queue, whether the producer was ever
+held back, and the recorder's CPU: the process's CPU time less the producer thread's own
+(encoding the frames is the camera's work, not the recorder's). Two image contents
+bracket reality: `noisy` (a scene plus +-3 levels of sensor noise: compresses like a
+real sensor, the hard case) and `flat` (a clean render, as from the simulator). A last
+run is unpaced, to show the headroom.
 
-    python -m beltgrip.bench.recorder [--seconds 5] [--compression zstd]
+Then `compressions`: the noisy case at 90 fps once per compression in COMPARED, the
+measurement the recorder's default (recording/writer.py, WriterOptions) is chosen by,
+beside the recorder's CPU budget (BUDGET_CORE_FRACTION).
+
+    python -m beltgrip.bench.recorder [--seconds 5] [--compression zstd] [--level 1]
 """
 
 from __future__ import annotations
@@ -27,6 +33,21 @@ from beltgrip.recording.writer import Recorder, RecorderOptions, WriterOptions
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import encode
 from beltgrip.schemas.messages import Header, Image
+
+DEFAULT_COMPRESSION = WriterOptions().compression  # the recorder node's too
+DEFAULT_LEVEL = WriterOptions().compression_level
+# (compression, level) pairs compared; zstd's negative levels are its fast modes
+COMPARED: tuple[tuple[str, int], ...] = (
+    ("zstd", 3),
+    ("zstd", 1),
+    ("zstd", -1),
+    ("zstd", -5),
+    ("lz4", 0),
+    ("none", 0),
+)
+# The recorder may use at most this much of one core at 90 fps colour + depth (issue 20:
+# two cores, and the loop's nodes need the rest).
+BUDGET_CORE_FRACTION = 0.30
 
 
 def frames(kind: str, w: int, h: int, n: int = 8) -> list[tuple[Image, Image]]:
@@ -49,20 +70,25 @@ def frames(kind: str, w: int, h: int, n: int = 8) -> list[tuple[Image, Image]]:
     return out
 
 
-def run(kind: str, seconds: float, fps: float, compression: str, paced: bool) -> dict:
+def run(
+    kind: str, seconds: float, fps: float, compression: str, paced: bool, level: int = 1
+) -> dict:
     cam = load_hand().camera
     pool = frames(kind, cam.width, cam.height)
     kc, kd = topics.key("camera.color"), topics.key("camera.depth")
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "bench.mcap"
-        rec = Recorder(path, options=RecorderOptions(writer=WriterOptions(compression=compression)))
+        opts = WriterOptions(compression=compression, compression_level=level)  # type: ignore[arg-type]
+        rec = Recorder(path, options=RecorderOptions(writer=opts))
         n = int(seconds * fps)
         late = 0
+        producer_cpu_s = 0.0
         cpu0 = os.times()
         t0 = time.monotonic()
 
         def produce() -> None:
-            nonlocal late
+            nonlocal late, producer_cpu_s
+            c0 = time.thread_time()
             for seq in range(n):
                 due = t0 + seq / fps
                 if paced:
@@ -77,6 +103,7 @@ def run(kind: str, seconds: float, fps: float, compression: str, paced: bool) ->
                 dep.header = Header(seq, stamp)
                 rec.receive(kc, encode(c))
                 rec.receive(kd, encode(dep))
+            producer_cpu_s = time.thread_time() - c0
 
         th = threading.Thread(target=produce)
         th.start()
@@ -91,6 +118,8 @@ def run(kind: str, seconds: float, fps: float, compression: str, paced: bool) ->
     return {
         "images": kind,
         "compression": compression,
+        "level": level,
+        "uncompressed_chunks": summary.uncompressed_chunks,
         "paced_fps": fps if paced else None,
         "frames": n,
         "seconds_to_produce": round(t_produced, 3),
@@ -105,7 +134,9 @@ def run(kind: str, seconds: float, fps: float, compression: str, paced: bool) ->
         "producer_late_frames": late,
         "producer_blocked": summary.blocked,
         "max_queue_MB": round(summary.max_queue_bytes / 1e6, 1),
-        "cpu_s": round((cpu1.user - cpu0.user) + (cpu1.system - cpu0.system), 2),
+        # the recorder's own: the process's CPU less the producer thread's (encoding)
+        "cpu_s": round((cpu1.user - cpu0.user) + (cpu1.system - cpu0.system) - producer_cpu_s, 2),
+        "producer_cpu_s": round(producer_cpu_s, 2),
         "error": summary.error,
     }
 
@@ -113,15 +144,26 @@ def run(kind: str, seconds: float, fps: float, compression: str, paced: bool) ->
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
+    ap.add_argument("--compression", default=DEFAULT_COMPRESSION, choices=["zstd", "lz4", "none"])
+    ap.add_argument("--level", type=int, default=DEFAULT_LEVEL, help="compression level")
+    ap.add_argument("--no-compare", action="store_true", help="skip the compression comparison")
     a = ap.parse_args(argv)
     fps = float(load_hand().camera.fps)
     results = [
-        run("noisy", a.seconds, fps, a.compression, paced=True),
-        run("flat", a.seconds, fps, a.compression, paced=True),
-        run("noisy", a.seconds, fps, a.compression, paced=False),
+        run("noisy", a.seconds, fps, a.compression, paced=True, level=a.level),
+        run("flat", a.seconds, fps, a.compression, paced=True, level=a.level),
+        run("noisy", a.seconds, fps, a.compression, paced=False, level=a.level),
     ]
-    print(json.dumps({"cpu_count": os.cpu_count(), "runs": results}, indent=2))
+    doc = {"cpu_count": os.cpu_count(), "runs": results}
+    if not a.no_compare:
+        compared = [run("noisy", a.seconds, fps, c, paced=True, level=lv) for c, lv in COMPARED]
+        doc["compressions"] = [
+            {k: r[k] for k in ("compression", "level", "compression_ratio", "file_MB_s", "lost")}
+            | {"core_fraction": round(r["cpu_s"] / r["seconds_incl_close"], 3)}
+            for r in compared
+        ]
+        doc["budget_core_fraction"] = BUDGET_CORE_FRACTION
+    print(json.dumps(doc, indent=2))
 
 
 if __name__ == "__main__":

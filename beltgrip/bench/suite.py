@@ -31,10 +31,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-# Targets from the benchmark issue (#11).
-TARGET_PERCEPTION_P50_MS = 1.0
-TARGET_E2E_P99_MS_90FPS = 5.0
-TARGET_SIM_REALTIME = 50.0
+# Targets of the real-time issue (#20), each against a baseline of the same run: the bus
+# path within 1 ms of the in-process floor at p50 and twice it at p99; perception at a
+# quarter of a plain full-frame OpenCV pass; the recorder losing nothing at 90 fps colour
+# + depth on 30 % of a core. (The simulator's 50x real time target was dropped by #22.)
+TARGET_E2E_P50_ABOVE_FLOOR_MS = 1.0
+TARGET_E2E_P99_OVER_FLOOR = 2.0
+TARGET_PERCEPTION_OVER_OPENCV = 0.25
+TARGET_RECORDER_CORE_FRACTION = 0.30
 
 # The evaluation's trial-rate figure: short trials (to `EVAL_GOAL_DEG`) of two samples.
 EVAL_GOAL_DEG = 20.0
@@ -260,34 +264,48 @@ def targets(sections: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Each target of the issue: the measured value and whether it is met (None: not run)."""
     res = {k: v.get("result") for k, v in sections.items() if v.get("ok")}
     t: dict[str, dict[str, Any]] = {}
-    p50 = _get(res.get("perception"), "perception", "p50_ms")
-    t["perception_p50_ms<=1"] = {"value": p50, "met": None if p50 is None else p50 <= 1.0}
+    per = res.get("perception")
+    if per:
+        ratio = per["perception"]["p50_ms"] / per["baseline_full_frame"]["p50_ms"]
+        t["perception_p50<=0.25x_opencv"] = {
+            "value": round(ratio, 3),
+            "met": ratio <= TARGET_PERCEPTION_OVER_OPENCV,
+        }
+    else:
+        t["perception_p50<=0.25x_opencv"] = {"value": None, "met": None}
     ph = _get(res.get("e2e"), "phases", "90fps")
-    if ph is not None:
-        p99 = _get(ph, "frame_to_command", "p99_ms")
+    fl = _get(res.get("e2e"), "floor_in_process", "90fps", "with_codec")
+    if ph is not None and fl is not None and ph["frame_to_command"].get("n"):
+        f = ph["frame_to_command"]
         lost = ph["lost_at_perception"] + ph["lost_at_controller"]
         rec_lost = res["e2e"].get("lost_at_recorder")
-        t["e2e_p99_ms<=5_at_90fps_0_lost"] = {
-            "value": {"p99_ms": p99, "lost_frames": lost, "lost_at_recorder": rec_lost},
-            "met": p99 is not None
-            and p99 <= TARGET_E2E_P99_MS_90FPS
+        t["e2e_90fps_within_floor+1ms_p50_2x_p99_0_lost"] = {
+            "value": {
+                "p50_ms": f["p50_ms"],
+                "floor_p50_ms": fl["p50_ms"],
+                "p99_ms": f["p99_ms"],
+                "floor_p99_ms": fl["p99_ms"],
+                "unanswered": lost,
+                "lost_at_recorder": rec_lost,
+            },
+            "met": f["p50_ms"] <= fl["p50_ms"] + TARGET_E2E_P50_ABOVE_FLOOR_MS
+            and f["p99_ms"] <= TARGET_E2E_P99_OVER_FLOOR * fl["p99_ms"]
             and lost == 0
             and rec_lost == 0,
         }
     else:
-        t["e2e_p99_ms<=5_at_90fps_0_lost"] = {"value": None, "met": None}
+        t["e2e_90fps_within_floor+1ms_p50_2x_p99_0_lost"] = {"value": None, "met": None}
     runs = _get(res.get("recorder"), "runs") or []
     paced = [r for r in runs if r.get("paced_fps")]
-    lost = [r["lost"] for r in paced]
-    t["recorder_0_lost_at_90fps_colour_depth"] = {
-        "value": lost or None,
-        "met": None if not lost else all(x == 0 for x in lost),
-    }
-    rtf = [o["realtime_factor"] for o in (_get(res.get("sim"), "objects") or {}).values()]
-    t["sim_realtime>=50"] = {
-        "value": min(rtf) if rtf else None,
-        "met": None if not rtf else min(rtf) >= TARGET_SIM_REALTIME,
-    }
+    if paced:
+        worst = max(r["cpu_s"] / r["seconds_incl_close"] for r in paced)
+        lost = [r["lost"] for r in paced]
+        t["recorder_0_lost_at_90fps_colour_depth_<=30%_core"] = {
+            "value": {"lost": lost, "core_fraction": round(worst, 3)},
+            "met": all(x == 0 for x in lost) and worst <= TARGET_RECORDER_CORE_FRACTION,
+        }
+    else:
+        t["recorder_0_lost_at_90fps_colour_depth_<=30%_core"] = {"value": None, "met": None}
     return t
 
 
@@ -328,6 +346,12 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                 )
             )
         rows.append(("e2e lost at recorder (all rates)", str(e.get("lost_at_recorder")), ""))
+        last = list(e["phases"])[-1] if e["phases"] else None
+        st = _get(e, "phases", last, "stages", "stages") if last else None
+        for stage, v in (st or {}).items():
+            rows.append(
+                (f"  {last} stage {stage} ms p50 / p99", f"{v['p50_ms']} / {v['p99_ms']}", "")
+            )
     if r := s.get("recorder"):
         raw = _get(s.get("io"), "write_fsync_MB_s_median")
         for run in r["runs"]:
@@ -338,6 +362,16 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                     f"{run['lost']}, file {run['file_MB_s']} (in {run['input_MB_s']}), "
                     f"{run['cpu_s'] / run['seconds_incl_close'] * 100:.0f}% of a core",
                     f"raw disk {raw} MB/s (write+fsync)" if raw else "",
+                )
+            )
+    if r := s.get("recorder"):
+        budget = r.get("budget_core_fraction")
+        for c in r.get("compressions", []):
+            rows.append(
+                (
+                    f"recorder noisy 90 fps {c['compression']} {c['level']}: ratio, CPU",
+                    f"{c['compression_ratio']}x, {c['core_fraction'] * 100:.0f}% of a core",
+                    f"lost {c['lost']}; file {c['file_MB_s']} MB/s; budget {budget}",
                 )
             )
     if sim := s.get("sim"):
