@@ -48,12 +48,24 @@ class NodeSpec(msgspec.Struct, forbid_unknown_fields=True):
 
 
 class BusSpec(msgspec.Struct, forbid_unknown_fields=True):
+    # "client": every sample goes through the router (two hops); the mode for nodes on
+    # two hosts and for the secure pipelines, where the router enforces the access
+    # control. "peer": nodes on one host open direct links to each other (learnt through
+    # the router, which still bridges anything else), one hop instead of two: the
+    # simulated pipelines' mode (docs/benchmarks.md, the e2e stages, says what it saves).
     mode: Literal["client", "peer"] = "client"
     connect: list[str] = []
+    # peer mode only: where each node listens for its peers' direct links (port 0: any
+    # free port); loopback keeps them on this host.
+    listen: list[str] = []
     # Extra Zenoh settings as {"path/in/config": value} (TLS, access control, ...).
     zenoh: dict[str, Any] = {}
     # How long a node keeps trying to reach the bus at start-up.
     connect_timeout_ms: int = 10000
+
+    def __post_init__(self) -> None:
+        if self.listen and self.mode != "peer":
+            raise ValueError('bus.listen is for mode = "peer" only (a client cannot listen)')
 
 
 class PipelineSpec(msgspec.Struct, forbid_unknown_fields=True):
@@ -81,13 +93,23 @@ class Pipeline:
     def hand_path(self) -> Path:
         return (self.dir / self.spec.hand).resolve()
 
-    def bus_for(self, name: str) -> BusConfig:
-        """The bus settings node `name` runs with (a node type may override them)."""
+    def bus(self, connect: tuple[str, ...] = ()) -> BusConfig:
+        """The `[bus]` section's settings, optionally with other `connect` endpoints (a
+        tool of the command line that joins this pipeline's bus)."""
         b = self.spec.bus
         extra = dict(b.zenoh)
         if b.mode == "client":
             extra.setdefault("connect/timeout_ms", b.connect_timeout_ms)
-        base = BusConfig(mode=b.mode, connect=tuple(b.connect), zenoh_config=extra)
+        return BusConfig(
+            mode=b.mode,
+            connect=connect or tuple(b.connect),
+            listen=tuple(b.listen),
+            zenoh_config=extra,
+        )
+
+    def bus_for(self, name: str) -> BusConfig:
+        """The bus settings node `name` runs with (a node type may override them)."""
+        base = self.bus()
         module = node_module(self.spec.nodes[name].type)
         override = getattr(module, "bus_config", None)
         return override(self.params[name], base) if override else base

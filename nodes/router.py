@@ -1,8 +1,10 @@
 """The bus itself: a Zenoh router that every other node of a launch connects to.
 
-Every node is a Zenoh client of this router, so a deployment has one address to
-configure (the robot listens, the workstation connects) and nothing relies on multicast
-scouting. The default simulated pipeline listens on loopback only.
+Every node connects to this router, so a deployment has one address to configure (the
+robot listens, the workstation connects) and nothing relies on multicast scouting. As
+clients (two hosts, the secure pipelines) they send everything through it; as peers (one
+host: `[bus] mode = "peer"`) it introduces them and they link directly. The default
+simulated pipeline listens on loopback only.
 """
 
 from __future__ import annotations

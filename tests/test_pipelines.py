@@ -24,13 +24,27 @@ def test_shipped_pipelines_validate(path: Path) -> None:
     assert p.names()
 
 
-def test_the_simulated_pipeline_listens_on_loopback_only() -> None:
-    p = load_pipeline("sim.toml")
-    for name in p.names():
-        if p.spec.nodes[name].type == "router":
-            for ep in p.params[name].listen:
-                host, _ = _endpoint_port(ep)
-                assert host == "127.0.0.1", ep
+@pytest.mark.parametrize("name", ["sim.toml", "hil.toml"])
+def test_the_simulated_pipelines_listen_on_loopback_only(name: str) -> None:
+    """The router and, the nodes being peers, each node's own listener."""
+    p = load_pipeline(name)
+    assert p.spec.bus.mode == "peer" and p.spec.bus.listen
+    endpoints = list(p.spec.bus.listen)
+    for node in p.names():
+        if p.spec.nodes[node].type == "router":
+            endpoints += p.params[node].listen
+    for ep in endpoints:
+        host, _ = _endpoint_port(ep)
+        assert host == "127.0.0.1", ep
+
+
+def test_a_client_bus_that_listens_is_refused(tmp_path: Path) -> None:
+    doc = {
+        "bus": {"mode": "client", "listen": ["tcp/127.0.0.1:0"]},
+        "nodes": {"r": {"type": "router"}},
+    }
+    with pytest.raises(ConfigError, match=r"bus.listen is for mode = \"peer\" only"):
+        parse_pipeline(doc, tmp_path / "p.toml")
 
 
 def test_pipeline_errors_name_the_field(tmp_path: Path) -> None:

@@ -51,12 +51,7 @@ def bus_from_args(args: argparse.Namespace) -> BusChoice:
         from beltgrip.pipeline import load_pipeline
 
         p = load_pipeline(args.pipeline)
-        b = p.spec.bus
-        extra = dict(b.zenoh)
-        if b.mode == "client":
-            extra.setdefault("connect/timeout_ms", b.connect_timeout_ms)
-        connect = tuple(args.connect) or tuple(b.connect)
-        bus = BusConfig(mode=b.mode, connect=connect, zenoh_config=extra)
+        bus = p.bus(tuple(args.connect))
         ns = args.namespace if args.namespace is not None else p.spec.namespace
         return BusChoice(bus, ns, p.hand(), p.dir, p.path, p.hand_path())
     bus = BusConfig(
