@@ -33,6 +33,9 @@ from beltgrip.recording.writer import (
 from beltgrip.schemas import topics
 
 STOP_RANK = 8  # after every node it records, before the router (9)
+# The lowest CPU priority (bus/runtime.run_node): recording must never slow the loop it
+# records. On two cores it took a core's worth of slices from perception at 90 fps.
+BACKGROUND = True
 
 
 class Params(msgspec.Struct, forbid_unknown_fields=True):
@@ -42,8 +45,9 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     output: str = "runs/session-{time}.mcap"
     include: list[str] = []  # glob patterns on topic names or keys; empty: all
     exclude: list[str] = []
-    compression: Literal["zstd", "lz4", "none"] = "zstd"
-    compression_level: int = 1  # zstd 1 keeps up with the camera on two cores (bench)
+    # chosen by measurement: beltgrip/recording/writer.py, WriterOptions
+    compression: Literal["zstd", "lz4", "none"] = WriterOptions().compression
+    compression_level: int = WriterOptions().compression_level
     compression_threads: int = 0
     chunk_size_mb: float = 4.0
     chunk_duration_s: float = 0.5  # what a kill -9 can lose at most (plus the queue)

@@ -177,3 +177,28 @@ def test_queued_messages_are_not_counted_as_lost_while_recording() -> None:
 
     s = TopicStats(received=10, written=7, dropped=1, seq_gaps=2)
     assert (s.lost, s.pending, s.lost_at_close) == (3, 2, 5)
+
+
+def test_a_recorder_behind_stores_chunks_uncompressed_and_loses_nothing(tmp_path: Path) -> None:
+    """Behind by more than spill_bytes, chunks go to disk as they are (the disk is far
+    faster than the compressor) instead of the queue filling up and dropping: every
+    message is read back intact, from chunks marked uncompressed."""
+    msgs = session(60)
+    behind = tmp_path / "behind.mcap"
+    small = {"writer": WriterOptions(compression="zstd", chunk_size_bytes=2000)}
+    summary = _record(behind, msgs, spill_bytes=1, **small)  # always "behind"
+    assert summary.error == "" and summary.uncompressed_chunks > 0
+    assert any("stored uncompressed" in line for line in summary.lines())
+    with open(behind, "rb") as f:
+        reader = mcap.reader.make_reader(f)
+        chunks = [c.compression for c in reader.get_summary().chunk_indexes]
+        got = [(ch.topic, m.data, m.log_time) for _, ch, m in reader.iter_messages()]
+    assert got == msgs
+    assert chunks.count("") == summary.uncompressed_chunks == len(chunks)
+
+    on_time = tmp_path / "on_time.mcap"
+    summary = _record(on_time, msgs, **small)
+    assert summary.uncompressed_chunks == 0
+    with open(on_time, "rb") as f:
+        reader = mcap.reader.make_reader(f)
+        assert {c.compression for c in reader.get_summary().chunk_indexes} == {"zstd"}

@@ -43,4 +43,5 @@ def main(args: argparse.Namespace) -> int:
         pipeline_path=pipeline.path,
         hand_path=pipeline.hand_path(),
         pipeline_nodes={n: node.type for n, node in pipeline.spec.nodes.items()},
+        background=getattr(module, "BACKGROUND", False),
     )

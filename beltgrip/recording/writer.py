@@ -169,6 +169,12 @@ class WriterOptions:
     and the unit a corrupted byte destroys.
     """
 
+    # Chosen by measurement (`python -m beltgrip.bench.recorder`, its `compressions`; the
+    # figures are in docs/benchmarks.md): zstd 1 has the best ratio of those compared
+    # (2.5x on noisy 848x480 colour + depth) for no more CPU than the faster modes, whose
+    # ratio is 1.4-1.5x. Storing uncompressed takes half the CPU but writes 2.5x the
+    # bytes, and cost the 90 fps loop more (e2e p99 ~11 ms against ~7.5 ms) than
+    # compressing did.
     compression: Compression = "zstd"
     compression_level: int = 1
     compression_threads: int = 0
@@ -223,6 +229,10 @@ class McapWriter:
         self.options = options or WriterOptions()
         self._on_chunk_written = on_chunk_written
         self._comp_name, self._compress = _compressor(self.options)
+        # True while the recorder is behind: chunks are stored as they are (see
+        # Recorder._run), at the disk's speed instead of the compressor's
+        self.store_uncompressed = False
+        self.uncompressed_chunks = 0
         try:
             self._f: BinaryIO = open(self.path, "wb")  # noqa: SIM115 (closed in close())
         except OSError as exc:
@@ -354,8 +364,12 @@ class McapWriter:
         self._parts.clear()
         counts, self._chunk_counts = self._chunk_counts, {}
         crc = zlib.crc32(records)
-        compressed = self._compress(records)
-        comp = self._comp_name.encode()
+        if self.store_uncompressed and self._comp_name:
+            comp_name, compressed = "", records
+            self.uncompressed_chunks += 1
+        else:
+            comp_name, compressed = self._comp_name, self._compress(records)
+        comp = comp_name.encode()
         body_len = 8 + 8 + 8 + 4 + 4 + len(comp) + 8 + len(compressed)
         offset = self._f.tell()
         self._f.write(
@@ -391,7 +405,7 @@ class McapWriter:
                 chunk_length=chunk_length,
                 message_index_offsets=offsets,
                 message_index_length=len(b),
-                compression=self._comp_name,
+                compression=comp_name,
                 compressed_size=len(compressed),
                 uncompressed_size=len(records),
             )
@@ -569,8 +583,16 @@ class RecorderOptions:
     split_duration_s: float | None = None
     queue_bytes: int = 256 * 1024 * 1024
     on_full: Literal["block", "drop"] = "drop"
+    # Behind by more than this (received, not yet written): chunks are stored
+    # uncompressed until the queue is below it again, so a writer that cannot compress as
+    # fast as the camera sends (a busy machine, the recorder at the lowest CPU priority)
+    # catches up at the disk's speed, about 25x the compressor's on two cores, instead of
+    # filling its memory queue and dropping. The file grows; nothing is lost.
+    spill_bytes: int = 32 * 1024 * 1024
 
     def __post_init__(self) -> None:
+        if self.spill_bytes <= 0:
+            raise WriterError(f"spill_bytes must be > 0, got {self.spill_bytes}")
         if self.split_bytes is not None and self.split_bytes <= 0:
             raise WriterError(f"split_bytes must be > 0, got {self.split_bytes}")
         if self.split_duration_s is not None and not self.split_duration_s > 0:
@@ -591,6 +613,7 @@ class RecordingSummary:
     error: str = ""
     max_queue_bytes: int = 0
     blocked: int = 0
+    uncompressed_chunks: int = 0  # stored as they were, to catch up (spill_bytes)
 
     def lines(self) -> list[str]:
         """The table printed when the recorder stops.
@@ -637,6 +660,11 @@ class RecordingSummary:
             )
         if self.blocked:
             out.append(f"queue full {self.blocked} times: the producer was held back")
+        if self.uncompressed_chunks:
+            out.append(
+                f"{self.uncompressed_chunks} chunks stored uncompressed to catch up (the "
+                "writer fell behind the compressor): a larger file, nothing lost"
+            )
         if self.error:
             out.append(f"ERROR: {self.error}")
         return out
@@ -662,6 +690,7 @@ class Recorder:
         self._queued_bytes = 0
         self.max_queue_bytes = 0
         self.blocked = 0
+        self.uncompressed_chunks = 0  # of closed files (McapWriter counts the open one)
         self._closing = False
         self.error = ""
         self._stats: dict[str, TopicStats] = {}
@@ -766,6 +795,7 @@ class Recorder:
         }
         w.add_metadata(META_STOP, meta)
         w.close()
+        self.uncompressed_chunks += w.uncompressed_chunks
         self._writer = None
 
     def _channel(self, key: str) -> int:
@@ -824,6 +854,13 @@ class Recorder:
             self._close_file(nxt)
             self._open_file()
 
+    def _spill_if_behind(self) -> None:
+        """Store chunks uncompressed while more than `spill_bytes` wait (RecorderOptions)."""
+        with self._cv:
+            behind = self._queued_bytes > self.options.spill_bytes
+        if self._writer is not None:
+            self._writer.store_uncompressed = behind
+
     def _run(self) -> None:
         period = min(0.1, self.options.writer.chunk_duration_s / 4)
         while True:
@@ -835,6 +872,7 @@ class Recorder:
                 closing = self._closing
             handed = 0  # messages of the batch given to the writer
             try:
+                self._spill_if_behind()
                 for i, (key, data, t) in enumerate(batch):
                     self._write_one(key, data, t)
                     handed = i + 1
@@ -843,9 +881,11 @@ class Recorder:
                         self._cv.notify_all()
                     if i % 8 == 7:
                         self._maybe_split()
+                        self._spill_if_behind()
                 assert self._writer is not None
                 self._writer.poll()
                 self._maybe_split()
+                self._spill_if_behind()
             except Exception as exc:  # disk full, I/O error: stop writing, count the rest
                 with self._cv:
                     self.error = f"{type(exc).__name__}: {exc}"
@@ -879,4 +919,5 @@ class Recorder:
             error=self.error,
             max_queue_bytes=self.max_queue_bytes,
             blocked=self.blocked,
+            uncompressed_chunks=self.uncompressed_chunks,
         )
