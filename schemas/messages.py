@@ -210,6 +210,11 @@ class HandCommand(Message):
     deadline_ns: int
     method: str = ""
     phase: str = ""
+    # The seq of the hand state the step was planned with (-1: a hold, which plans nothing).
+    # On a bus the controller's newest state is whatever arrived first, and the recorder
+    # cannot tell which that was from its own receive order (each publisher reaches it by
+    # its own link); `beltgrip regress` replays the step with this state.
+    state_seq: int = -1
 
     def __post_init__(self) -> None:
         if not (self.finger_vel_mm_s.finite() and self.belt_vel_mm_s.finite()):

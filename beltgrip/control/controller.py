@@ -521,6 +521,7 @@ class Controller:
             deadline_ns=header.stamp_ns + self.validity_ns,
             method=self.params.method,
             phase="rotating",
+            state_seq=state.header.seq,
         )
         return cmd, LR(vfl * dt, vfr * dt), LR(vbl * dt, vbr * dt)
 

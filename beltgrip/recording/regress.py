@@ -17,10 +17,12 @@ replay's own is reading the recorded order back into what each node had received
   causal (each publisher reaches it by its own link: observation 47 was seen logged after
   hand state 48, which the simulator only published after command 47), so the step is
   replayed at the recorded command's position (the controller's own publishing order)
-  with the latest hand state logged before the earlier of the recorded observation and
-  command. This reproduces the reference sessions exactly; an exact rule needs the hand
-  state's seq in ControllerState (asked of the lead). A recording without commands has
-  each step replayed right after perception;
+  with the hand state the command names (`HandCommand.state_seq`), waiting for it if the
+  recorder logged it later. A recording made before commands carried it (state_seq -1)
+  gets the latest hand state logged before the earlier of the recorded observation and
+  command, which reproduced those sessions, but not every session of peers that link
+  directly (sim.toml's bus). A recording without commands has each step replayed right
+  after perception;
 - the controller node's watchdog (`no_observation` holds, wall-clock driven) is replayed
   where the recording has one, with the recorded header: a hold forgets the previous
   frame, so leaving it out would change the next frame's eq. (10) cancellation.
@@ -32,7 +34,9 @@ Tolerances (`Tolerances`): by default none. The logic is deterministic (no wall 
 randomness: the controller's dt comes from stamps), so unchanged code on the same inputs
 gives the same bytes, and any difference is a change of behaviour. Two exceptions:
 - `perception.object.processing_ms` is the wall time the step took, a measurement, not a
-  result: never compared;
+  result: never compared; nor `control.command.state_seq`, the pairing's input (above);
+  a recorded message is compared as decoded by today's schema, so a field added since
+  (with its default) is no difference;
 - `atol` (default 0) admits float differences for a recording made on another machine,
   where OpenCV's SIMD paths may round the last bits differently. Use it knowingly.
 
@@ -87,7 +91,7 @@ class Tolerances:
     """What may differ between a recorded and a reproduced message (see module doc)."""
 
     atol: float = 0.0
-    ignore: tuple[str, ...] = ("perception.object.processing_ms",)
+    ignore: tuple[str, ...] = ("perception.object.processing_ms", "control.command.state_seq")
 
     def __post_init__(self) -> None:
         if not (self.atol >= 0 and math.isfinite(self.atol)):
@@ -390,7 +394,7 @@ class Comparer:
         rec = decode(self.type, rec_bytes, f"recorded {self.topic}")
         if self.ignore:
             prod = msgspec.structs.replace(prod, **{k: getattr(rec, k) for k in self.ignore})
-        if encode(prod) == rec_bytes:
+        if encode(prod) == encode(rec):
             d.identical += 1
             return
         found: dict[str, float | None] = {}
@@ -452,9 +456,11 @@ class _Replay:
         self.observations: dict[int, list[ObjectObservation]] = defaultdict(list)
         # recorded controller outputs waiting for their input: (seq, hand state, header
         # of a watchdog hold or None), in the controller's own publishing order
-        self.requests: deque[tuple[int, HandState | None, Header | None]] = deque()
+        self.requests: deque[tuple[int, HandState | int | None, Header | None]] = deque()
         # the hand state as of each recorded observation, until its command comes
         self.state_at_obs: dict[int, deque[HandState | None]] = defaultdict(deque)
+        # every hand state logged so far, by seq (a command names the one it used)
+        self.states: dict[int, HandState] = {}
         self.obs_to_skip: Counter[int] = Counter()
         self.out: list[tuple[str, Message]] = []
 
@@ -462,6 +468,11 @@ class _Replay:
     def state(self) -> HandState | None:
         """The latest hand state logged so far."""
         return self.loop.control.latest
+
+    def add_state(self, state: HandState) -> None:
+        self.loop.add_state(state)
+        self.states[state.header.seq] = state
+        self._drain()  # a step may have waited for this state
 
     def _info_for(self, img: Image) -> CameraInfo | None:
         """The newest camera info stamped at or before the frame. Not the file order: the
@@ -493,11 +504,11 @@ class _Replay:
             self.state_at_obs[seq].append(self.state)
 
     def command(self, cmd: HandCommand) -> bool:
-        """A recorded command: the controller node stepped (or held) here. The hand state
-        it used is the latest one logged before the earlier of the recorded observation
-        and the recorded command (both arrive at the recorder after the controller had
-        them, by different links, so the earlier one bounds it better). True for a
-        watchdog hold."""
+        """A recorded command: the controller node stepped (or held) here, with the hand
+        state it names (`state_seq`), or, in a recording from before commands named it,
+        the latest one logged before the earlier of the recorded observation and the
+        recorded command (both arrive at the recorder after the controller had them, by
+        different links, so the earlier one bounds it better). True for a watchdog hold."""
         seq = cmd.header.seq
         if cmd.phase == WATCHDOG_PHASE:
             self.requests.append((seq, self.state, cmd.header))
@@ -508,7 +519,8 @@ class _Replay:
             else:
                 state = self.state
                 self.obs_to_skip[seq] += 1
-            self.requests.append((seq, state, None))
+            # where the command names its state, that one (an int: looked up when drained)
+            self.requests.append((seq, cmd.state_seq if cmd.state_seq >= 0 else state, None))
         self._drain()
         return cmd.phase == WATCHDOG_PHASE
 
@@ -522,6 +534,10 @@ class _Replay:
                 q = self.observations.get(seq)
                 if not q:
                     return  # its frame has not been replayed yet (or is not recorded)
+                if isinstance(state, int):  # the seq the command names
+                    if state not in self.states:
+                        return  # the recorder logged that state after the command
+                    state = self.states[state]
                 self._control(q.pop(0), state)
             self.requests.popleft()
 
@@ -591,7 +607,7 @@ def _regress_open(
             elif t == "camera.depth":
                 run.depth = decode(Image, m.data, where)
             elif t == "hand.state":
-                run.loop.add_state(decode(HandState, m.data, where))
+                run.add_state(decode(HandState, m.data, where))
             elif t in comp:
                 comp[t].add_recorded(m.data, where)
                 if t == "perception.object":
