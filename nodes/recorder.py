@@ -1,6 +1,6 @@
 """The recorder node: every topic of the namespace (or a filtered set) into MCAP.
 
-Thin shell around `beltgrip.recording.writer.Recorder`: a raw subscription to the
+Thin shell around `beltgrip.recording.recorder.Recorder`: a raw subscription to the
 namespace wildcard hands each sample's bytes, untouched, to the recorder's queue; a tick
 publishes the per-topic counts into the node's status counters (`recorded:<key>`,
 `lost:<key>`, `dropped:<key>`, `skipped:<key>`, `seq_jumps:<key>`) and gauges
@@ -21,15 +21,10 @@ from typing import Literal
 import msgspec
 
 from beltgrip.bus.runtime import NodeContext
+from beltgrip.recording.mcap_writer import WriterError, WriterOptions
+from beltgrip.recording.provenance import provenance
 from beltgrip.recording.reader import TopicFilter
-from beltgrip.recording.writer import (
-    Recorder,
-    RecorderOptions,
-    TopicStats,
-    WriterError,
-    WriterOptions,
-    provenance,
-)
+from beltgrip.recording.recorder import Recorder, RecorderOptions, TopicStats
 from beltgrip.schemas import topics
 
 STOP_RANK = 8  # after every node it records, before the router (9)
@@ -45,7 +40,7 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     output: str = "runs/session-{time}.mcap"
     include: list[str] = []  # glob patterns on topic names or keys; empty: all
     exclude: list[str] = []
-    # chosen by measurement: beltgrip/recording/writer.py, WriterOptions
+    # chosen by measurement: beltgrip/recording/mcap_writer.py, WriterOptions
     compression: Literal["zstd", "lz4", "none"] = WriterOptions().compression
     compression_level: int = WriterOptions().compression_level
     compression_threads: int = 0

@@ -23,6 +23,7 @@ import zenoh
 
 from beltgrip.bus.runtime import NodeContext, publisher_qos
 from beltgrip.recording.reader import McapFile, RecordingError, TopicFilter, open_recording
+from beltgrip.recording.recorder import read_header
 from beltgrip.recording.replay import (
     Player,
     PlayerControl,
@@ -31,7 +32,6 @@ from beltgrip.recording.replay import (
     ReplayOptions,
     schedule,
 )
-from beltgrip.recording.writer import read_header
 from beltgrip.schemas import topics
 
 STOP_RANK = 0  # a source: stops first

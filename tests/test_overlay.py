@@ -17,7 +17,7 @@ from beltgrip.hand import load_hand
 from beltgrip.perception import overlay as ov
 from beltgrip.perception import synthetic as syn
 from beltgrip.perception.pipeline import Perception, PerceptionParams
-from beltgrip.recording.writer import Recorder
+from beltgrip.recording.recorder import Recorder
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import encode
 from beltgrip.schemas.messages import Header

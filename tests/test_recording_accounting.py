@@ -20,8 +20,8 @@ from test_recording_data import command, hand_state, image
 from beltgrip.cli import main as cli
 from beltgrip.nodes.recorder import status_counters, status_gauges
 from beltgrip.recording.accounting import COUNTER_MAX, MAX_SEQ_GAP, SeqCount
+from beltgrip.recording.recorder import Recorder
 from beltgrip.recording.tools import channel_losses, info
-from beltgrip.recording.writer import Recorder
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode, encode
 from beltgrip.schemas.messages import (

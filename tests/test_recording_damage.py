@@ -15,9 +15,10 @@ from mcap.stream_reader import StreamReader
 from test_recording_data import session
 
 from beltgrip.cli import main as cli
+from beltgrip.recording.mcap_writer import WriterOptions
 from beltgrip.recording.reader import McapFile, RecordingError, open_recording
+from beltgrip.recording.recorder import Recorder, RecorderOptions
 from beltgrip.recording.tools import info, recover
-from beltgrip.recording.writer import Recorder, RecorderOptions, WriterOptions
 
 
 @pytest.fixture
@@ -125,7 +126,8 @@ def test_damaged_file_is_refused_by_strict_readers(good, tmp_path: Path) -> None
 
 CHILD = r"""
 import sys, time
-from beltgrip.recording.writer import Recorder, RecorderOptions, WriterOptions
+from beltgrip.recording.recorder import Recorder, RecorderOptions
+from beltgrip.recording.mcap_writer import WriterOptions
 from beltgrip.schemas import topics
 sys.path.insert(0, sys.argv[2])
 from test_recording_data import image

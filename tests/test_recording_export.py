@@ -12,7 +12,7 @@ import numpy as np
 from test_recording_data import session
 
 from beltgrip.cli import main as cli
-from beltgrip.recording.writer import Recorder
+from beltgrip.recording.recorder import Recorder
 
 
 def _rec(tmp_path: Path) -> Path:

@@ -16,9 +16,10 @@ import pytest
 from test_recording_data import session
 
 from beltgrip.recording import reader
+from beltgrip.recording.mcap_writer import WriterOptions
 from beltgrip.recording.reader import McapFile, TopicFilter
+from beltgrip.recording.recorder import Recorder, RecorderOptions
 from beltgrip.recording.tools import info
-from beltgrip.recording.writer import Recorder, RecorderOptions, WriterOptions
 
 
 @pytest.fixture

@@ -14,7 +14,7 @@ from helpers import client_session, endpoint, launch, wait_until, write_pipeline
 
 from beltgrip.nodes.test_pattern import make_frame
 from beltgrip.recording.reader import TopicFilter, open_recording
-from beltgrip.recording.writer import Recorder
+from beltgrip.recording.recorder import Recorder
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode, encode
 from beltgrip.schemas.messages import Image, NodeStatus

@@ -9,6 +9,7 @@ from helpers import write_pipeline
 from test_recording_data import session
 
 from beltgrip.recording.reader import open_recording
+from beltgrip.recording.recorder import Recorder
 from beltgrip.recording.replay import (
     Player,
     PlayerControl,
@@ -17,7 +18,6 @@ from beltgrip.recording.replay import (
     remap_key,
     schedule,
 )
-from beltgrip.recording.writer import Recorder
 
 
 @pytest.fixture

@@ -12,13 +12,8 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from test_recording_data import hand_state, image, session
 
-from beltgrip.recording.writer import (
-    Recorder,
-    RecorderOptions,
-    WriterError,
-    WriterOptions,
-    split_path,
-)
+from beltgrip.recording.mcap_writer import WriterError, WriterOptions
+from beltgrip.recording.recorder import Recorder, RecorderOptions, split_path
 from beltgrip.schemas import topics
 
 
@@ -173,7 +168,7 @@ def test_drop_mode_counts_what_it_drops(tmp_path: Path) -> None:
 
 
 def test_queued_messages_are_not_counted_as_lost_while_recording() -> None:
-    from beltgrip.recording.writer import TopicStats
+    from beltgrip.recording.recorder import TopicStats
 
     s = TopicStats(received=10, written=7, dropped=1, seq_gaps=2)
     assert (s.lost, s.pending, s.lost_at_close) == (3, 2, 5)

@@ -10,8 +10,8 @@ import pytest
 
 from beltgrip.commands import regress as cmd
 from beltgrip.recording.reader import RecordingError
+from beltgrip.recording.recorder import Recorder
 from beltgrip.recording.regress import RegressError, regress_file
-from beltgrip.recording.writer import Recorder
 
 RECORDINGS = Path(__file__).resolve().parent.parent / "recordings"
 

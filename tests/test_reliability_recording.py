@@ -20,9 +20,10 @@ import pytest
 from test_recording_data import session
 
 from beltgrip.cli import main as cli
+from beltgrip.recording.mcap_writer import WriterOptions
 from beltgrip.recording.reader import open_recording
+from beltgrip.recording.recorder import Recorder, RecorderOptions
 from beltgrip.recording.tools import recover
-from beltgrip.recording.writer import Recorder, RecorderOptions, WriterOptions
 from beltgrip.schemas.codec import decode
 from beltgrip.schemas.messages import Image
 
@@ -31,7 +32,8 @@ LIMIT = 3_000_000  # bytes the "disk" takes
 CHILD = textwrap.dedent(
     """
     import json, os, resource, signal, sys, time
-    from beltgrip.recording.writer import Recorder, RecorderOptions, WriterOptions
+    from beltgrip.recording.recorder import Recorder, RecorderOptions
+    from beltgrip.recording.mcap_writer import WriterOptions
     from beltgrip.schemas import topics
     from beltgrip.schemas.codec import encode
     from beltgrip.schemas.messages import Header, Image

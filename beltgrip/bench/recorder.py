@@ -10,7 +10,7 @@ real sensor, the hard case) and `flat` (a clean render, as from the simulator). 
 run is unpaced, to show the headroom.
 
 Then `compressions`: the noisy case at 90 fps once per compression in COMPARED, the
-measurement the recorder's default (recording/writer.py, WriterOptions) is chosen by,
+measurement the recorder's default (recording/mcap_writer.py, WriterOptions) is chosen by,
 beside the recorder's CPU budget (BUDGET_CORE_FRACTION).
 
     python -m beltgrip.bench.recorder [--seconds 5] [--compression zstd] [--level 1]
@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from beltgrip.hand import load_hand
-from beltgrip.recording.writer import Recorder, RecorderOptions, WriterOptions
+from beltgrip.recording.mcap_writer import WriterOptions
+from beltgrip.recording.recorder import Recorder, RecorderOptions
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import encode
 from beltgrip.schemas.messages import Header, Image

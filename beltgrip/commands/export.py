@@ -17,9 +17,9 @@ import argparse
 import sys
 
 from beltgrip.commands._args import inputs_exist
+from beltgrip.recording.mcap_writer import WriterError
 from beltgrip.recording.reader import RecordingError, TopicFilter
 from beltgrip.recording.tools import export_foxglove, export_mp4
-from beltgrip.recording.writer import WriterError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -16,9 +16,9 @@ import argparse
 import sys
 
 from beltgrip.commands._args import inputs_exist
+from beltgrip.recording.mcap_writer import WriterError, WriterOptions
 from beltgrip.recording.reader import RecordingError
 from beltgrip.recording.tools import recover
-from beltgrip.recording.writer import WriterError, WriterOptions
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

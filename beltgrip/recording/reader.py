@@ -40,7 +40,8 @@ import mcap.reader
 from mcap.opcode import Opcode
 from mcap.summary import Summary
 
-from beltgrip.recording.writer import MAGIC, META_START, META_STOP
+from beltgrip.recording.mcap_writer import MAGIC
+from beltgrip.recording.provenance import META_START, META_STOP
 
 _KNOWN_OPCODES = {int(o) for o in Opcode}
 _RESYNC_RE = re.compile(rb"[\x03\x04\x06\x0c\x0f]")  # schema, channel, chunk, metadata, end

@@ -62,8 +62,8 @@ import msgspec
 from beltgrip.hand import ConfigError, HandConfig, load_hand
 from beltgrip.lockstep import WATCHDOG_PHASE, Lockstep
 from beltgrip.pipeline import Pipeline, load_pipeline, parse_pipeline
+from beltgrip.recording.provenance import META_START
 from beltgrip.recording.reader import McapFile, RecordedMessage, RecordingError, open_recording
-from beltgrip.recording.writer import META_START
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import MessageError, decode, encode, to_builtins
 from beltgrip.schemas.messages import (

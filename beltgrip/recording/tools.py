@@ -17,6 +17,8 @@ from typing import Any
 import msgspec
 
 from beltgrip.recording.accounting import SeqCount, saturating_add, seq_is_copied
+from beltgrip.recording.mcap_writer import McapWriter, WriterOptions
+from beltgrip.recording.provenance import META_START, META_STOP, wall_time_iso
 from beltgrip.recording.reader import (
     ChannelInfo,
     McapFile,
@@ -24,13 +26,6 @@ from beltgrip.recording.reader import (
     RecordingError,
     TopicFilter,
     open_recording,
-)
-from beltgrip.recording.writer import (
-    META_START,
-    META_STOP,
-    McapWriter,
-    WriterOptions,
-    wall_time_iso,
 )
 from beltgrip.schemas.codec import MessageError, decode
 from beltgrip.schemas.messages import (
