@@ -100,7 +100,7 @@ def test_atol_admits_small_float_differences(monkeypatch: pytest.MonkeyPatch) ->
     contact geometry amplifies it, which is why the default is exact, not "small")."""
     orig = equations.eq1_radius_mm
     monkeypatch.setattr(equations, "eq1_radius_mm", lambda *a: orig(*a) * (1 + 1e-9))
-    from beltgrip.recording.regress import Tolerances
+    from beltgrip.recording.regress_compare import Tolerances
 
     exact = regress_file(predicting())
     loose = regress_file(predicting(), Tolerances(atol=1e-3))
@@ -113,7 +113,7 @@ def test_the_processes_over_the_bus_reproduce_the_recording() -> None:
     Zenoh (replayer in lock-step): observations, commands and controller states come back
     with the recorded bytes (the controller pairs each frame with a hand state at least as
     new as it, and its watchdog never answers a frame, so the bus adds no freedom)."""
-    from beltgrip.recording.regress import regress_over_bus
+    from beltgrip.recording.regress_bus import regress_over_bus
 
     rep = regress_over_bus(smallest(), timeout_s=60.0)
     assert not rep.regressed, rep.text()

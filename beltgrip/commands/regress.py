@@ -101,12 +101,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from beltgrip.recording.reader import RecordingError
-    from beltgrip.recording.regress import (
-        RegressError,
-        Tolerances,
-        recording_files,
-        regress_file,
-    )
+    from beltgrip.recording.regress import RegressError, recording_files, regress_file
+    from beltgrip.recording.regress_compare import Tolerances
     from beltgrip.schemas.codec import MessageError
 
     try:
@@ -123,7 +119,7 @@ def main(args: argparse.Namespace) -> int:
     for path in files:
         try:
             if args.bus:
-                from beltgrip.recording.regress import regress_over_bus
+                from beltgrip.recording.regress_bus import regress_over_bus
 
                 rep = regress_over_bus(
                     path, tol, args.pipeline, overrides, args.allow_damaged, args.timeout

@@ -10,8 +10,9 @@ hardware-in-the-loop run), and a writer thread decodes only each message's heade
 stamp) and writes it. Per topic it counts received, written (in a chunk that reached
 the file), dropped, and the seq accounting of beltgrip/recording/accounting.py (gaps
 lost on the bus with the time they span, apart from a node's intended skips and from
-reset or forged seqs), so nothing is lost silently and nothing intended reads as a loss; the counts are readable
-live (`stats()`) and stored in the file's metadata on close.
+reset or forged seqs), so nothing is lost silently and nothing intended reads as a
+loss; the counts are readable live (`stats()`) and stored in the file's metadata on
+close.
 
 File contents (what `beltgrip info` and independent readers see):
 - one channel per concrete key (e.g. `hand0/camera/color`), message encoding `msgpack`,

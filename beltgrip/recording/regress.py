@@ -27,18 +27,8 @@ replay's own is reading the recorded order back into what each node had received
   where the recording has one, with the recorded header: a hold forgets the previous
   frame, so leaving it out would change the next frame's eq. (10) cancellation.
 
-Matching: produced and recorded messages are paired by (header seq, occurrence), per
-topic (the simulator's start-up handshake repeats frame 0, so a seq can occur twice).
-
-Tolerances (`Tolerances`): by default none. The logic is deterministic (no wall clock, no
-randomness: the controller's dt comes from stamps), so unchanged code on the same inputs
-gives the same bytes, and any difference is a change of behaviour. Two exceptions:
-- `perception.object.processing_ms` is the wall time the step took, a measurement, not a
-  result: never compared; nor `control.command.state_seq`, the pairing's input (above);
-  a recorded message is compared as decoded by today's schema, so a field added since
-  (with its default) is no difference;
-- `atol` (default 0) admits float differences for a recording made on another machine,
-  where OpenCV's SIMD paths may round the last bits differently. Use it knowingly.
+The comparison (pairing, tolerances, the report): beltgrip/recording/regress_compare.py;
+the same replay through processes: beltgrip/recording/regress_bus.py.
 
 Damage: a file with unreadable parts is refused unless `allow_damaged`; then the
 messages up to the first damage are compared and the rest is reported as not compared
@@ -48,12 +38,11 @@ messages up to the first damage are compared and the rest is reported as not com
 from __future__ import annotations
 
 import json
-import math
 import tempfile
 import tomllib
 from collections import Counter, defaultdict, deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -63,9 +52,10 @@ from beltgrip.hand import ConfigError, HandConfig, load_hand
 from beltgrip.lockstep import WATCHDOG_PHASE, Lockstep
 from beltgrip.pipeline import Pipeline, load_pipeline, parse_pipeline
 from beltgrip.recording.provenance import META_START
-from beltgrip.recording.reader import McapFile, RecordedMessage, RecordingError, open_recording
+from beltgrip.recording.reader import McapFile, RecordedMessage, open_recording
+from beltgrip.recording.regress_compare import COMPARED, Comparer, RegressReport, Tolerances
 from beltgrip.schemas import topics
-from beltgrip.schemas.codec import MessageError, decode, encode, to_builtins
+from beltgrip.schemas.codec import MessageError, decode
 from beltgrip.schemas.messages import (
     CameraInfo,
     HandCommand,
@@ -77,137 +67,11 @@ from beltgrip.schemas.messages import (
 )
 
 INPUTS = ("camera.color", "camera.depth", "camera.info", "hand.state")
-COMPARED = ("perception.object", "control.command", "control.state")
-MAX_EXAMPLES = 5
 
 
 class RegressError(Exception):
     """A recording that cannot be regressed (unreadable, no pipeline, no inputs); the text
     names the file and what is missing."""
-
-
-@dataclass(frozen=True)
-class Tolerances:
-    """What may differ between a recorded and a reproduced message (see module doc)."""
-
-    atol: float = 0.0
-    ignore: tuple[str, ...] = ("perception.object.processing_ms", "control.command.state_seq")
-
-    def __post_init__(self) -> None:
-        if not (self.atol >= 0 and math.isfinite(self.atol)):
-            raise ValueError(f"atol must be a finite number >= 0, got {self.atol}")
-
-
-@dataclass
-class TopicDiff:
-    """The comparison of one output topic."""
-
-    topic: str
-    recorded: int = 0
-    produced: int = 0
-    identical: int = 0  # same bytes (after the ignored fields)
-    within_tol: int = 0  # different bytes, every float within atol
-    differ: int = 0
-    only_recorded: int = 0  # recorded, but the replay produced nothing with that seq
-    only_produced: int = 0  # produced, but nothing recorded with that seq
-    fields: Counter[str] = field(default_factory=Counter)  # field -> messages differing
-    max_abs: dict[str, float] = field(default_factory=dict)
-    examples: list[str] = field(default_factory=list)
-
-    @property
-    def compared(self) -> int:
-        return self.identical + self.within_tol + self.differ
-
-    @property
-    def regressed(self) -> bool:
-        # `only_produced` is no regression by itself: the last frames of a session are
-        # often not answered before the pipeline stopped (the recording ends first).
-        return bool(self.differ or self.only_recorded)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "topic": self.topic,
-            "recorded": self.recorded,
-            "produced": self.produced,
-            "compared": self.compared,
-            "identical": self.identical,
-            "within_tolerance": self.within_tol,
-            "differ": self.differ,
-            "only_recorded": self.only_recorded,
-            "only_produced": self.only_produced,
-            "fields": dict(self.fields.most_common()),
-            "max_abs": self.max_abs,
-            "examples": self.examples,
-        }
-
-
-@dataclass
-class RegressReport:
-    file: str
-    mode: str = "in-process"
-    topics: dict[str, TopicDiff] = field(default_factory=dict)
-    frames: int = 0  # colour frames replayed
-    watchdog_holds: int = 0  # recorded no_observation holds replayed
-    extra_holds: int = 0  # --bus: watchdog holds the replay produced (not compared)
-    params_from: str = ""
-    damage: list[str] = field(default_factory=list)
-    stopped_at_damage: str = ""
-
-    @property
-    def regressed(self) -> bool:
-        return any(t.regressed for t in self.topics.values())
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "file": self.file,
-            "mode": self.mode,
-            "regressed": self.regressed,
-            "frames": self.frames,
-            "watchdog_holds": self.watchdog_holds,
-            "extra_holds": self.extra_holds,
-            "params_from": self.params_from,
-            "damage": self.damage,
-            "stopped_at_damage": self.stopped_at_damage,
-            "topics": {k: v.to_dict() for k, v in self.topics.items()},
-        }
-
-    def text(self) -> str:
-        verdict = "REGRESSION" if self.regressed else "ok"
-        out = [
-            f"{self.file}: {verdict} ({self.mode}, {self.frames} frames, "
-            f"params from {self.params_from})"
-        ]
-        if self.watchdog_holds:
-            out.append(f"  {self.watchdog_holds} recorded watchdog holds replayed in place")
-        if self.extra_holds:
-            out.append(
-                f"  {self.extra_holds} watchdog holds on the bus that the recording does not "
-                "have (not compared; a stall > observation_timeout_s changes what follows)"
-            )
-        for d in self.damage:
-            out.append(f"  note: {d}")
-        if self.stopped_at_damage:
-            out.append(f"  compared up to the damage only: {self.stopped_at_damage}")
-        head = (
-            f"  {'topic':<20} {'recorded':>8} {'produced':>8} {'same':>6} {'~tol':>5} "
-            f"{'differ':>6} {'only rec':>8} {'only new':>8}"
-        )
-        out.append(head)
-        for t in self.topics.values():
-            out.append(
-                f"  {t.topic:<20} {t.recorded:>8} {t.produced:>8} {t.identical:>6} "
-                f"{t.within_tol:>5} {t.differ:>6} {t.only_recorded:>8} {t.only_produced:>8}"
-            )
-        for t in self.topics.values():
-            if t.fields:
-                fl = ", ".join(
-                    f"{k} ({n}" + (f", max |d| {t.max_abs[k]:.3g})" if k in t.max_abs else ")")
-                    for k, n in t.fields.most_common(8)
-                )
-                out.append(f"  {t.topic} fields that differ: {fl}")
-            for ex in t.examples:
-                out.append(f"    {ex}")
-        return "\n".join(out)
 
 
 # -- the session's configuration ---------------------------------------------------------------
@@ -308,118 +172,6 @@ def session_config(
 
 
 # -- comparing ---------------------------------------------------------------------------------
-def _diff(a: Any, b: Any, path: str, atol: float, out: dict[str, float | None]) -> None:
-    """Walk two to_builtins() trees; out[field] = max |float diff| (None: not numeric)."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        for k in a.keys() | b.keys():
-            _diff(a.get(k), b.get(k), f"{path}.{k}" if path else k, atol, out)
-        return
-    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
-        if len(a) != len(b):
-            out[f"{path} (length {len(a)} -> {len(b)})"] = None
-            return
-        for x, y in zip(a, b, strict=True):
-            _diff(x, y, path, atol, out)
-        return
-    num = (int, float)
-    if isinstance(a, num) and isinstance(b, num) and not isinstance(a, bool | str):
-        fa, fb = float(a), float(b)
-        if fa == fb or (math.isnan(fa) and math.isnan(fb)):
-            return
-        d = abs(fa - fb)
-        if isinstance(a, int) and isinstance(b, int) or not d <= atol:
-            prev = out.get(path, 0.0)
-            out[path] = max(prev or 0.0, d) if math.isfinite(d) else math.inf
-        return
-    if a != b:
-        out[path] = None
-
-
-def _short(v: Any) -> str:
-    s = repr(v)
-    return s if len(s) <= 60 else s[:57] + "..."
-
-
-class Comparer:
-    """Pairs produced and recorded messages of one topic by (seq, occurrence)."""
-
-    def __init__(self, topic: str, tol: Tolerances) -> None:
-        self.topic = topic
-        self.type = topics.topic(topic).type
-        self.tol = tol
-        self.ignore = [i.split(".")[-1] for i in tol.ignore if i.rsplit(".", 1)[0] == topic]
-        self.recorded: dict[tuple[Any, ...], list[bytes]] = defaultdict(list)
-        self.produced: dict[tuple[Any, ...], list[Message]] = defaultdict(list)
-        self.diff = TopicDiff(topic)
-
-    @staticmethod
-    def _key(msg: Message) -> tuple[Any, ...]:
-        h: Header = msg.header  # type: ignore[attr-defined]
-        watchdog = getattr(msg, "phase", "") == WATCHDOG_PHASE
-        return (watchdog, h.seq)
-
-    def add_recorded(self, data: bytes, where: str) -> None:
-        msg = decode(self.type, data, where)
-        self.recorded[self._key(msg)].append(data)
-        self.diff.recorded += 1
-
-    def add_produced(self, msg: Message) -> None:
-        self.produced[self._key(msg)].append(msg)
-        self.diff.produced += 1
-
-    def finish(self, skip_watchdog: bool = False) -> TopicDiff:
-        """Pair and compare. `skip_watchdog`: leave watchdog holds out on both sides (the
-        bus replay cannot reproduce when the wall-clock watchdog fired)."""
-        d = self.diff
-        for key in sorted(self.recorded.keys() | self.produced.keys()):
-            recs, prods = self.recorded.get(key, []), self.produced.get(key, [])
-            if skip_watchdog and key[0]:
-                d.produced -= len(prods)
-                d.recorded -= len(recs)
-                continue
-            for i in range(max(len(recs), len(prods))):
-                if i >= len(prods):
-                    d.only_recorded += 1
-                    if len(d.examples) < MAX_EXAMPLES:
-                        d.examples.append(f"seq {key[1]}: recorded, not reproduced")
-                    continue
-                if i >= len(recs):
-                    d.only_produced += 1
-                    continue
-                self._compare(key[1], recs[i], prods[i])
-        return d
-
-    def _compare(self, seq: int, rec_bytes: bytes, prod: Message) -> None:
-        d = self.diff
-        rec = decode(self.type, rec_bytes, f"recorded {self.topic}")
-        if self.ignore:
-            prod = msgspec.structs.replace(prod, **{k: getattr(rec, k) for k in self.ignore})
-        if encode(prod) == encode(rec):
-            d.identical += 1
-            return
-        found: dict[str, float | None] = {}
-        _diff(to_builtins(rec), to_builtins(prod), "", self.tol.atol, found)
-        if not found:
-            d.within_tol += 1
-            return
-        d.differ += 1
-        for k, v in found.items():
-            d.fields[k] += 1
-            if v is not None:
-                d.max_abs[k] = max(d.max_abs.get(k, 0.0), v)
-        if len(d.examples) < MAX_EXAMPLES:
-            rb, pb = to_builtins(rec), to_builtins(prod)
-            parts = []
-            for k in list(found)[:3]:
-                name = k.split(" ")[0]
-                parts.append(f"{k}: {_short(_get(rb, name))} -> {_short(_get(pb, name))}")
-            d.examples.append(f"seq {seq}: " + "; ".join(parts))
-
-
-def _get(tree: Any, dotted: str) -> Any:
-    for part in dotted.split("."):
-        tree = tree.get(part) if isinstance(tree, dict) else None
-    return tree
 
 
 # -- the in-process replay ---------------------------------------------------------------------
@@ -564,7 +316,8 @@ def regress_file(
         f.close()
 
 
-def _inventory(f: McapFile, cfg: SessionConfig) -> set[str]:
+def inventory(f: McapFile, cfg: SessionConfig) -> set[str]:
+    """The topics (names, not keys) of the session's namespace that the file holds."""
     name = _namespaced(f, cfg.namespace)
     have = set()
     for ch in f.channels.values():
@@ -587,7 +340,7 @@ def _regress_open(
     overrides: dict[str, dict[str, Any]] | None,
 ) -> RegressReport:
     cfg = session_config(f, pipeline, overrides)
-    have = _inventory(f, cfg)
+    have = inventory(f, cfg)
     rep = RegressReport(str(f.path), params_from=cfg.source, damage=list(f.report.problems))
     comp = {t: Comparer(t, tol) for t in COMPARED if t in have}
     name = _namespaced(f, cfg.namespace)
@@ -628,210 +381,6 @@ def _regress_open(
     return rep
 
 
-def compare_outputs(
-    recorded: McapFile, produced: list[tuple[str, bytes]], tol: Tolerances
-) -> dict[str, TopicDiff]:
-    """Compare a recording's outputs with messages from elsewhere (the --bus replay);
-    watchdog holds are left out on both sides."""
-    comp = {t: Comparer(t, tol) for t in COMPARED}
-    for m in recorded.messages():
-        t = m.channel.topic_name
-        if t in comp:
-            comp[t].add_recorded(m.data, f"{recorded.path}: {t} seq {m.sequence}")
-    for t, data in produced:
-        comp[t].add_produced(decode(comp[t].type, data, f"bus {t}"))
-    return {t: c.finish(skip_watchdog=True) for t, c in comp.items() if c.diff.recorded}
-
-
-def _bus_pipeline(cfg: SessionConfig, hand_file: Path, port: int) -> dict[str, Any]:
-    ep = f"tcp/127.0.0.1:{port}"
-    return {
-        "namespace": cfg.namespace,
-        "hand": str(hand_file),
-        "bus": {"connect": [ep]},
-        "nodes": {
-            "router": {"type": "router", "params": {"listen": [ep]}},
-            "perception": {
-                "type": "perception",
-                "params": {**msgspec.to_builtins(cfg.perception), "overlay_every": 0},
-            },
-            "controller": {"type": "controller", "params": msgspec.to_builtins(cfg.controller)},
-        },
-    }
-
-
-def regress_over_bus(
-    path: str | Path,
-    tol: Tolerances | None = None,
-    pipeline: str | Path | None = None,
-    overrides: dict[str, dict[str, Any]] | None = None,
-    allow_damaged: bool = False,
-    timeout_s: float = 120.0,
-) -> RegressReport:
-    """The same comparison through processes: `beltgrip launch` of router, perception and
-    controller (the session's parameters), then `beltgrip replay --lockstep` of the
-    recorded inputs; the outputs are collected from the bus by a client session.
-
-    Lock-step answer: control.command, so the replayer sends frame k+1's hand state only
-    after the controller has answered frame k: the order is causal, as with the simulator
-    (waiting for perception's answer instead let the next hand state race the observation
-    to the controller by another route, and a frame was paired with the next state now
-    and then). The controller's watchdog holds carry the last answered seq, so none can be
-    taken for an answer. The last answers are awaited here, on the
-    collected commands, not by the replayer. Overlays are switched off (not compared).
-    """
-    import signal
-    import socket
-    import subprocess
-    import sys
-    import threading
-    import time
-
-    import zenoh
-
-    from beltgrip.bus.runtime import BusConfig, zenoh_config
-    from beltgrip.launch import wait_for_endpoint
-    from beltgrip.schemas.messages import NodeStatus
-
-    tol = tol or Tolerances()
-    f = open_recording(path, allow_damaged=allow_damaged)
-    try:
-        cfg = session_config(f, pipeline, overrides)
-        have = _inventory(f, cfg)
-        expected = sum(
-            1
-            for m in f.messages()
-            if m.channel.topic_name == "control.command"
-            and decode(HandCommand, m.data).phase != WATCHDOG_PHASE
-        )
-        rep = RegressReport(str(f.path), "bus", params_from=cfg.source)
-        rep.damage = list(f.report.problems)
-        with socket.socket() as sock:
-            sock.bind(("127.0.0.1", 0))
-            port = sock.getsockname()[1]
-        got: list[tuple[str, bytes]] = []
-        running: set[str] = set()
-        lock = threading.Lock()
-        with tempfile.TemporaryDirectory(prefix="beltgrip-regress-") as tmp:
-            hand_file = Path(tmp) / "hand.toml"
-            hand_file.write_text(cfg.hand_text)
-            pipe = Path(tmp) / "regress.json"
-            pipe.write_text(json.dumps(_bus_pipeline(cfg, hand_file, port), indent=2))
-            cmd = [sys.executable, "-m", "beltgrip.cli"]
-            launcher = subprocess.Popen(
-                [*cmd, "launch", str(pipe)],
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-            )
-            session = None
-            try:
-                ep = f"tcp/127.0.0.1:{port}"
-                if not wait_for_endpoint(ep, 30.0):
-                    raise RegressError(f"{path}: --bus: the router did not come up on {ep}")
-                bus = BusConfig("client", (ep,), zenoh_config={"connect/timeout_ms": 30000})
-                session = zenoh.open(zenoh_config(bus))
-                subs = []
-                for t in COMPARED:
-
-                    def keep(sample: zenoh.Sample, t: str = t) -> None:
-                        with lock:
-                            got.append((t, bytes(sample.payload.to_bytes())))
-
-                    subs.append(session.declare_subscriber(topics.wildcard(t, cfg.namespace), keep))
-
-                def status(sample: zenoh.Sample) -> None:
-                    try:
-                        st = decode(NodeStatus, sample.payload.to_bytes())
-                    except MessageError:
-                        return
-                    if st.state == "running":
-                        with lock:
-                            running.add(st.node)
-
-                subs.append(
-                    session.declare_subscriber(
-                        topics.wildcard("node.status", cfg.namespace), status
-                    )
-                )
-                deadline = time.monotonic() + timeout_s
-                while not {"perception", "controller"} <= running:
-                    if time.monotonic() > deadline or launcher.poll() is not None:
-                        raise RegressError(
-                            f"{path}: --bus: the perception and controller nodes did not come "
-                            f"up (running: {sorted(running)})"
-                        )
-                    time.sleep(0.05)
-                replay = subprocess.run(
-                    [
-                        *cmd,
-                        "replay",
-                        str(Path(path).absolute()),
-                        "--lockstep",
-                        "--connect",
-                        ep,
-                        "--namespace",
-                        cfg.namespace,
-                        "--answer",
-                        "control.command",
-                        "--answer-timeout",
-                        "10",
-                        *[a for t in INPUTS if t in have for a in ("--topic", t)],
-                        *(["--allow-damaged"] if allow_damaged else []),
-                    ],  # fmt: skip
-                    capture_output=True,
-                    text=True,
-                    timeout=timeout_s * 10,
-                    stdin=subprocess.DEVNULL,
-                )
-                if replay.returncode != 0:
-                    raise RegressError(f"{path}: --bus: replay failed: {replay.stderr[-2000:]}")
-
-                def answers() -> int:
-                    with lock:
-                        return sum(
-                            1
-                            for t, d in got
-                            if t == "control.command"
-                            and decode(HandCommand, d).phase != WATCHDOG_PHASE
-                        )
-
-                last, t_last = answers(), time.monotonic()
-                while last < expected and time.monotonic() - t_last < min(timeout_s, 10.0):
-                    time.sleep(0.1)
-                    n = answers()
-                    if n != last:
-                        last, t_last = n, time.monotonic()
-            finally:
-                if session is not None:
-                    session.close()
-                launcher.send_signal(signal.SIGINT)
-                try:
-                    launcher.communicate(timeout=30)
-                except subprocess.TimeoutExpired:
-                    launcher.kill()
-                    launcher.communicate()
-        rep.topics = compare_outputs(f, got, tol)
-        rep.frames = sum(1 for m in f.messages() if m.channel.topic_name == "camera.color")
-        rep.watchdog_holds = sum(
-            1
-            for m in f.messages()
-            if m.channel.topic_name == "control.command"
-            and decode(HandCommand, m.data).phase == WATCHDOG_PHASE
-        )
-        holds = [
-            decode(HandCommand, d).header.seq
-            for t, d in got
-            if t == "control.command" and decode(HandCommand, d).phase == WATCHDOG_PHASE
-        ]
-        rep.extra_holds = len(holds)
-        if holds:
-            rep.damage.append(f"bus watchdog holds at hand-state seqs {sorted(set(holds))}")
-        return rep
-    finally:
-        f.close()
-
-
 def recording_files(paths: list[str]) -> list[Path]:
     """FILES as given: each a .mcap file or a folder (its *.mcap, sorted)."""
     out: list[Path] = []
@@ -844,20 +393,3 @@ def recording_files(paths: list[str]) -> list[Path]:
         else:
             out.append(p)
     return out
-
-
-__all__ = [
-    "COMPARED",
-    "INPUTS",
-    "RecordingError",
-    "RegressError",
-    "RegressReport",
-    "SessionConfig",
-    "Tolerances",
-    "TopicDiff",
-    "compare_outputs",
-    "recording_files",
-    "regress_file",
-    "regress_over_bus",
-    "session_config",
-]
