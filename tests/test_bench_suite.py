@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-from beltgrip.bench import e2e, stages, suite
+from beltgrip.bench import e2e_camera, report, stages, suite
 from beltgrip.bench.recorder import COMPARED
 
 
@@ -72,7 +72,7 @@ def test_failed_section_is_reported_not_fatal(monkeypatch) -> None:
     doc = suite.run_suite(["io"], scale=1.0, progress=None)
     sec = doc["sections"]["io"]
     assert sec["ok"] is False and "ZeroDivisionError" in sec["error"]
-    assert any(r[0] == "io: FAILED" for r in suite.table_rows(doc))
+    assert any(r[0] == "io: FAILED" for r in report.table_rows(doc))
 
 
 def test_parse_json_output_skips_leading_lines() -> None:
@@ -83,17 +83,17 @@ def test_parse_json_output_skips_leading_lines() -> None:
 
 
 def test_e2e_plan_and_playback() -> None:
-    phases = e2e.plan([30.0, 90.0], seconds=2.0, warmup_s=1.0)
+    phases = e2e_camera.plan([30.0, 90.0], seconds=2.0, warmup_s=1.0)
     assert [p["name"] for p in phases] == ["warmup", "30fps", "90fps"]
     assert [p["count"] for p in phases] == [30, 60, 180]
     assert [p["first_seq"] for p in phases] == [0, 30, 90]  # seq runs on across phases
-    order = e2e.playback_order(4, 10)
+    order = e2e_camera.playback_order(4, 10)
     assert order == [0, 1, 2, 3, 2, 1, 0, 1, 2, 3]  # back and forth, never a jump
     assert all(abs(a - b) == 1 for a, b in zip(order, order[1:], strict=False))
     with pytest.raises(ValueError):
-        e2e.plan([0.0], seconds=1.0, warmup_s=0.0)
+        e2e_camera.plan([0.0], seconds=1.0, warmup_s=0.0)
     with pytest.raises(ValueError):
-        e2e.playback_order(0, 3)
+        e2e_camera.playback_order(0, 3)
 
 
 def test_e2e_bench_breaks_each_answered_frame_into_its_stages() -> None:

@@ -7,13 +7,10 @@ What runs (all on loopback, a free port, a temporary folder):
 - a router, perception, controller and recorder as separate processes, started by the
   Launcher from the parameters of pipelines/sim.toml (the shipped simulated hand), the
   recorder recording every topic of the namespace;
-- a bench-only camera process (`publish`, below) that publishes pre-rendered simulator
-  frames (848x480 bgr8) at each rate in turn, one warm-up phase first. Each frame is
-  restamped with the wall clock (CLOCK_REALTIME, shared by all processes on this host)
-  just before it is encoded and put, so the stamp is its publication time. Before each
-  frame it publishes the hand state recorded with that frame, stamped the same: the
-  controller pairs an observation with a hand state at least as new, as the robot's
-  100 Hz motor state normally is (without it the controller would wait `state_wait_s`);
+- a bench-only camera process (beltgrip/bench/e2e_camera.py) that publishes pre-rendered
+  simulator frames (848x480 bgr8) at each rate in turn, one warm-up phase first, each
+  restamped at publication and preceded by its hand state (without it the controller
+  would wait `state_wait_s`);
 - this process as the motor side: it subscribes control.command (the command carries its
   frame's header, so arrival time - header.stamp_ns is the latency), perception.object
   (frames lost at perception) and reads the recording afterwards (frames lost at the
@@ -55,10 +52,10 @@ import numpy as np
 import zenoh
 
 from beltgrip.bench import stages
-from beltgrip.bus.runtime import TRACE_ENV, NodeContext, run_node, zenoh_config
+from beltgrip.bench.e2e_camera import PublisherParams, plan, playback_order, render_pool
+from beltgrip.bus.runtime import TRACE_ENV, zenoh_config
 from beltgrip.control.controller import Controller
 from beltgrip.eval.trial import IMAGE_NOISE_SIGMA
-from beltgrip.hand import load_hand
 from beltgrip.launch import Launcher
 from beltgrip.perception.pipeline import Perception
 from beltgrip.pipeline import load_pipeline, parse_pipeline
@@ -74,8 +71,6 @@ from beltgrip.schemas.messages import (
     NodeStatus,
     ObjectObservation,
 )
-from beltgrip.sim.objects import find_object
-from beltgrip.sim.simulator import SimParams, Simulator
 
 # Phases the controller answers without a frame (watchdog, start-up): not a frame's answer.
 _NOT_FRAME_ANSWERS = {"no_observation"}
@@ -122,58 +117,6 @@ def stall_episodes(lat_ms: list[float], threshold_ms: float) -> dict[str, int]:
     }
 
 
-# -- the frames ------------------------------------------------------------------------------
-def render_pool(
-    n: int, obj: str = "square", size: str = "large", noise: float = IMAGE_NOISE_SIGMA
-) -> dict[str, Any]:
-    """`n` consecutive frames of the simulator's closed loop (sim.toml's perception and
-    controller parameters), with each frame's hand state and the camera info."""
-    base = load_pipeline("sim.toml")
-    hand = base.hand()
-    sim = Simulator(hand, find_object(obj, size), SimParams(noise_sigma=noise), seed=0)
-    perception = Perception(base.params["perception"], hand)
-    controller = Controller(base.params["controller"], hand)
-    info = sim.camera_info()
-    datas, states = [], []
-    for _ in range(n):
-        state = sim.hand_state()
-        color, _ = sim.render()
-        datas.append(color.data)
-        states.append(state)
-        cmd, _ = controller.step(perception.step(color, info), state)
-        if sim.status != "running":
-            sim.reset()
-        sim.step(cmd)
-    c = hand.camera
-    return {"info": info, "states": states, "datas": datas, "width": c.width, "height": c.height}
-
-
-def playback_order(n_pool: int, n_frames: int) -> list[int]:
-    """Pool indices for `n_frames` frames: 0..n-1, n-2..1, 0..n-1, ... (no jumps)."""
-    if n_pool < 1:
-        raise ValueError("the frame pool is empty")
-    if n_pool == 1:
-        return [0] * n_frames
-    cycle = list(range(n_pool)) + list(range(n_pool - 2, 0, -1))
-    return [cycle[k % len(cycle)] for k in range(n_frames)]
-
-
-def plan(rates_hz: list[float], seconds: float, warmup_s: float) -> list[dict[str, Any]]:
-    """The publication phases: a warm-up at the first rate, then each rate for `seconds`;
-    seq numbers run on across phases."""
-    if not rates_hz or any(r <= 0 for r in rates_hz) or seconds <= 0:
-        raise ValueError(f"need positive rates and seconds, got {rates_hz}, {seconds}")
-    phases, seq = [], 0
-    for name, rate, secs in [("warmup", rates_hz[0], warmup_s)] + [
-        (f"{r:g}fps", r, seconds) for r in rates_hz
-    ]:
-        count = max(1, int(round(rate * secs))) if secs > 0 else 0
-        if count:
-            phases.append({"name": name, "rate_hz": rate, "first_seq": seq, "count": count})
-            seq += count
-    return phases
-
-
 # -- the floor ------------------------------------------------------------------------------
 def floor(pool: dict[str, Any], phase: dict[str, Any]) -> dict[str, Any]:
     """The graph's logic in-process on the phase's frame sequence and stamp cadence."""
@@ -209,62 +152,6 @@ def floor(pool: dict[str, Any], phase: dict[str, Any]) -> dict[str, Any]:
         "perception_plus_controller": stats_ms(compute),
         "with_codec": stats_ms(with_codec),
     }
-
-
-# -- the bench-only camera process ----------------------------------------------------------
-class PublisherParams(msgspec.Struct, forbid_unknown_fields=True):
-    pool_file: str = ""
-    phases: list[dict[str, Any]] = []
-    start_delay_s: float = 0.5
-    info_every: int = 100
-    report: str = ""
-
-
-def publisher_run(ctx: NodeContext, p: PublisherParams) -> int:
-    """Publish the pool's frames by the phases' rates, restamped at publication."""
-    with open(p.pool_file, "rb") as f:
-        pool = pickle.load(f)
-    info: CameraInfo = pool["info"]
-    states: list[HandState] = pool["states"]
-    datas: list[bytes] = pool["datas"]
-    w, h = pool["width"], pool["height"]
-    pub_info = ctx.publisher("camera.info")
-    pub_state = ctx.publisher("hand.state")
-    pub_color = ctx.publisher("camera.color")
-    time.sleep(p.start_delay_s)
-    pub_info.put(info)
-    time.sleep(0.2)
-    total = sum(ph["count"] for ph in p.phases)
-    order = playback_order(len(datas), total)
-    report = []
-    for ph in p.phases:
-        period = 1.0 / ph["rate_hz"]
-        t_start = time.monotonic()
-        late = sent = 0
-        for k in range(ph["count"]):
-            if ctx.stopping.is_set():
-                break
-            seq = ph["first_seq"] + k
-            due = t_start + k * period
-            dt = due - time.monotonic()
-            if dt > 0:
-                time.sleep(dt)
-            elif dt < -period:
-                late += 1
-            if p.info_every and seq % p.info_every == 0:
-                pub_info.put(info)
-            idx = order[seq]
-            stamp = time.time_ns()
-            ctx.trace("camera.color", seq, "stamp", stamp)
-            hdr = Header(seq=seq, stamp_ns=stamp, frame_id="camera_color")
-            pub_state.put(msgspec.structs.replace(states[idx], header=hdr))
-            pub_color.put(Image(hdr, w, h, "bgr8", w * 3, datas[idx]))
-            sent += 1
-        wall = time.monotonic() - t_start
-        report.append({**ph, "sent": sent, "late": late, "achieved_hz": round(sent / wall, 2)})
-    if p.report:
-        Path(p.report).write_text(json.dumps(report))
-    return 0
 
 
 # -- the run ---------------------------------------------------------------------------------
@@ -341,6 +228,31 @@ class _MotorSide:
         with self.lock:
             self.status[msg.node] = msg
 
+    def wait_running(self, names: set[str], timeout_s: float, log: io.StringIO) -> None:
+        """Until every node in `names` has said `running`; the launch log if not."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                up = {n for n, s in self.status.items() if s.state == "running"}
+            if names <= up:
+                return
+            time.sleep(0.1)
+        raise RuntimeError(
+            f"nodes not running after {timeout_s} s: {sorted(names - up)}\n"
+            + log.getvalue()[-2000:]
+        )
+
+    def wait_answered(self, last_seq: int, timeout_s: float) -> None:
+        """Until the last frame is answered (or `timeout_s`), then a moment for stragglers
+        of earlier seqs."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                if last_seq in self.cmd:
+                    break
+            time.sleep(0.05)
+        time.sleep(0.3)
+
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()
@@ -355,6 +267,49 @@ def _recorded_colour(path: Path, ns: str) -> dict[str, Any]:
         return {"error": f"{type(exc).__name__}: {exc}"}
     c = counts.get(topics.key("camera.color", ns), {})
     return {k: c.get(k) for k in ("received", "written", "dropped", "seq_gaps")}
+
+
+def _start_camera(pipeline_file: Path, params: PublisherParams) -> subprocess.Popen[str]:
+    """The bench camera (beltgrip/bench/e2e_camera.py) as a node of the run's pipeline."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "beltgrip.bench.e2e_camera", "--pipeline", str(pipeline_file)]
+        + ["--params", json.dumps(msgspec.to_builtins(params))],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def _wait_camera(pub: subprocess.Popen[str], timeout_s: float) -> None:
+    """Until the bench camera has sent every phase; its log in the error if it failed."""
+    try:
+        pub_log, _ = pub.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        pub.kill()
+        pub_log, _ = pub.communicate()
+        raise RuntimeError(f"the bench camera did not finish: {pub_log[-2000:]}") from None
+    if pub.returncode != 0:
+        raise RuntimeError(f"the bench camera failed ({pub.returncode}): {pub_log[-2000:]}")
+
+
+def _phase_figures(
+    ph: dict[str, Any], side: _MotorSide, instants: stages.Instants
+) -> dict[str, Any]:
+    """One phase's figures: what was published, answered and lost, the latencies and the
+    per-stage breakdown of its frames."""
+    seqs = range(ph["first_seq"], ph["first_seq"] + ph["count"])
+    lat = [side.cmd[s] for s in seqs if s in side.cmd]
+    return {
+        "rate_hz": ph["rate_hz"],
+        "published": ph["sent"],
+        "publisher_achieved_hz": ph["achieved_hz"],
+        "publisher_late": ph["late"],
+        "lost_at_perception": sum(1 for s in seqs if s not in side.obs),
+        "lost_at_controller": sum(1 for s in seqs if s not in side.cmd),
+        "frame_to_command": stats_ms(lat),
+        "slow_runs": stall_episodes(lat, 20.0),
+        "stages": stages.breakdown(instants, seqs),
+    }
 
 
 def measure(
@@ -402,53 +357,13 @@ def measure(
         pub: subprocess.Popen[str] | None = None
         try:
             need = {"perception", "controller"} | ({"recorder"} if recorder else set())
-            deadline = time.monotonic() + start_timeout_s
-            while time.monotonic() < deadline:
-                with side.lock:
-                    up = {n for n, s in side.status.items() if s.state == "running"}
-                if need <= up:
-                    break
-                time.sleep(0.1)
-            else:
-                raise RuntimeError(
-                    f"nodes not running after {start_timeout_s} s: {sorted(need - up)}\n"
-                    + log.getvalue()[-2000:]
-                )
+            side.wait_running(need, start_timeout_s, log)
             report = folder / "publisher.json"
             params = PublisherParams(str(pool_file), phases, report=str(report))
-            pub = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "beltgrip.bench.e2e",
-                    "publish",
-                    "--pipeline",
-                    str(pipeline_file),
-                    "--params",
-                    json.dumps(msgspec.to_builtins(params)),
-                ],
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-            )
-            total_s = sum(ph["count"] / ph["rate_hz"] for ph in phases)
-            try:
-                pub_log, _ = pub.communicate(timeout=total_s + start_timeout_s)
-            except subprocess.TimeoutExpired:
-                pub.kill()
-                pub_log, _ = pub.communicate()
-                raise RuntimeError(f"the bench camera did not finish: {pub_log[-2000:]}") from None
-            if pub.returncode != 0:
-                raise RuntimeError(f"the bench camera failed ({pub.returncode}): {pub_log[-2000:]}")
+            pub = _start_camera(pipeline_file, params)
+            _wait_camera(pub, sum(ph["count"] / ph["rate_hz"] for ph in phases) + start_timeout_s)
             sent = json.loads(report.read_text())
-            last = phases[-1]["first_seq"] + phases[-1]["count"] - 1
-            deadline = time.monotonic() + 5.0
-            while time.monotonic() < deadline:
-                with side.lock:
-                    if last in side.cmd:
-                        break
-                time.sleep(0.05)
-            time.sleep(0.3)  # stragglers of earlier seqs
+            side.wait_answered(phases[-1]["first_seq"] + phases[-1]["count"] - 1, 5.0)
         finally:
             side.close()
             session.close()
@@ -470,21 +385,9 @@ def measure(
         )
         for seq, t in side.cmd_arrived.items():
             instants[("motor_side", "control.command", seq, "arrived")] = t
-    measured = [ph for ph in sent if ph["name"] != "warmup"]
-    for ph in measured:
-        seqs = range(ph["first_seq"], ph["first_seq"] + ph["count"])
-        lat = [side.cmd[s] for s in seqs if s in side.cmd]
-        out["phases"][ph["name"]] = {
-            "rate_hz": ph["rate_hz"],
-            "published": ph["sent"],
-            "publisher_achieved_hz": ph["achieved_hz"],
-            "publisher_late": ph["late"],
-            "lost_at_perception": sum(1 for s in seqs if s not in side.obs),
-            "lost_at_controller": sum(1 for s in seqs if s not in side.cmd),
-            "frame_to_command": stats_ms(lat),
-            "slow_runs": stall_episodes(lat, 20.0),
-            "stages": stages.breakdown(instants, seqs),
-        }
+    for ph in sent:
+        if ph["name"] != "warmup":
+            out["phases"][ph["name"]] = _phase_figures(ph, side, instants)
     all_seqs = range(sent[0]["first_seq"], sent[-1]["first_seq"] + sent[-1]["count"])
     rec = out.get("recorder_file", {})
     out["lost_at_recorder"] = (
@@ -501,22 +404,8 @@ def measure(
     return out
 
 
-def _publish_main(a: argparse.Namespace) -> int:
-    params = msgspec.convert(json.loads(a.params), PublisherParams)
-    # a node of the pipeline on this host, as the camera node would be: its bus settings
-    bus = load_pipeline(a.pipeline).bus()
-    hand = load_hand()
-    return run_node(
-        "bench_camera", "bench_camera", publisher_run, params, bus, "hand0", hand, Path.cwd()
-    )
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="cmd")
-    pp = sub.add_parser("publish", help="(internal) the bench camera process")
-    pp.add_argument("--pipeline", required=True, help="the run's pipeline file")
-    pp.add_argument("--params", required=True, help="PublisherParams as JSON")
     ap.add_argument("--rates", default="30,60,90", help="comma-separated frame rates (Hz)")
     ap.add_argument("--seconds", type=float, default=8.0, help="seconds per rate")
     ap.add_argument("--warmup", type=float, default=2.0, help="warm-up seconds (not counted)")
@@ -525,8 +414,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--overlay-every", type=int, default=0, help="perception overlay (0: off)")
     ap.add_argument("--no-recorder", action="store_true", help="leave the recorder out")
     a = ap.parse_args(argv)
-    if a.cmd == "publish":
-        return _publish_main(a)
     try:
         rates = [float(x) for x in a.rates.split(",") if x.strip()]
     except ValueError:

@@ -1,0 +1,157 @@
+"""The e2e bench's camera: pre-rendered simulator frames published at set rates.
+
+    python -m beltgrip.bench.e2e_camera --pipeline RUN.json --params '{...}'
+
+A node of the bench's pipeline (beltgrip/bench/e2e.py starts it as its own process): it
+publishes the pool's frames (848x480 bgr8) phase by phase at each rate, each restamped
+with the wall clock (CLOCK_REALTIME, shared by all processes on this host) just before it
+is encoded and put, so the stamp is its publication time. Before each frame it publishes
+the hand state recorded with that frame, stamped the same: the controller pairs an
+observation with a hand state at least as new, as the robot's 100 Hz motor state
+normally is. It writes what it sent (per phase: sent, late, achieved rate) to a report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pickle
+import time
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from beltgrip.bus.runtime import NodeContext, run_node
+from beltgrip.control.controller import Controller
+from beltgrip.eval.trial import IMAGE_NOISE_SIGMA
+from beltgrip.hand import load_hand
+from beltgrip.perception.pipeline import Perception
+from beltgrip.pipeline import load_pipeline
+from beltgrip.schemas.messages import CameraInfo, HandState, Header, Image
+from beltgrip.sim.objects import find_object
+from beltgrip.sim.simulator import SimParams, Simulator
+
+
+def render_pool(
+    n: int, obj: str = "square", size: str = "large", noise: float = IMAGE_NOISE_SIGMA
+) -> dict[str, Any]:
+    """`n` consecutive frames of the simulator's closed loop (sim.toml's perception and
+    controller parameters), with each frame's hand state and the camera info."""
+    base = load_pipeline("sim.toml")
+    hand = base.hand()
+    sim = Simulator(hand, find_object(obj, size), SimParams(noise_sigma=noise), seed=0)
+    perception = Perception(base.params["perception"], hand)
+    controller = Controller(base.params["controller"], hand)
+    info = sim.camera_info()
+    datas, states = [], []
+    for _ in range(n):
+        state = sim.hand_state()
+        color, _ = sim.render()
+        datas.append(color.data)
+        states.append(state)
+        cmd, _ = controller.step(perception.step(color, info), state)
+        if sim.status != "running":
+            sim.reset()
+        sim.step(cmd)
+    c = hand.camera
+    return {"info": info, "states": states, "datas": datas, "width": c.width, "height": c.height}
+
+
+def playback_order(n_pool: int, n_frames: int) -> list[int]:
+    """Pool indices for `n_frames` frames: 0..n-1, n-2..1, 0..n-1, ... (no jumps)."""
+    if n_pool < 1:
+        raise ValueError("the frame pool is empty")
+    if n_pool == 1:
+        return [0] * n_frames
+    cycle = list(range(n_pool)) + list(range(n_pool - 2, 0, -1))
+    return [cycle[k % len(cycle)] for k in range(n_frames)]
+
+
+def plan(rates_hz: list[float], seconds: float, warmup_s: float) -> list[dict[str, Any]]:
+    """The publication phases: a warm-up at the first rate, then each rate for `seconds`;
+    seq numbers run on across phases."""
+    if not rates_hz or any(r <= 0 for r in rates_hz) or seconds <= 0:
+        raise ValueError(f"need positive rates and seconds, got {rates_hz}, {seconds}")
+    phases, seq = [], 0
+    for name, rate, secs in [("warmup", rates_hz[0], warmup_s)] + [
+        (f"{r:g}fps", r, seconds) for r in rates_hz
+    ]:
+        count = max(1, int(round(rate * secs))) if secs > 0 else 0
+        if count:
+            phases.append({"name": name, "rate_hz": rate, "first_seq": seq, "count": count})
+            seq += count
+    return phases
+
+
+class PublisherParams(msgspec.Struct, forbid_unknown_fields=True):
+    pool_file: str = ""
+    phases: list[dict[str, Any]] = []
+    start_delay_s: float = 0.5
+    info_every: int = 100
+    report: str = ""
+
+
+def publisher_run(ctx: NodeContext, p: PublisherParams) -> int:
+    """Publish the pool's frames by the phases' rates, restamped at publication."""
+    with open(p.pool_file, "rb") as f:
+        pool = pickle.load(f)
+    info: CameraInfo = pool["info"]
+    states: list[HandState] = pool["states"]
+    datas: list[bytes] = pool["datas"]
+    w, h = pool["width"], pool["height"]
+    pub_info = ctx.publisher("camera.info")
+    pub_state = ctx.publisher("hand.state")
+    pub_color = ctx.publisher("camera.color")
+    time.sleep(p.start_delay_s)
+    pub_info.put(info)
+    time.sleep(0.2)
+    total = sum(ph["count"] for ph in p.phases)
+    order = playback_order(len(datas), total)
+    report = []
+    for ph in p.phases:
+        period = 1.0 / ph["rate_hz"]
+        t_start = time.monotonic()
+        late = sent = 0
+        for k in range(ph["count"]):
+            if ctx.stopping.is_set():
+                break
+            seq = ph["first_seq"] + k
+            due = t_start + k * period
+            dt = due - time.monotonic()
+            if dt > 0:
+                time.sleep(dt)
+            elif dt < -period:
+                late += 1
+            if p.info_every and seq % p.info_every == 0:
+                pub_info.put(info)
+            idx = order[seq]
+            stamp = time.time_ns()
+            ctx.trace("camera.color", seq, "stamp", stamp)
+            hdr = Header(seq=seq, stamp_ns=stamp, frame_id="camera_color")
+            pub_state.put(msgspec.structs.replace(states[idx], header=hdr))
+            pub_color.put(Image(hdr, w, h, "bgr8", w * 3, datas[idx]))
+            sent += 1
+        wall = time.monotonic() - t_start
+        report.append({**ph, "sent": sent, "late": late, "achieved_hz": round(sent / wall, 2)})
+    if p.report:
+        Path(p.report).write_text(json.dumps(report))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pipeline", required=True, help="the run's pipeline file")
+    ap.add_argument("--params", required=True, help="PublisherParams as JSON")
+    a = ap.parse_args(argv)
+    params = msgspec.convert(json.loads(a.params), PublisherParams)
+    # a node of the pipeline on this host, as the camera node would be: its bus settings
+    bus = load_pipeline(a.pipeline).bus()
+    hand = load_hand()
+    return run_node(
+        "bench_camera", "bench_camera", publisher_run, params, bus, "hand0", hand, Path.cwd()
+    )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
