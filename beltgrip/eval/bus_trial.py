@@ -67,6 +67,7 @@ class Progress:
     status: str = "starting"
     phase: str = ""
     fps: float = 0.0
+    wall_s: float = 0.0  # since the first frame's truth
     sim_time_s: float = 0.0
     detail: str = ""
 
@@ -101,7 +102,7 @@ def run_over_bus(
             prog.theta_deg = math.degrees(t.theta_rad - theta0[0])
             prog.max_deg = max(prog.max_deg, prog.theta_deg)
             prog.status, prog.detail, prog.sim_time_s = t.status, t.detail, t.sim_time_s
-            el = now - first_wall[0]
+            prog.wall_s = el = now - first_wall[0]
             prog.fps = prog.frames / el if el > 0 else 0.0
         if on_progress:
             on_progress(prog)
@@ -153,17 +154,7 @@ def run_over_bus(
             f"the pipeline did not finish the trial (sim exit {launcher.exit_codes.get(sim_name)},"
             f" last status {prog.status}); see {run_dir / 'nodes.log'}:\n" + "\n".join(tail)
         )
-    return TrialResult(
-        method=spec.method,
-        object=spec.object,
-        size=spec.size,
-        trial=spec.trial,
-        seed=spec.seed,
-        outcome=prog.status,
-        final_angle_deg=round(prog.theta_deg, 3),
-        max_angle_deg=round(prog.max_deg, 3),
-        duration_s=round(prog.sim_time_s, 3),
-        frames=prog.frames,
-        loop_fps=round(prog.fps, 1),
-        detail=prog.detail,
-    )
+    return TrialResult.of(
+        spec, prog.status, prog.theta_deg, prog.max_deg, prog.sim_time_s, prog.frames,
+        prog.wall_s, prog.detail,
+    )  # fmt: skip

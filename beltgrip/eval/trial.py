@@ -142,6 +142,38 @@ class TrialResult:
         d.pop("series")
         return d
 
+    @classmethod
+    def of(
+        cls,
+        spec: TrialSpec,
+        outcome: str,
+        final_deg: float,
+        max_deg: float,
+        duration_s: float,
+        frames: int,
+        wall_s: float,
+        detail: str,
+        series: dict[str, list[float]] | None = None,
+    ) -> TrialResult:
+        """A trial's result as the results file holds it, whichever loop ran it (in-process
+        here, over the bus in eval/bus_trial.py): the spec's fields, the figures rounded
+        the one way, the loop's rate from its wall time."""
+        return cls(
+            method=spec.method,
+            object=spec.object,
+            size=spec.size,
+            trial=spec.trial,
+            seed=spec.seed,
+            outcome=outcome,
+            final_angle_deg=round(final_deg, 3),
+            max_angle_deg=round(max_deg, 3),
+            duration_s=round(duration_s, 3),
+            frames=frames,
+            loop_fps=round(frames / wall_s, 1) if wall_s > 0 else 0.0,
+            detail=detail,
+            series=series or {},
+        )
+
 
 SERIES = (
     "t_s",
@@ -222,18 +254,7 @@ def run_in_process(
         sim.step(cmd)
         frames += 1
     wall = time.perf_counter() - t0
-    return TrialResult(
-        method=spec.method,
-        object=spec.object,
-        size=spec.size,
-        trial=spec.trial,
-        seed=spec.seed,
-        outcome=truth.status,
-        final_angle_deg=round(turned_deg, 3),
-        max_angle_deg=round(max_deg, 3),
-        duration_s=round(truth.sim_time_s, 3),
-        frames=frames,
-        loop_fps=round(frames / wall, 1) if wall > 0 else 0.0,
-        detail=truth.detail,
-        series=series,
-    )
+    return TrialResult.of(
+        spec, truth.status, turned_deg, max_deg, truth.sim_time_s, frames, wall,
+        truth.detail, series,
+    )  # fmt: skip
