@@ -15,6 +15,7 @@ from pathlib import Path
 
 from helpers import client_session, endpoint, free_port, launch, wait_until
 
+from beltgrip.bench.netns import hil_stand_in
 from beltgrip.dynamixel.units import finger_current_limit_ma
 from beltgrip.hand import DEFAULT_HAND_FILE, load_hand
 from beltgrip.pipeline import PIPELINES_DIR, load_pipeline
@@ -58,18 +59,7 @@ def _robot(folder: Path, port: int, link: str) -> Path:
     nodes = doc["nodes"]
     nodes["router"]["params"]["listen"] = [endpoint(port)]
     del nodes["capture"]
-    nodes["hil"] = {
-        "type": "hil_sim",
-        "group": "robot",
-        # a circle keeps its width while it turns: the grasp is not what is tested here
-        "params": {
-            "object": "circle",
-            "size": "large",
-            "port_link": link,
-            "exit_on_end": False,
-            "sim": {"noise_sigma": 2.0},
-        },  # fmt: skip
-    }
+    nodes["hil"] = hil_stand_in(link)
     nodes["motor_bridge"]["params"].update(port=link, port_wait_s=30.0)
     # This machine is shared with other work: pipeline latency can exceed the commands'
     # 100 ms validity here, and whether it does is not what this test checks. The arrival

@@ -144,6 +144,24 @@ class Link:
         _ip("-n", self.robot_ns, "link", "set", self.robot_if, "up" if up else "down")
 
 
+def hil_stand_in(link: str) -> dict[str, Any]:
+    """The robot pipeline's node spec for the hardware-in-the-loop simulator standing in for
+    the camera and the hand, its motors emulated on the pty `link`: a circle, which keeps
+    its width while it turns, so the grasp stays and the loop keeps going for as long as
+    a deployment test needs; the trial's end does not end the pipeline."""
+    return {
+        "type": "hil_sim",
+        "group": "robot",
+        "params": {
+            "object": "circle",
+            "size": "large",
+            "port_link": link,
+            "exit_on_end": False,
+            "sim": {"noise_sigma": 2.0},
+        },
+    }
+
+
 def robot_pipeline(folder: Path, port: int = PORT, listen_host: str = "0.0.0.0") -> Path:
     """pipelines/secure_robot.toml with the hardware-in-the-loop simulator in place of the
     camera, its emulated motors on a pty in `folder` driven by the real motor bridge.
@@ -155,18 +173,7 @@ def robot_pipeline(folder: Path, port: int = PORT, listen_host: str = "0.0.0.0")
     nodes["router"]["params"]["listen"] = [f"tls/{listen_host}:{port}"]
     del nodes["camera"]
     link = str(folder / "motors.pty")
-    nodes["hil"] = {
-        "type": "hil_sim",
-        "group": "robot",
-        # a circle keeps its width while it turns: the grasp stays, the loop keeps going
-        "params": {
-            "object": "circle",
-            "size": "large",
-            "port_link": link,
-            "exit_on_end": False,
-            "sim": {"noise_sigma": 2.0},
-        },
-    }
+    nodes["hil"] = hil_stand_in(link)
     nodes["motors"]["params"] = {"port": link, "port_wait_s": 30.0}
     path = folder / "robot.json"
     path.write_text(json.dumps(doc, indent=2))
