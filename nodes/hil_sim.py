@@ -34,12 +34,10 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import msgspec
-
 from beltgrip.bus.runtime import NodeContext
 from beltgrip.dynamixel.hil import HilSim
-from beltgrip.schemas.messages import Header, Message
-from beltgrip.sim.simulator import SimParams, simulator_for
+from beltgrip.sim.simulator import simulator_for
+from nodes.sim import Frames, SourceParams
 
 # A source (camera frames) and the motors at once: it stops after the motor bridge (rank
 # 1), so the bridge's shutdown writes (belts stop, fingers hold) still reach the motors,
@@ -47,63 +45,20 @@ from beltgrip.sim.simulator import SimParams, simulator_for
 STOP_RANK = 2
 
 
-class Params(msgspec.Struct, forbid_unknown_fields=True):
-    object: str = "square"  # a sample name (objects.md) or a name in `shapes_file`
-    size: str = "large"  # large | small
-    shapes_file: str = ""  # custom objects (JSON), relative to the pipeline's folder
-    seed: int = 0
+class Params(SourceParams, forbid_unknown_fields=True):
     # Where the motor bridge finds the bus: a symlink to the pty, made at start and
     # removed at exit. Relative paths are relative to the pipeline's folder.
     port_link: str = "/tmp/beltgrip-hil-motors"
     bus_clock: bool = True  # stamps on CLOCK_REALTIME (see the module docstring)
     torque_timeout_s: float = 60.0  # the bridge must have torque on by then, else exit 2
     start_delay_s: float = 0.0  # after torque on, before frame 0
-    # camera.info with every frame by default (~300 bytes): a restarted perception node has
-    # the intrinsics with its next frame, and the recorder's seq gaps stay real losses.
-    info_every: int = 1  # republish camera.info every N frames (0: only at start)
-    exit_on_end: bool = True
-    sim: SimParams = msgspec.field(default_factory=SimParams)
 
     def __post_init__(self) -> None:
-        if self.size not in ("large", "small"):
-            raise ValueError(f"size must be 'large' or 'small', got {self.size!r}")
+        super().__post_init__()
         if not self.port_link:
             raise ValueError("port_link must name a path for the emulated bus")
-        if self.torque_timeout_s <= 0 or self.start_delay_s < 0 or self.info_every < 0:
-            raise ValueError("torque_timeout_s > 0, start_delay_s >= 0, info_every >= 0")
-
-
-def restamp(msg: Message, offset_ns: int) -> Message:
-    """`msg` with its header's stamp moved by `offset_ns` (seq and frame_id kept)."""
-    h = msg.header  # type: ignore[attr-defined]
-    return msgspec.structs.replace(
-        msg, header=Header(seq=h.seq, stamp_ns=h.stamp_ns + offset_ns, frame_id=h.frame_id)
-    )
-
-
-class _Frames:
-    """Publishes one frame: info (sometimes), depth, colour, truth; stamps moved."""
-
-    def __init__(self, ctx: NodeContext, hil: HilSim, params: Params) -> None:
-        self.ctx, self.sim, self.params = ctx, hil.sim, params
-        self.info = ctx.publisher("camera.info")
-        self.color = ctx.publisher("camera.color")
-        self.depth = ctx.publisher("camera.depth") if hil.sim.params.depth else None
-        self.truth = ctx.publisher("sim.truth")
-        self.offset_ns = 0
-
-    def publish(self) -> None:
-        sim, n, off = self.sim, self.params.info_every, self.offset_ns
-        if sim.seq == 0 or (n > 0 and sim.seq % n == 0):
-            self.info.put(restamp(sim.camera_info(), off))
-        if sim.frame_dropped():
-            self.ctx.count("frames_dropped")
-        else:
-            color, depth = sim.render()
-            if self.depth is not None and depth is not None:
-                self.depth.put(restamp(depth, off))
-            self.color.put(restamp(color, off))
-        self.truth.put(restamp(sim.truth(), off))
+        if self.torque_timeout_s <= 0 or self.start_delay_s < 0:
+            raise ValueError("torque_timeout_s > 0 and start_delay_s >= 0")
 
 
 def run(ctx: NodeContext, params: Params) -> int:
@@ -140,7 +95,8 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
     if params.start_delay_s and ctx.stopping.wait(params.start_delay_s):
         return 0
     sim = hil.sim
-    frames = _Frames(ctx, hil, params)
+    # real time: the table's DROP, as a camera; the hand state is the motor bridge's
+    frames = Frames(ctx, sim, params.info_every, paced_by_consumers=False, with_state=False)
     period = sim.params.control_period_s
     t0 = time.monotonic()
     if params.bus_clock:

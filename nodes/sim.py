@@ -47,23 +47,21 @@ from typing import Literal
 import msgspec
 
 from beltgrip.bus.runtime import Event, NodeContext, Publisher
-from beltgrip.schemas.messages import HandCommand, NodeStatus
+from beltgrip.schemas.messages import HandCommand, Header, Message, NodeStatus
 from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
 from beltgrip.validity import CommandLatch
 
 
-class Params(msgspec.Struct, forbid_unknown_fields=True):
+class SourceParams(msgspec.Struct, forbid_unknown_fields=True):
+    """What the sim and hil_sim nodes share: the trial's object and seed, the simulator's
+    parameters, and how the frames are published."""
+
     object: str = "square"  # a sample name (objects.md) or a name in `shapes_file`
     # "custom" for an object of `shapes_file` (used as drawn, no size), as the trial's
     # record and the eval tables name it; large/small are ignored with a shapes file
     size: Literal["large", "small", "custom"] = "large"
     shapes_file: str = ""  # custom objects (JSON), relative to the pipeline's folder
     seed: int = 0
-    clock: Literal["lockstep", "realtime"] = "lockstep"
-    command_timeout_s: float = 1.0  # lockstep: wait this long for the answer to frame k
-    first_command_timeout_s: float = 30.0  # lockstep: for frame 0 (pipeline start-up)
-    handshake_s: float = 0.5  # lockstep: republish frame 0 this often until answered
-    start_delay_s: float = 0.0  # realtime: wait before frame 0
     # camera.info with every frame by default (~300 bytes): a restarted perception node has
     # the intrinsics with its next frame, and the recorder's seq gaps stay real losses.
     info_every: int = 1  # republish camera.info every N frames (0: only at start)
@@ -75,43 +73,72 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
         # deep inside find_object instead of here, where the pipeline file is named
         if self.size == "custom" and not self.shapes_file:
             raise ValueError('size "custom" needs a shapes_file (custom objects come from one)')
+        if self.info_every < 0:
+            raise ValueError(f"info_every must be >= 0, got {self.info_every}")
 
 
-class _Frames:
-    """Publishes one frame's messages in the fixed order."""
+class Params(SourceParams, forbid_unknown_fields=True):
+    clock: Literal["lockstep", "realtime"] = "lockstep"
+    command_timeout_s: float = 1.0  # lockstep: wait this long for the answer to frame k
+    first_command_timeout_s: float = 30.0  # lockstep: for frame 0 (pipeline start-up)
+    handshake_s: float = 0.5  # lockstep: republish frame 0 this often until answered
+    start_delay_s: float = 0.0  # realtime: wait before frame 0
 
-    def __init__(self, ctx: NodeContext, sim: Simulator, params: Params) -> None:
-        self.ctx, self.sim, self.params = ctx, sim, params
-        # lock-step: the pipeline sets the pace, so frames wait rather than drop
-        # (runtime.publisher_qos); real time: the table's DROP, as a camera
-        paced = params.clock == "lockstep"
+
+def restamp(msg: Message, offset_ns: int) -> Message:
+    """`msg` with its header's stamp moved by `offset_ns` (seq and frame_id kept)."""
+    if not offset_ns:
+        return msg
+    h = msg.header  # type: ignore[attr-defined]
+    return msgspec.structs.replace(
+        msg, header=Header(seq=h.seq, stamp_ns=h.stamp_ns + offset_ns, frame_id=h.frame_id)
+    )
+
+
+class Frames:
+    """Publishes one frame's messages in the fixed order: camera info (the first frame and
+    every `info_every`), the hand state (`with_state`: the hil_sim node leaves it to the
+    motor bridge, which reads it from the motors), depth, colour, truth; every stamp moved
+    by `offset_ns` (hil_sim's bus clock). The one frame protocol of both simulator nodes."""
+
+    def __init__(
+        self,
+        ctx: NodeContext,
+        sim: Simulator,
+        info_every: int,
+        paced_by_consumers: bool,
+        with_state: bool = True,
+    ) -> None:
+        self.ctx, self.sim, self.info_every = ctx, sim, info_every
+        self.offset_ns = 0
 
         def pub(name: str) -> Publisher:
-            return ctx.publisher(name, paced_by_consumers=paced)
+            return ctx.publisher(name, paced_by_consumers=paced_by_consumers)
 
         self.info = pub("camera.info")
-        self.state = pub("hand.state")
+        self.state = pub("hand.state") if with_state else None
         self.color = pub("camera.color")
         self.depth = pub("camera.depth") if sim.params.depth else None
         self.truth = pub("sim.truth")
 
     def publish(self) -> bool:
         """Publish the current frame; False when its image was dropped."""
-        sim, n = self.sim, self.params.info_every
+        sim, n, off = self.sim, self.info_every, self.offset_ns
         if sim.seq == 0 or (n > 0 and sim.seq % n == 0):
-            self.info.put(sim.camera_info())
-        self.state.put(sim.hand_state())
+            self.info.put(restamp(sim.camera_info(), off))
+        if self.state is not None:
+            self.state.put(restamp(sim.hand_state(), off))
         dropped = sim.frame_dropped()
         if dropped:
             self.ctx.count("frames_dropped")
         else:
             color, depth = sim.render()
             # depth first: perception uses a depth frame only if it has arrived by the time
-            # the colour frame with its seq does (as the camera and hil_sim publish)
+            # the colour frame with its seq does (as the camera publishes)
             if self.depth is not None and depth is not None:
-                self.depth.put(depth)
-            self.color.put(color)
-        self.truth.put(sim.truth())
+                self.depth.put(restamp(depth, off))
+            self.color.put(restamp(color, off))
+        self.truth.put(restamp(sim.truth(), off))
         return not dropped
 
 
@@ -125,7 +152,9 @@ def run(ctx: NodeContext, params: Params) -> int:
     recorders = _recorders(ctx) if params.clock == "lockstep" else set()
     if recorders:
         ctx.subscribe("node.status")
-    frames = _Frames(ctx, sim, params)
+    # lock-step: the pipeline sets the pace, so frames wait rather than drop
+    # (runtime.publisher_qos); real time: the table's DROP, as a camera
+    frames = Frames(ctx, sim, params.info_every, paced_by_consumers=params.clock == "lockstep")
     ctx.log(
         f"{obj.name}/{obj.size} seed {params.seed}, {params.clock} clock, "
         f"period {sim.params.control_period_s * 1000:.2f} ms"
@@ -184,7 +213,7 @@ def _ended(ctx: NodeContext, sim: Simulator, params: Params) -> bool:
 
 
 def _lockstep(
-    ctx: NodeContext, sim: Simulator, frames: _Frames, params: Params, recorders: set[str]
+    ctx: NodeContext, sim: Simulator, frames: Frames, params: Params, recorders: set[str]
 ) -> int:
     events = ctx.events(timeout_s=0.005)
     if recorders:
@@ -231,7 +260,7 @@ def _lockstep(
     return 0
 
 
-def _realtime(ctx: NodeContext, sim: Simulator, frames: _Frames, params: Params) -> int:
+def _realtime(ctx: NodeContext, sim: Simulator, frames: Frames, params: Params) -> int:
     if params.start_delay_s > 0:
         time.sleep(params.start_delay_s)
     period = sim.params.control_period_s
