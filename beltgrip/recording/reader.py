@@ -44,6 +44,7 @@ from beltgrip.recording.mcap_writer import MAGIC
 from beltgrip.recording.provenance import META_START, META_STOP
 
 _KNOWN_OPCODES = {int(o) for o in Opcode}
+_INSIDE_CHUNKS = (Opcode.MESSAGE, Opcode.SCHEMA, Opcode.CHANNEL)  # also outside: _record
 _RESYNC_RE = re.compile(rb"[\x03\x04\x06\x0c\x0f]")  # schema, channel, chunk, metadata, end
 _MAX_SANE_RECORD = 1 << 34  # 16 GiB: longer than any record we write, shorter than garbage
 
@@ -415,12 +416,10 @@ class McapFile:
                     chunk = self._chunk(rep, pos, end)
                     if chunk is not None:
                         yield from self._chunk_messages(chunk.records, keep)
-                elif op == Opcode.MESSAGE:
-                    m = self._message(buf, body, end, keep)
+                elif op in _INSIDE_CHUNKS:
+                    m = self._record(op, buf, body, end, keep)
                     if m is not None:
                         yield m
-                elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
-                    self._definition(op, buf, body, end)
                 elif op == Opcode.METADATA:
                     name, p = _string(buf, body, end)
                     data, _ = _string_map(buf, p, end)
@@ -517,6 +516,16 @@ class McapFile:
             return False
         return self._buf[size - 37] == Opcode.FOOTER
 
+    def _record(
+        self, op: int, buf: memoryview | bytes, body: int, end: int, keep: TopicFilter | None
+    ) -> RecordedMessage | None:
+        """A record that may stand in a chunk or outside one (a message, or a schema or
+        channel it needs): the message, or None after taking in a definition."""
+        if op == Opcode.MESSAGE:
+            return self._message(buf, body, end, keep)
+        self._definition(op, buf, body, end)
+        return None
+
     def _definition(self, op: int, buf: memoryview | bytes, body: int, end: int) -> None:
         if op == Opcode.SCHEMA:
             (sid,) = struct.unpack_from("<H", buf, body)
@@ -564,12 +573,10 @@ class McapFile:
             if end > size:
                 self.report.problems.append("a record runs past its chunk's end: rest skipped")
                 return
-            if op == Opcode.MESSAGE:
-                m = self._message(view, body, end, keep)
+            if op in _INSIDE_CHUNKS:
+                m = self._record(op, view, body, end, keep)
                 if m is not None:
                     yield m
-            elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
-                self._definition(op, view, body, end)
             pos = end
 
 
