@@ -322,20 +322,36 @@ class RealSenseCapture:
         o = rs.option
         if sensor.supports(o.global_time_enabled):
             sensor.set_option(o.global_time_enabled, 1.0 if st.global_time else 0.0)
-        if sensor.supports(o.enable_auto_exposure):
-            sensor.set_option(o.enable_auto_exposure, 1.0 if st.auto_exposure else 0.0)
-        elif st.auto_exposure:
-            raise CaptureError(f"auto_exposure: the camera's {sensor.name!r} has no auto exposure")
-        if not st.auto_exposure:
-            self._set(sensor, o.exposure, st.exposure_us, "exposure_us")
+        self._auto_or_manual(
+            sensor, o.enable_auto_exposure, st.auto_exposure, "auto_exposure",
+            o.exposure, st.exposure_us, "exposure_us",
+        )  # fmt: skip
         if st.gain is not None:
             self._set(sensor, o.gain, st.gain, "gain")
-        if sensor.supports(o.enable_auto_white_balance):
-            sensor.set_option(o.enable_auto_white_balance, 1.0 if st.auto_white_balance else 0.0)
-        elif st.auto_white_balance:
-            raise CaptureError(f"auto_white_balance: {sensor.name!r} has no auto white balance")
-        if not st.auto_white_balance:
-            self._set(sensor, o.white_balance, st.white_balance_k, "white_balance_k")
+        self._auto_or_manual(
+            sensor, o.enable_auto_white_balance, st.auto_white_balance, "auto_white_balance",
+            o.white_balance, st.white_balance_k, "white_balance_k",
+        )  # fmt: skip
+
+    def _auto_or_manual(
+        self,
+        sensor: Any,
+        auto_option: Any,
+        auto: bool,
+        auto_name: str,
+        manual_option: Any,
+        value: float,
+        manual_name: str,
+    ) -> None:
+        """One setting the camera makes itself (`auto`) or takes as `value`: switch the
+        sensor's automatic mode on or off, and in manual mode set the value in range. Auto
+        asked of a sensor without it is an error naming the setting."""
+        if sensor.supports(auto_option):
+            sensor.set_option(auto_option, 1.0 if auto else 0.0)
+        elif auto:
+            raise CaptureError(f"{auto_name}: the camera's {sensor.name!r} has no {auto_name}")
+        if not auto:
+            self._set(sensor, manual_option, value, manual_name)
 
     def start(self) -> None:
         """Open the sensors in the requested mode, set exposure and white balance, stream."""
