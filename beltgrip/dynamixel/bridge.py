@@ -53,6 +53,7 @@ from beltgrip.dynamixel.bus import BusError, MotorBus
 from beltgrip.dynamixel.health import HealthMonitor, MotorRead, describe_hw_error
 from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import LR, HandCommand, HandState, Header, MotorHealth
+from beltgrip.validity import CommandLatch
 
 FINGER_MODE = ct.MODE_CURRENT_BASED_POSITION
 BELT_MODE = ct.MODE_VELOCITY
@@ -131,8 +132,8 @@ class MotorBridge:
         self.timeout_ns = int(hand.motors.command_timeout_ms * 1e6)
         self.horizon_s = hand.motors.command_timeout_ms / 1000.0
         self.counters: collections.Counter[str] = collections.Counter()
-        self.cmd: HandCommand | None = None
-        self.cmd_received_ns = 0
+        # the command in force: the one rule of beltgrip.validity (the simulator's too)
+        self.latch = CommandLatch(self.timeout_ns, check_deadline)
         self.holding = True
         self.hold_goal_mm: dict[str, float] = {}
         self.last_goal_mm: dict[str, float] = {}  # the last goal written under a command
@@ -320,27 +321,14 @@ class MotorBridge:
     # -- commands --------------------------------------------------------------------------
     def submit(self, cmd: object, now_ns: int | None = None) -> str | None:
         """Take a command; returns why it was rejected (and counts it), or None."""
-        now = self.clock() if now_ns is None else now_ns
-        problem = safety.command_problem(cmd)
-        if not problem and self.check_deadline:  # stamps on this clock: refuse the future
-            problem = safety.future_problem(cmd, now, self.timeout_ns)  # type: ignore[arg-type]
-        if problem:
-            self.counters["commands_rejected"] += 1
-            return problem
-        assert isinstance(cmd, HandCommand)
-        self.cmd = cmd
-        self.cmd_received_ns = now
-        self.counters["commands_accepted"] += 1
-        return None
+        problem = self.latch.submit(cmd, self.clock() if now_ns is None else now_ns)
+        self.counters["commands_rejected" if problem else "commands_accepted"] += 1
+        return problem
 
-    def command_in_force(self, now_ns: int) -> bool:
-        return self.cmd is not None and safety.command_in_force(
-            self.cmd.deadline_ns,
-            self.cmd_received_ns,
-            now_ns,
-            self.timeout_ns,
-            self.check_deadline,
-        )
+    @property
+    def cmd(self) -> HandCommand | None:
+        """The newest accepted command (in force or lapsed)."""
+        return self.latch.cmd
 
     # -- the cycle -------------------------------------------------------------------------
     def _read(
@@ -408,17 +396,17 @@ class MotorBridge:
         """The bulk-write entries for this cycle (pure given the present state, the health
         and the command), and whether the hand is holding: a lapsed command or any motor
         not ok (the whole hand holds, so the belts never run asymmetric on one motor)."""
-        active = self.command_in_force(now_ns) and not self.health.any_fault()
+        cmd = self.latch.in_force(now_ns)
+        active = cmd is not None and not self.health.any_fault()
         if not active and not self.holding:
             self.counters["watchdog_holds"] += 1
             self.hold_goal_mm = {}
         self.holding = not active
         writes: list[tuple[int, int, bytes]] = []
-        if active:
-            assert self.cmd is not None
+        if cmd is not None and active:
             fv, bv = safety.clamp_velocities(
-                (self.cmd.finger_vel_mm_s.left, self.cmd.finger_vel_mm_s.right),
-                (self.cmd.belt_vel_mm_s.left, self.cmd.belt_vel_mm_s.right),
+                (cmd.finger_vel_mm_s.left, cmd.finger_vel_mm_s.right),
+                (cmd.belt_vel_mm_s.left, cmd.belt_vel_mm_s.right),
                 self.lim,
             )
         else:
@@ -501,7 +489,7 @@ class MotorBridge:
     # -- shutdown --------------------------------------------------------------------------
     def stop(self) -> dict[str, str]:
         """Belts stop, fingers hold; then the hand file's torque policy. Returns faults."""
-        self.cmd = None
+        self.latch.cmd = None
         faults: dict[str, str] = {}
         try:
             self._read(self.clock())
