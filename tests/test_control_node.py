@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import signal
 import threading
-import time
 from pathlib import Path
 
 from helpers import client_session, launch, wait_matched, wait_until, write_pipeline
@@ -18,7 +17,15 @@ from beltgrip.schemas.messages import ControllerState, Goal, HandCommand, Header
 
 
 def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
-    params = {"method": "proposed", "observation_timeout_s": 0.3, "tick_s": 0.05}
+    # state_wait_s: the node holds an observation until a hand state as new arrives (its
+    # rule, nodes/controller.py); long here, so each frame pairs with its own state
+    # whichever sample the bus delivers first, without the test sleeping between them
+    params = {
+        "method": "proposed",
+        "observation_timeout_s": 0.3,
+        "tick_s": 0.05,
+        "state_wait_s": 10.0,
+    }
     pipeline, port = write_pipeline(tmp_path, {"ctrl": {"type": "controller", "params": params}})
     proc = launch(pipeline)
     lines: list[str] = []
@@ -71,14 +78,10 @@ def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
         pub_state.put(encode(frames[0][0]))
         assert wait_until(lambda: heard(1), 30), lines
         for k, (hs, obs) in enumerate(frames):
-            pub_state.put(encode(hs))
-            # Zenoh orders samples per key, not across keys: in lock-step the frame's
-            # hand state leads its observation by perception's processing time; stand in
-            # for it so that "pair with the latest hand state" pairs the same frame. (Not
-            # a wait on the heartbeat's counters: that lags a second, past the node's
-            # observation_timeout_s, and changes what it computes.)
-            time.sleep(0.03)
+            # the observation first: Zenoh orders samples per key, not across keys, and
+            # the node waits for the frame's own state (state_wait_s above)
             pub_obs.put(encode(obs))
+            pub_state.put(encode(hs))
             assert wait_until(
                 lambda k=k: (
                     sum(c.header.seq == k and c.phase != "no_observation" for c in cmds) == 1
