@@ -36,8 +36,8 @@ from pathlib import Path
 
 from beltgrip.bus.runtime import NodeContext
 from beltgrip.dynamixel.hil import HilSim
+from beltgrip.nodes.sim import Frames, SourceParams
 from beltgrip.sim.simulator import simulator_for
-from nodes.sim import Frames, SourceParams
 
 # A source (camera frames) and the motors at once: it stops after the motor bridge (rank
 # 1), so the bridge's shutdown writes (belts stop, fingers hold) still reach the motors,
