@@ -207,3 +207,24 @@ def test_no_import_cycles() -> None:
 def test_the_cycle_check_finds_a_cycle() -> None:
     e = [Edge("a", "b", 1, False), Edge("b", "c", 1, True), Edge("c", "a", 1, False)]
     assert _cycles({"a", "b", "c", "d"}, [*e, Edge("d", "a", 1, False)]) == [["a", "b", "c"]]
+
+
+def test_the_package_is_imported_by_its_installed_names() -> None:
+    """nodes/ and schemas/ install as beltgrip.nodes and beltgrip.schemas: `import nodes.x`
+    resolves only when the repository root is the working directory (a launch from any
+    other folder fails), and loads the module a second time under another name."""
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    top_level = {d.split("/")[0] for d in cfg["package-dir"].values()} - {"beltgrip"}
+    bad = []
+    for name, path in _modules().items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            mods = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom) and not node.level
+                else []
+            )
+            bad += [f"{name}: {m}" for m in mods if m.split(".")[0] in top_level]
+    assert top_level == {"nodes", "schemas"}
+    assert not bad, "imports by the folder's name, not the installed one:\n" + "\n".join(bad)
