@@ -3,7 +3,9 @@
 Defaults are the paper's: the three methods, all 16 shapes, both sizes, 10 trials per
 sample and method (960 trials). Trials differ by seed (start angle +-3 deg, position
 +-0.5 mm, friction +-10 %, image noise); every method meets the same seeds. Runs the
-nodes' logic in-process by default (`--bus`: each trial through the Zenoh processes).
+nodes' logic in-process by default, in `--jobs` local processes or as tasks of a Ray
+cluster (`--ray ADDRESS`: beltgrip/eval/cluster.py; `--bus`: each trial through the
+Zenoh processes).
 Resumable: rerun with the same --out to finish an interrupted run. The run's settings
 (goal, seed, pipeline parameters, shapes) go into --out/settings.json; a rerun into a
 folder whose trials were run with other settings is refused (exit 2), never mixed.
@@ -32,6 +34,7 @@ import time
 from pathlib import Path
 
 from beltgrip.commands._args import check_goal_deg, positive_int, writable_out
+from beltgrip.eval.cluster import ClusterError
 from beltgrip.eval.experiment import SettingsError, grid, run_grid
 from beltgrip.eval.paper import METHODS
 from beltgrip.eval.report import compare, compare_md, load_records, split_errors, write_reports
@@ -84,6 +87,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--bus", action="store_true", help="run each trial through the Zenoh processes (slow)"
     )
+    parser.add_argument(
+        "--ray",
+        default="",
+        metavar="ADDRESS",
+        help="run the trials as tasks of a Ray cluster: ray://HOST:10001, auto, or local "
+        "(starts one on this machine); needs pip install 'beltgrip[cluster]'",
+    )
     parser.add_argument("--out", default="", help="output folder (default runs/eval-TIME)")
     parser.add_argument(
         "--compare",
@@ -131,6 +141,10 @@ def main(args: argparse.Namespace) -> int:
     if any(s not in ("large", "small", "custom") for s in sizes):
         print(f"beltgrip eval: sizes are large and small, got {sizes}", file=sys.stderr)
         return 2
+    if args.ray and args.bus:
+        print("beltgrip eval: --ray runs trials in-process on the cluster; not with --bus",
+              file=sys.stderr)  # fmt: skip
+        return 2
     trials = 1 if args.quick else args.trials
     out = Path(args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}")
     if not writable_out("eval", out):  # trials.jsonl is kept: it is what a rerun resumes
@@ -139,8 +153,10 @@ def main(args: argparse.Namespace) -> int:
     print(f"beltgrip eval: {len(specs)} trials -> {out}", file=sys.stderr)
     t0 = time.monotonic()
     try:
-        records = run_grid(specs, out, args.pipeline, args.jobs, args.goal_deg, args.bus, args.seed)
-    except SettingsError as exc:
+        records = run_grid(
+            specs, out, args.pipeline, args.jobs, args.goal_deg, args.bus, args.seed, args.ray
+        )
+    except (SettingsError, ClusterError) as exc:
         print(f"beltgrip eval: {exc}", file=sys.stderr)
         return 2
     write_reports(
@@ -149,6 +165,7 @@ def main(args: argparse.Namespace) -> int:
         {
             "wall_s": round(time.monotonic() - t0, 1),
             "jobs": args.jobs,
+            "ray": args.ray,
             "seed": args.seed,
             "pipeline": args.pipeline,
         },

@@ -162,12 +162,20 @@ def claim_out(out: Path, settings: dict[str, Any], n_done: int) -> str | None:
 # Worker state: each process loads the pipeline once.
 _BASE: Pipeline | None = None
 _GOAL: float | None = None
+_LOADED: tuple[str, float | None] | None = None
 
 
 def _init_worker(pipeline_file: str, goal_deg: float | None) -> None:
-    global _BASE, _GOAL
+    global _BASE, _GOAL, _LOADED
     _BASE = load_pipeline(pipeline_file)
     _GOAL = goal_deg
+    _LOADED = (pipeline_file, goal_deg)
+
+
+def loaded_pipeline() -> tuple[str, float | None] | None:
+    """(pipeline file, goal) this worker process has loaded, or None (a Ray worker runs
+    tasks of several runs in turn: it reloads when they differ)."""
+    return _LOADED
 
 
 def error_record(spec: TrialSpec, exc: BaseException) -> dict[str, Any]:
@@ -203,9 +211,11 @@ def run_grid(
     goal_deg: float | None = None,
     bus: bool = False,
     base_seed: int = 0,
+    ray_address: str = "",
 ) -> list[dict[str, Any]]:
-    """Run what `out` does not hold yet. SettingsError, before any trial runs, if its
-    finished trials were run with other settings (`claim_out`)."""
+    """Run what `out` does not hold yet, in `jobs` local processes or, `ray_address`, as
+    tasks of that Ray cluster (beltgrip/eval/cluster.py). SettingsError, before any trial
+    runs, if its finished trials were run with other settings (`claim_out`)."""
     out.mkdir(parents=True, exist_ok=True)
     log = out / "trials.jsonl"
     done = load_done(log)
@@ -219,7 +229,7 @@ def run_grid(
     bar = Progress(len(specs), "eval")
     bar.done = len(specs) - len(todo)
     with log.open("a") as f:
-        for rec in _results(todo, out, pipeline_file, jobs, goal_deg, bus):
+        for rec in _results(todo, out, pipeline_file, jobs, goal_deg, bus, ray_address):
             f.write(json.dumps(rec) + "\n")
             f.flush()
             done[f"{rec['method']}/{rec['object']}/{rec['size']}/{rec['trial']}"] = rec
@@ -236,7 +246,13 @@ def _results(
     jobs: int,
     goal: float | None,
     bus: bool,
+    ray_address: str = "",
 ) -> Iterator[dict[str, Any]]:
+    if ray_address:
+        from beltgrip.eval import cluster
+
+        yield from cluster.results(todo, pipeline_file, goal, ray_address)
+        return
     if bus:
         from beltgrip.eval.bus_trial import run_over_bus
 
