@@ -90,7 +90,8 @@ def test_custom_objects_either_winding_and_defaults(tmp_path: Path) -> None:
     assert polygon_area(plate.outline_mm) == pytest.approx(500.0)
     assert (plate.mass_g, plate.friction) == (8.0, 0.7)
     assert plate.marker_mm == pytest.approx((20 - 12.5, 10 - 10))  # moved with the centroid
-    assert notch.friction == 0.9 and notch.mass_g > 0 and len(notch.pieces_mm) >= 2
+    # no friction given: the hand file's (sim/model.py object_friction)
+    assert notch.friction is None and notch.mass_g > 0 and len(notch.pieces_mm) >= 2
 
 
 @pytest.mark.parametrize(

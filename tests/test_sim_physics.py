@@ -9,6 +9,7 @@ import pytest
 
 from beltgrip.hand import load_hand
 from beltgrip.schemas.messages import LR, HandCommand, Header
+from beltgrip.sim.model import object_friction
 from beltgrip.sim.objects import sample
 from beltgrip.sim.rules import GOAL_TOLERANCE_DEG
 from beltgrip.sim.simulator import SimParams, Simulator
@@ -102,7 +103,7 @@ def test_grasp_force_turns_a_polygon_squeezed_at_an_angle() -> None:
     weight) it slips with mu = 0.72 and holds with mu = 1.08, and at alpha = 15 deg
     (tan phi = 0.58) it holds with the default mu = 0.9. A soft-friction creep (what this
     test caught before the noslip pass: ~0.5 deg/s at 15 deg) fails the holds."""
-    mu = sample("square").friction
+    mu = object_friction(load_hand(), sample("square"))
     alpha = 4.0
     tan_phi = math.tan(math.radians(45.0 - alpha))
     assert 0.8 * mu < tan_phi < 1.2 * mu  # guard: the two cases straddle the bound

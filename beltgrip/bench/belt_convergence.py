@@ -29,6 +29,7 @@ import sys
 
 from beltgrip.hand import load_hand
 from beltgrip.schemas.messages import LR, HandCommand, Header
+from beltgrip.sim.model import object_friction
 from beltgrip.sim.objects import sample
 from beltgrip.sim.simulator import SimParams, Simulator
 
@@ -48,7 +49,7 @@ def tips(
         physics_dt_s=dt,
         init_angle_deg=START_DEG,
         init_squeeze_mm=squeeze_mm,
-        friction_scale=mu / obj.friction,
+        friction_scale=mu / object_friction(hand, obj),
         stall_s=1e6,
         timeout_s=1e6,
     )

@@ -188,6 +188,13 @@ def object_inertia(obj: ObjectSpec, thickness_mm: float) -> tuple[float, list[fl
     return m, [ixx, iyy, izz, -ixy_a * k, 0.0, 0.0]
 
 
+def object_friction(hand: HandConfig, obj: ObjectSpec) -> float:
+    """The belts' friction on `obj`: its own where it gives one, else the hand file's
+    belt_rubber.friction_on_pla (the ESTIMATE for rubber on PLA, the samples' material),
+    the one place that value lives."""
+    return hand.belt_rubber.friction_on_pla if obj.friction is None else obj.friction
+
+
 def build_xml(
     hand: HandConfig,
     obj: ObjectSpec,
@@ -215,7 +222,7 @@ def build_xml(
     kv = 2 * FINGER_SERVO_DAMPING_RATIO * math.sqrt(kp * (m_car + FINGER_REFLECTED_MASS_KG))
     half_w = g.max_width_mm / 2 * MM
     mass, inertia = object_inertia(obj, g.object_thickness_mm)
-    mu = obj.friction * friction_scale
+    mu = object_friction(hand, obj) * friction_scale
     solref = f"{CONTACT_SOLREF[0]} {CONTACT_SOLREF[1]}"
     solimp = " ".join(str(v) for v in CONTACT_SOLIMP)
     limit_solref = f"{BELT_LIMIT_SOLREF[0]} {BELT_LIMIT_SOLREF[1]}"

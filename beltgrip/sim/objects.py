@@ -48,8 +48,6 @@ PRINT_FILL_FRACTION = 0.5
 # belts, grey fingers, light background and the blue marker).
 DEFAULT_COLOR_BGR: tuple[int, int, int] = (0, 110, 245)
 MARKER_RADIUS_MM = 2.5  # a printed/stuck dot; CHOICE, small enough for the small samples
-# Rubber on PLA, dry: 0.8-1.0 in published tables; the hand file holds the value used.
-DEFAULT_FRICTION = 0.9
 CURVE_TOLERANCE_MM = 0.05  # objects.md: polygon error of curved outlines under 0.05 mm
 MAX_WIDTH_MM = 60.0
 """The finger opening an object must turn in (paper Table 1), the default of every
@@ -74,7 +72,9 @@ class ObjectSpec:
     name: str
     outline_mm: tuple[Pt, ...]
     mass_g: float
-    friction: float
+    # against the belts; None: the hand file's belt_rubber.friction_on_pla (every sample;
+    # a custom object may give its own)
+    friction: float | None
     marker_mm: Pt
     color_bgr: tuple[int, int, int] = DEFAULT_COLOR_BGR
     size: str = "custom"
@@ -384,11 +384,10 @@ def make_object(
     mass_g = _number(name, "mass_g", mass_g)
     if not (math.isfinite(mass_g) and mass_g > 0):
         raise ObjectError(f"object {name!r}: mass_g must be > 0, got {mass_g}")
-    if friction is None:
-        friction = DEFAULT_FRICTION
-    friction = _number(name, "friction", friction)
-    if not (math.isfinite(friction) and friction > 0):
-        raise ObjectError(f"object {name!r}: friction must be > 0, got {friction}")
+    if friction is not None:
+        friction = _number(name, "friction", friction)
+        if not (math.isfinite(friction) and friction > 0):
+            raise ObjectError(f"object {name!r}: friction must be > 0, got {friction}")
     if marker_mm is None:
         marker = _default_marker(outline)
     else:
@@ -415,7 +414,7 @@ def make_object(
         name=name,
         outline_mm=tuple(outline),
         mass_g=float(mass_g),
-        friction=float(friction),
+        friction=None if friction is None else float(friction),
         marker_mm=marker,
         color_bgr=color,  # type: ignore[arg-type]
         size=size,
