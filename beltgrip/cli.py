@@ -20,6 +20,7 @@ COMMANDS_DIR = Path(__file__).resolve().parent / "commands"
 ORDER = [
     "demo",
     "eval",
+    "sweep",
     "launch",
     "node",
     "record",

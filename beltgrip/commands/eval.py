@@ -38,7 +38,7 @@ from beltgrip.eval.cluster import ClusterError
 from beltgrip.eval.experiment import SettingsError, grid, run_grid
 from beltgrip.eval.paper import METHODS
 from beltgrip.eval.report import compare, compare_md, load_records, split_errors, write_reports
-from beltgrip.eval.trial import record_key
+from beltgrip.eval.trial import TrialSpec, record_key
 from beltgrip.hand import ConfigError
 from beltgrip.pipeline import load_pipeline
 from beltgrip.sim.objects import SAMPLE_NAMES, ObjectError, load_custom
@@ -50,7 +50,8 @@ def _list(s: str) -> list[str]:
     return [x.strip() for x in s.split(",") if x.strip()]
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
+def add_grid_arguments(parser: argparse.ArgumentParser) -> None:
+    """The grid and where it runs: eval's, and each value's grid of `beltgrip sweep`."""
     parser.add_argument(
         "--methods",
         type=_list,
@@ -85,14 +86,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pipeline whose sim/perception/controller parameters are used",
     )
     parser.add_argument(
-        "--bus", action="store_true", help="run each trial through the Zenoh processes (slow)"
-    )
-    parser.add_argument(
         "--ray",
         default="",
         metavar="ADDRESS",
         help="run the trials as tasks of a Ray cluster: ray://HOST:10001, auto, or local "
-        "(starts one on this machine); needs pip install 'beltgrip[cluster]'",
+        "(starts one on this machine; --jobs does not apply); needs pip install "
+        "'beltgrip[cluster]'",
+    )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_grid_arguments(parser)
+    parser.add_argument(
+        "--bus", action="store_true", help="run each trial through the Zenoh processes (slow)"
     )
     parser.add_argument("--out", default="", help="output folder (default runs/eval-TIME)")
     parser.add_argument(
@@ -114,15 +120,19 @@ def _compare(a: str, b: str) -> int:
     return 0
 
 
-def main(args: argparse.Namespace) -> int:
-    if args.compare:
-        return _compare(*args.compare)
+class GridError(ValueError):
+    """A grid argument that names nothing runnable; the text says which."""
+
+
+def grid_specs(args: argparse.Namespace, pipeline: str | None = None) -> list[TrialSpec]:
+    """The trials add_grid_arguments' options ask for, checked against `pipeline` (default
+    --pipeline): an unknown method, object or size, a bad shapes file or goal is a
+    GridError naming it."""
     bad = [m for m in args.methods if m not in METHODS]
     if bad:
-        print(f"beltgrip eval: unknown method(s) {bad}; choose from {METHODS}", file=sys.stderr)
-        return 2
+        raise GridError(f"unknown method(s) {bad}; choose from {METHODS}")
     try:
-        check_goal_deg(load_pipeline(args.pipeline), args.goal_deg)
+        check_goal_deg(load_pipeline(pipeline or args.pipeline), args.goal_deg)
         if args.shapes_file:
             custom = [o.name for o in load_custom(args.shapes_file)]
             objects = args.objects or custom
@@ -133,23 +143,30 @@ def main(args: argparse.Namespace) -> int:
             sizes = args.sizes
             missing = [o for o in objects if o not in SAMPLE_NAMES]
     except (ConfigError, ObjectError) as exc:
-        print(f"beltgrip eval: {exc}", file=sys.stderr)
-        return 2
+        raise GridError(str(exc)) from None
     if missing:
-        print(f"beltgrip eval: unknown object(s) {missing}", file=sys.stderr)
-        return 2
+        raise GridError(f"unknown object(s) {missing}")
     if any(s not in ("large", "small", "custom") for s in sizes):
-        print(f"beltgrip eval: sizes are large and small, got {sizes}", file=sys.stderr)
-        return 2
+        raise GridError(f"sizes are large and small, got {sizes}")
+    trials = 1 if args.quick else args.trials
+    return grid(args.methods, objects, sizes, trials, args.seed, args.shapes_file)
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.compare:
+        return _compare(*args.compare)
     if args.ray and args.bus:
         print("beltgrip eval: --ray runs trials in-process on the cluster; not with --bus",
               file=sys.stderr)  # fmt: skip
         return 2
-    trials = 1 if args.quick else args.trials
+    try:
+        specs = grid_specs(args)
+    except GridError as exc:
+        print(f"beltgrip eval: {exc}", file=sys.stderr)
+        return 2
     out = Path(args.out or f"runs/eval-{time.strftime('%Y%m%d-%H%M%S')}")
     if not writable_out("eval", out):  # trials.jsonl is kept: it is what a rerun resumes
         return 2
-    specs = grid(args.methods, objects, sizes, trials, args.seed, args.shapes_file)
     print(f"beltgrip eval: {len(specs)} trials -> {out}", file=sys.stderr)
     t0 = time.monotonic()
     try:
