@@ -2,7 +2,7 @@
 
 The grid, the seeds, the results file, resuming and the settings check are run_grid's, as
 with `--jobs`; only where a trial runs changes. Each trial is one task, and its worker runs
-the same `_run_one` a `--jobs` worker runs (the in-process loop, deterministic given the
+the same `worker.run_one` a `--jobs` worker runs (the in-process loop, deterministic given the
 spec), so a trial's record is the same on a cluster as in a local pool of the same CPU
 type. The driver writes each record to trials.jsonl when its task completes, in
 completion order, and feeds the progress bar.
@@ -97,18 +97,18 @@ def check_workers(ray: Any, pipeline_file: str) -> None:
 def _trial_task(spec_d: dict[str, Any], pipeline_file: str, goal: float | None) -> dict:
     """One trial on a worker: the `--jobs` worker's own function, its pipeline loaded once
     per worker process (Ray reuses workers across tasks)."""
-    from beltgrip.eval import experiment
+    from beltgrip.eval import worker
 
-    if experiment.loaded_pipeline() != (pipeline_file, goal):
-        experiment._init_worker(pipeline_file, goal)
-    return experiment._run_one(spec_d)
+    if worker.loaded_pipeline() != (pipeline_file, goal):
+        worker.init_worker(pipeline_file, goal)
+    return worker.run_one(spec_d)
 
 
 def results(
     todo: list[TrialSpec], pipeline_file: str, goal: float | None, address: str
 ) -> Iterator[dict[str, Any]]:
     """The records of `todo`, as their tasks complete on the cluster at `address`."""
-    from beltgrip.eval.experiment import error_record
+    from beltgrip.eval.worker import error_record
     from beltgrip.pipeline import load_pipeline
 
     if not todo:

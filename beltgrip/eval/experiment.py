@@ -23,16 +23,16 @@ from typing import Any
 
 import msgspec
 
+from beltgrip.eval import worker
 from beltgrip.eval.report import ERROR
 from beltgrip.eval.trial import (
     TrialSpec,
     node_of_type,
     record_key,
-    run_in_process,
     trial_pipeline,
     trial_seed,
 )
-from beltgrip.pipeline import Pipeline, load_pipeline
+from beltgrip.pipeline import load_pipeline
 from beltgrip.progress import Progress
 
 
@@ -159,50 +159,6 @@ def claim_out(out: Path, settings: dict[str, Any], n_done: int) -> str | None:
     return None
 
 
-# Worker state: each process loads the pipeline once.
-_BASE: Pipeline | None = None
-_GOAL: float | None = None
-_LOADED: tuple[str, float | None] | None = None
-
-
-def _init_worker(pipeline_file: str, goal_deg: float | None) -> None:
-    global _BASE, _GOAL, _LOADED
-    _BASE = load_pipeline(pipeline_file)
-    _GOAL = goal_deg
-    _LOADED = (pipeline_file, goal_deg)
-
-
-def loaded_pipeline() -> tuple[str, float | None] | None:
-    """(pipeline file, goal) this worker process has loaded, or None (a Ray worker runs
-    tasks of several runs in turn: it reloads when they differ)."""
-    return _LOADED
-
-
-def error_record(spec: TrialSpec, exc: BaseException) -> dict[str, Any]:
-    """The record of a trial that raised instead of ending: outcome "error" with the
-    message, and None where a measurement would be (it measured nothing; a 0.0 would
-    read as an angle). beltgrip.eval.report keeps it out of every figure."""
-    return {
-        **asdict(spec),
-        "outcome": ERROR,
-        "detail": f"{type(exc).__name__}: {exc}",
-        "final_angle_deg": None,
-        "max_angle_deg": None,
-        "duration_s": None,
-        "frames": None,
-        "loop_fps": None,
-    }
-
-
-def _run_one(spec_d: dict[str, Any]) -> dict[str, Any]:
-    assert _BASE is not None
-    spec = TrialSpec(**spec_d)
-    try:
-        return run_in_process(trial_pipeline(_BASE, spec, _GOAL), spec).record()
-    except Exception as exc:  # one broken trial must not end the experiment
-        return error_record(spec, exc)
-
-
 def run_grid(
     specs: list[TrialSpec],
     out: Path,
@@ -262,13 +218,13 @@ def _results(
             try:
                 yield run_over_bus(trial_pipeline(base, spec, goal), spec, run_dir).record()
             except Exception as exc:  # as in-process: the grid goes on, the error is listed
-                yield error_record(spec, exc)
+                yield worker.error_record(spec, exc)
         return
     if jobs <= 1:
-        _init_worker(pipeline_file, goal)
+        worker.init_worker(pipeline_file, goal)
         for spec in todo:
-            yield _run_one(asdict(spec))
+            yield worker.run_one(asdict(spec))
         return
     ctx = mp.get_context("spawn")
-    with ctx.Pool(jobs, initializer=_init_worker, initargs=(pipeline_file, goal)) as pool:
-        yield from pool.imap_unordered(_run_one, [asdict(s) for s in todo])
+    with ctx.Pool(jobs, initializer=worker.init_worker, initargs=(pipeline_file, goal)) as pool:
+        yield from pool.imap_unordered(worker.run_one, [asdict(s) for s in todo])
