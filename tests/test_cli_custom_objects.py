@@ -71,7 +71,7 @@ def test_eval_runs_custom_outlines(bus: bool, tmp_path: Path) -> None:
 # the one way to make a trial error on purpose, everything else being the real CLI.
 FAILING_EVAL = """
 import sys
-import beltgrip.eval.experiment as ex
+import beltgrip.eval.worker as ex
 from beltgrip import cli
 real = ex.run_in_process
 def run(p, spec, *a, **k):
