@@ -1,6 +1,6 @@
 """The hardware-in-the-loop pipeline end to end: does the object turn, and how the loop runs.
 
-    python -m beltgrip.bench.hil [--object square] [--size large] [--timeout-s 180]
+    python -m beltgrip.bench.hil [--object square] [--size large] [--timeout-s 180] [--runs 10]
 
 Launches pipelines/hil.toml as it is (router, hil_sim, the real motor bridge over the
 emulated bus, perception, controller, recorder) except for what must not clash with other
@@ -187,9 +187,34 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--overlay-every", type=int, default=-1, help="perception overlay rate (0: none)"
     )
+    ap.add_argument(
+        "--runs", type=int, default=1, help="runs one after another (issue 20's goal: 10)"
+    )
     args = ap.parse_args(argv)
-    res = run(args.object, args.size, args.timeout_s, not args.no_recorder, args.overlay_every)
-    print(json.dumps(res, indent=2))
+    if args.runs < 1:
+        ap.error("--runs must be >= 1")
+    runs = []
+    for i in range(args.runs):
+        res = run(args.object, args.size, args.timeout_s, not args.no_recorder, args.overlay_every)
+        runs.append(res)
+        lat = res.get("command_latency_ms") or {}
+        print(
+            f"hil run {i + 1}/{args.runs}: {res.get('outcome')} at {res.get('max_deg')} deg, "
+            f"command latency p50 {lat.get('p50')} / p95 {lat.get('p95')} ms",
+            file=sys.stderr,
+            flush=True,
+        )
+    if args.runs == 1:
+        print(json.dumps(runs[0], indent=2))
+        return
+    p95 = [r["command_latency_ms"]["p95"] for r in runs if r.get("command_latency_ms")]
+    summary = {
+        "runs": args.runs,
+        "successes": sum(r.get("outcome") == "success" for r in runs),
+        "outcomes": [r.get("outcome") for r in runs],
+        "latency_p95_ms_range": [min(p95), max(p95)] if p95 else None,
+    }
+    print(json.dumps({"summary": summary, "runs": runs}, indent=2))
 
 
 if __name__ == "__main__":
