@@ -10,8 +10,8 @@ import tomllib
 from pathlib import Path
 
 from beltgrip.eval.report import load_records, rates
-from beltgrip.eval.sweep import _toml
 from beltgrip.hand import DEFAULT_HAND_FILE
+from beltgrip.toml_text import tables
 
 GRID = ["--methods", "proposed", "--objects", "square", "--sizes", "large", "--trials", "2"]
 GRID += ["--goal-deg", "20"]
@@ -69,4 +69,4 @@ def test_a_path_that_names_nothing_is_refused_before_any_trial(tmp_path: Path) -
 
 def test_the_hand_file_written_back_reads_the_same() -> None:
     raw = tomllib.loads(DEFAULT_HAND_FILE.read_text())
-    assert tomllib.loads(_toml(raw)) == raw
+    assert tomllib.loads(tables(raw)) == raw

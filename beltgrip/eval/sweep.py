@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from beltgrip import toml_text
 from beltgrip.eval.report import rates
 from beltgrip.hand import ConfigError, load_hand
 from beltgrip.pipeline import load_pipeline, parse_pipeline
@@ -91,31 +92,6 @@ def _set(tree: dict[str, Any], dotted: str, value: Any, where: str, must_exist: 
     node[keys[-1]] = value
 
 
-def _toml(tree: dict[str, Any], prefix: str = "") -> str:
-    """A hand file's tables as TOML (scalars, arrays of scalars, nested tables)."""
-
-    def scalar(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, float) and not math.isfinite(v):
-            raise SweepError(f"{prefix}: {v} is not a finite number")
-        if isinstance(v, int | float):
-            return repr(v)
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, list):
-            return "[" + ", ".join(scalar(x) for x in v) + "]"
-        raise SweepError(f"cannot write {type(v).__name__} {v!r} into the hand file")
-
-    lines = [f"{k} = {scalar(v)}" for k, v in tree.items() if not isinstance(v, dict)]
-    out = ("\n".join(lines) + "\n") if lines else ""
-    for k, v in tree.items():
-        if isinstance(v, dict):
-            name = f"{prefix}.{k}" if prefix else k
-            out += f"\n[{name}]\n" + _toml(v, name)
-    return out
-
-
 def write_point(pipeline: str, point: dict[str, Any], folder: Path) -> Path:
     """The pipeline (pipeline.json) and hand file (hand.toml) of one point, in `folder`,
     validated as `beltgrip eval` will load them; returns the pipeline file."""
@@ -130,7 +106,10 @@ def write_point(pipeline: str, point: dict[str, Any], folder: Path) -> Path:
             _set(doc, path, value, str(base.path), False)
     folder.mkdir(parents=True, exist_ok=True)
     hand_file = folder / "hand.toml"
-    hand_file.write_text(_toml(hand))
+    try:
+        hand_file.write_text(toml_text.tables(hand))
+    except (ValueError, TypeError) as exc:  # a nan or inf asked for: named, not a traceback
+        raise SweepError(f"{folder_name(point)}: {exc}") from None
     doc["hand"] = str(hand_file.resolve())
     for node in doc.get("nodes", {}).values():  # files the pipeline names stay its own
         params = node.get("params", {})

@@ -32,6 +32,7 @@ import json
 import sys
 from typing import Any
 
+from beltgrip import toml_text
 from beltgrip.schemas import topics
 from beltgrip.security.certs import ROBOT_CN, WORKSTATION_CN
 
@@ -134,28 +135,16 @@ def access_control(
     }
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"no TOML form for {type(v).__name__}")
-
-
 def to_toml(acl: dict[str, Any], table: str) -> str:
     """`acl` as the TOML table `table` (one line per rule, subject and policy)."""
     lines = [f"[{table}]"]
     for k, v in acl.items():
         if isinstance(v, list) and v and isinstance(v[0], dict):
             lines.append(f"{k} = [")
-            lines += [f"  {_toml_value(x)}," for x in v]
+            lines += [f"  {toml_text.value(x)}," for x in v]
             lines.append("]")
         else:
-            lines.append(f"{k} = {_toml_value(v)}")
+            lines.append(f"{k} = {toml_text.value(v)}")
     return "\n".join(lines) + "\n"
 
 
