@@ -76,7 +76,7 @@ def future_problem(cmd: HandCommand, now_ns: int, tolerance_ns: int) -> str | No
     ahead a stamp may be and still be believed. The bridge uses its command timeout
     (100 ms): far above clock-mapping noise on one machine, and a command that far ahead
     would otherwise stay in force for a whole timeout. Only meaningful where stamps and
-    `now_ns` share a clock (MotorBridge.check_deadline)."""
+    `now_ns` share a clock (the bridge's check_deadline)."""
     ahead = cmd.header.stamp_ns - now_ns
     if ahead > tolerance_ns:
         return (

@@ -128,7 +128,6 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                     f"raw disk {raw} MB/s (write+fsync)" if raw else "",
                 )
             )
-    if r := s.get("recorder"):
         budget = r.get("budget_core_fraction")
         for c in r.get("compressions", []):
             rows.append(

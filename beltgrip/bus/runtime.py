@@ -458,7 +458,7 @@ def run_node(
 ) -> int:
     """Open the session, run the node until it returns or a signal stops it, close cleanly.
 
-    `background`: the node runs at the lowest CPU priority (nice 19), set before the
+    `background`: the node runs at the lowest CPU priority (lower_priority), set before the
     session opens so that Zenoh's threads and the node's own inherit it. For a node off
     the control path that must never take CPU time from it (the recorder, whose
     compression would otherwise take a core's time slices from perception on two cores):

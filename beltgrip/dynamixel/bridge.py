@@ -125,7 +125,6 @@ class MotorBridge:
         self.bus = bus
         self.hand = hand
         self.clock = clock
-        self.check_deadline = check_deadline
         self.joints = units.joints(hand)
         self.ids = {role: j.dxl_id for role, j in self.joints.items()}
         self.lim = safety.Limits.from_hand(hand)

@@ -31,7 +31,9 @@ from collections.abc import Iterator
 from dataclasses import asdict
 from typing import Any
 
+from beltgrip.eval import worker
 from beltgrip.eval.trial import TrialSpec
+from beltgrip.pipeline import load_pipeline
 from beltgrip.recording.provenance import git_revision, project_version
 
 TASK_RETRIES = 3  # runs of a task whose worker died before Ray gives up on it
@@ -68,8 +70,6 @@ def connect(address: str) -> Any:
 def _worker_identity(pipeline_file: str) -> dict[str, str]:
     """What a worker runs: the project's version and revision, and whether it can read
     the pipeline file (and the hand file it names) at this path."""
-    from beltgrip.pipeline import load_pipeline
-
     try:
         p = load_pipeline(pipeline_file)
         p.hand()
@@ -97,8 +97,6 @@ def check_workers(ray: Any, pipeline_file: str) -> None:
 def _trial_task(spec_d: dict[str, Any], pipeline_file: str, goal: float | None) -> dict:
     """One trial on a worker: the `--jobs` worker's own function, its pipeline loaded once
     per worker process (Ray reuses workers across tasks)."""
-    from beltgrip.eval import worker
-
     if worker.loaded_pipeline() != (pipeline_file, goal):
         worker.init_worker(pipeline_file, goal)
     return worker.run_one(spec_d)
@@ -108,9 +106,6 @@ def results(
     todo: list[TrialSpec], pipeline_file: str, goal: float | None, address: str
 ) -> Iterator[dict[str, Any]]:
     """The records of `todo`, as their tasks complete on the cluster at `address`."""
-    from beltgrip.eval.worker import error_record
-    from beltgrip.pipeline import load_pipeline
-
     if not todo:
         return
     pipeline_file = str(load_pipeline(pipeline_file).path)  # a name or path, made absolute
@@ -125,6 +120,6 @@ def results(
             try:
                 yield ray.get(ready[0])
             except Exception as exc:  # its workers died TASK_RETRIES + 1 times: no result
-                yield error_record(spec_of[ready[0]], exc)
+                yield worker.error_record(spec_of[ready[0]], exc)
     finally:
         ray.shutdown()
