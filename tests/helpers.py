@@ -87,7 +87,7 @@ def emulated_hand(fingers_mm: tuple[float, float] = (-20.0, 20.0)) -> Emulator:
         js["finger_left"].dxl_id: js["finger_left"].mm_to_pulses(fingers_mm[0]),
         js["finger_right"].dxl_id: js["finger_right"].mm_to_pulses(fingers_mm[1]),
     }
-    return Emulator([j.dxl_id for j in js.values()], positions=start)
+    return Emulator([j.dxl_id for j in js.values()], positions=start, baud=hand.motors.baud)
 
 
 def wait_matched(pub: zenoh.Publisher, timeout_s: float = 30.0) -> bool:

@@ -44,7 +44,7 @@ def start_positions(left_mm: float = -20.0, right_mm: float = 20.0) -> dict[int,
 
 @pytest.fixture
 def emu() -> Iterator[Emulator]:
-    e = Emulator(IDS.values(), positions=start_positions()).start()
+    e = Emulator(IDS.values(), positions=start_positions(), baud=HAND.motors.baud).start()
     yield e
     e.close()
 

@@ -25,7 +25,7 @@ def patient_sdk(monkeypatch) -> None:
 
 @pytest.fixture
 def bus() -> Iterator[tuple[Emulator, sdk.PortHandler, sdk.PacketHandler]]:
-    emu = Emulator([1, 2, 3]).start()
+    emu = Emulator([1, 2, 3], baud=4_000_000).start()
     port = sdk.PortHandler(emu.port)
     assert port.openPort() and port.setBaudRate(4_000_000)
     yield emu, port, sdk.PacketHandler(2.0)
@@ -71,9 +71,9 @@ class ManualClock:
 @pytest.fixture
 def timed_bus() -> Iterator[tuple[Emulator, sdk.PortHandler, sdk.PacketHandler, ManualClock]]:
     clock = ManualClock()
-    emu = Emulator([1, 2], clock=clock).start()
+    emu = Emulator([1, 2], clock=clock).start()  # factory motors: 57,600 bps
     port = sdk.PortHandler(emu.port)
-    assert port.openPort()
+    assert port.openPort() and port.setBaudRate(57_600)
     yield emu, port, sdk.PacketHandler(2.0), clock
     port.closePort()
     emu.close()

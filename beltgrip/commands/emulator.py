@@ -4,6 +4,12 @@ Prints the pty's device path (and makes --link point at it), then answers the re
 dynamixel_sdk as the motors would until Ctrl-C. Point the motor bridge at it with the
 node's `port` parameter, or any Dynamixel tool that accepts a device path.
 
+The motors are as `beltgrip setup-motors` leaves them (the hand file's IDs and baud, the
+bridge's EEPROM settings). To rehearse a bring-up without hardware: --factory is one
+motor as it comes out of its box (ID 1, 57,600 bps), for `beltgrip setup-motors --port`;
+--gauge-mm W gives the fingers their end stops (the open stops and a W mm gauge block
+between them), for `beltgrip calibrate fingers --port`.
+
 Faults can be injected from the start: --absent ID, --drop ID:N (next N replies lost),
 --corrupt ID:N (next N replies with a bad CRC), --delay ID:MS, --hw-error ID:BITS
 (Hardware Error Status bits, e.g. 32 = overload). While it runs, one command per line on
@@ -22,7 +28,8 @@ import threading
 import time
 
 from beltgrip.dynamixel import units
-from beltgrip.dynamixel.emulator import Emulator
+from beltgrip.dynamixel.emulator import Emulator, finger_stops
+from beltgrip.dynamixel.setup import targets
 from beltgrip.hand import ConfigError, load_hand
 from beltgrip.signals import StopSignals
 
@@ -45,6 +52,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=(-20.0, 20.0),
         metavar=("LEFT", "RIGHT"),
         help="start X of the left and right finger in mm (default -20 20)",
+    )
+    parser.add_argument(
+        "--factory",
+        action="store_true",
+        help="one motor as it comes from its box (ID 1, 57600 bps), for setup-motors",
+    )
+    parser.add_argument(
+        "--gauge-mm",
+        type=float,
+        default=None,
+        help="give the fingers end stops: the open stops and a gauge block this wide",
     )
     parser.add_argument("--absent", type=int, action="append", default=[], metavar="ID",
                         help="a motor that never answers (repeatable)")  # fmt: skip
@@ -71,7 +89,14 @@ def main(args: argparse.Namespace) -> int:
         js["finger_left"].dxl_id: js["finger_left"].mm_to_pulses(left),
         js["finger_right"].dxl_id: js["finger_right"].mm_to_pulses(right),
     }
-    emu = Emulator(ids, positions=positions, link=args.link)
+    if args.factory:
+        emu = Emulator([1], link=args.link)
+    else:
+        stops = finger_stops(hand, args.gauge_mm) if args.gauge_mm is not None else None
+        emu = Emulator(ids, positions=positions, link=args.link, stops=stops)
+        for role, j in js.items():
+            for name, value in targets(hand, role):
+                emu.motors[j.dxl_id].set(name, value)
     try:
         for i in args.absent:
             emu.faults[i].absent = True
@@ -97,9 +122,9 @@ def main(args: argparse.Namespace) -> int:
         with emu.lock:
             trips = {i: list(m.watchdog_trips) for i, m in emu.motors.items()}
         for i, times in trips.items():
-            for t in times[reported[i] :]:  # monotonic clock: comparable across processes
+            for t in times[reported.get(i, 0) :]:  # monotonic: comparable across processes
                 print(f"motor {i}: bus watchdog expired at {t:.6f}", file=sys.stderr, flush=True)
-            reported[i] = len(times)
+            reported[i] = len(times)  # by ID: a motor set up here answers to its new one
     signals.restore()
     emu.close()
     print(f"served {emu.stats.packets} packets, {emu.stats.replies} replies", file=sys.stderr)

@@ -55,6 +55,9 @@ from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import LR, HandCommand, HandState, Header, MotorHealth
 from beltgrip.validity import CommandLatch
 
+# The homing mark of beltgrip/calibration/fingers.py: (item, value) a homed finger's motor
+# holds in RAM, cleared by a power cycle. Defined here, below calibration, which imports it.
+HOMED_MARK = ("led", 1)
 FINGER_MODE = ct.MODE_CURRENT_BASED_POSITION
 BELT_MODE = ct.MODE_VELOCITY
 STATE_SPAN = ct.span("torque_enable", "present_position")  # (64, 72)
@@ -69,6 +72,67 @@ RECOVER_AFTER_CYCLES = 50
 # try: each ask costs a full reply timeout (~34 ms with the SDK's), which on every cycle
 # would cut the rate of the HandStates that report the fault to a few per second.
 PROBE_EVERY = 20
+
+
+# The Shutdown bits (63) the bridge relies on: the motor's own protection turns its torque
+# off on overheating, an electrical shock or an overload (the factory's setting). Input
+# voltage is left out, as the factory does: a dip of the 5 V supply when the four motors
+# accelerate together must not drop the grasp.
+SHUTDOWN_BITS = ct.HW_OVERHEATING | ct.HW_ELECTRICAL_SHOCK | ct.HW_OVERLOAD
+
+
+def velocity_limit_units(hand: HandConfig, role: str) -> int:
+    """Velocity Limit (44) for a joint: its speed limit in the hand file, in 0.229 rpm."""
+    j = units.joints(hand)[role]
+    lim = safety.Limits.from_hand(hand)
+    vmax = lim.finger_vel_mm_s if role.startswith("finger") else lim.belt_vel_mm_s
+    return min(hand.motor.velocity_limit, math.ceil(vmax / j.mm_s_per_unit()))
+
+
+def finger_current_units(hand: HandConfig) -> int:
+    """Current Limit (38) of a finger: the squeeze force cap (units.finger_current_limit_ma)."""
+    ma = min(units.finger_current_limit_ma(hand), ct.item("current_limit").maximum)
+    return units.ma_to_current_units(hand, ma)
+
+
+def configuration(hand: HandConfig, role: str) -> list[tuple[str, int]]:
+    """The (item, value) writes that configure one motor, in order (torque off first).
+
+    One list for the bridge, which writes it at every start, and for `beltgrip
+    setup-motors` and `beltgrip doctor`, which write and check its EEPROM part
+    (eeprom_configuration)."""
+    finger = role.startswith("finger")
+    j = units.joints(hand)[role]
+    acc = hand.finger.max_acc_mm_s2 if finger else hand.belt.max_acc_mm_s2
+    writes = [
+        ("torque_enable", 0),
+        ("return_delay_time", 0),
+        # Direction is the bridge's (hand file `direction`), so the motor turns as built.
+        ("drive_mode", 0),
+        ("operating_mode", FINGER_MODE if finger else BELT_MODE),
+        ("velocity_limit", velocity_limit_units(hand, role)),
+        # Current Limit caps Goal Current: the finger force bound (units docstring).
+        (
+            "current_limit",
+            finger_current_units(hand) if finger else ct.item("current_limit").default,
+        ),
+        ("shutdown", SHUTDOWN_BITS),
+        # Operating Mode resets the profile, so it is written after the mode.
+        ("profile_acceleration", j.mm_s2_to_acc_units(acc)),
+    ]
+    if finger:
+        writes += [
+            ("goal_current", finger_current_units(hand)),
+            ("profile_velocity", velocity_limit_units(hand, role)),
+        ]
+    else:
+        writes += [("goal_velocity", 0)]
+    return writes
+
+
+def eeprom_configuration(hand: HandConfig, role: str) -> list[tuple[str, int]]:
+    """The EEPROM part of `configuration`: what a motor keeps through a power cycle."""
+    return [(n, v) for n, v in configuration(hand, role) if ct.item(n).area == "EEPROM"]
 
 
 class StartupError(RuntimeError):
@@ -121,11 +185,16 @@ class MotorBridge:
         check_deadline: bool = True,
         clock: Callable[[], int] = time.time_ns,
         rate_hz: float = 100.0,
+        finger_zero_pulses: dict[str, int] | None = None,
     ) -> None:
+        """`finger_zero_pulses`: each finger's encoder reading at its open stop, from the
+        hand's calibration (None: pulse 0, as an uncalibrated hand). With one, start()
+        refuses fingers that lost their homing since (a power cycle: HOMED_MARK)."""
         self.bus = bus
         self.hand = hand
         self.clock = clock
-        self.joints = units.joints(hand)
+        self.calibrated = finger_zero_pulses is not None
+        self.joints = units.joints(hand, finger_zero_pulses)
         self.ids = {role: j.dxl_id for role, j in self.joints.items()}
         self.lim = safety.Limits.from_hand(hand)
         self.timeout_ns = int(hand.motors.command_timeout_ms * 1e6)
@@ -142,9 +211,8 @@ class MotorBridge:
         self.belt_zero: dict[str, int] = {}
         self.torque = False
         self.seq = 0
-        self.finger_current_units = units.ma_to_current_units(
-            hand, min(units.finger_current_limit_ma(hand), ct.item("current_limit").maximum)
-        )
+        self.finger_current_units = finger_current_units(hand)
+        self._vlim = {r: velocity_limit_units(hand, r) for r in self.joints}
         self.watchdog_units = watchdog_units(hand.motors.command_timeout_ms, rate_hz)
         self.watchdog_roles = ("belt_left", "belt_right")  # see the module docstring
         self.health = HealthMonitor(
@@ -159,42 +227,10 @@ class MotorBridge:
 
     # -- start-up --------------------------------------------------------------------------
     def _velocity_limit_units(self, role: str) -> int:
-        j = self.joints[role]
-        vmax = self.lim.finger_vel_mm_s if role.startswith("finger") else self.lim.belt_vel_mm_s
-        return min(self.hand.motor.velocity_limit, math.ceil(vmax / j.mm_s_per_unit()))
-
-    def _acc_units(self, role: str) -> int:
-        a = (
-            self.hand.finger.max_acc_mm_s2
-            if role.startswith("finger")
-            else self.hand.belt.max_acc_mm_s2
-        )
-        return self.joints[role].mm_s2_to_acc_units(a)
+        return self._vlim[role]
 
     def configuration(self, role: str) -> list[tuple[str, int]]:
-        """The (item, value) writes that configure one motor, in order (torque last)."""
-        finger = role.startswith("finger")
-        writes = [
-            ("torque_enable", 0),
-            ("return_delay_time", 0),
-            ("operating_mode", FINGER_MODE if finger else BELT_MODE),
-            ("velocity_limit", self._velocity_limit_units(role)),
-            # Current Limit caps Goal Current: the finger force bound (units docstring).
-            (
-                "current_limit",
-                self.finger_current_units if finger else ct.item("current_limit").default,
-            ),
-            # Operating Mode resets the profile, so it is written after the mode.
-            ("profile_acceleration", self._acc_units(role)),
-        ]
-        if finger:
-            writes += [
-                ("goal_current", self.finger_current_units),
-                ("profile_velocity", self._velocity_limit_units(role)),
-            ]
-        else:
-            writes += [("goal_velocity", 0)]
-        return writes
+        return configuration(self.hand, role)
 
     def start(self) -> HandState:
         """Ping and check every motor, configure it, read the state, torque on, then arm
@@ -210,6 +246,8 @@ class MotorBridge:
                 raise StartupError(
                     f"{role} motor (ID {dxl_id}) is model {got}, expected {model} (XL330-M288-T)"
                 )
+        if self.calibrated:
+            self._check_homed()
         for role, dxl_id in self.ids.items():
             try:
                 # A watchdog error left by a bridge that died locks the goals: clear it.
@@ -239,6 +277,22 @@ class MotorBridge:
         self.torque = True
         self.health.start(now)
         return self._state(now)
+
+    def _check_homed(self) -> None:
+        """A calibrated finger's zero holds only while the motor kept its turn count: the
+        homing mark (beltgrip/calibration/fingers.py, HOMED_MARK) says it did."""
+        name, lit = HOMED_MARK
+        for role in ("finger_left", "finger_right"):
+            try:
+                mark = self.bus.read(self.ids[role], name)
+            except BusError as exc:
+                raise StartupError(f"{role} motor: reading its homing mark failed: {exc}") from None
+            if mark != lit:
+                raise StartupError(
+                    f"{role} motor has not been homed since it was powered up or rebooted"
+                    " (its LED, the homing mark, is off), so the calibration's finger zero no"
+                    " longer holds: run `beltgrip calibrate fingers` (the hand empty)"
+                )
 
     def _configure(self, role: str) -> None:
         for name, value in self.configuration(role):

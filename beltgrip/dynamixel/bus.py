@@ -299,6 +299,26 @@ class SdkBus:
         if faults:
             raise BusError("bulk write", faults)
 
+    # -- bring-up (beltgrip setup-motors, doctor): not part of the bridge's MotorBus ------
+    def set_baud(self, baud: int) -> None:
+        """Talk at another speed from now on (a motor just moved to it, or a scan)."""
+        if not self.port.setBaudRate(baud):
+            raise BusError(f"baud {baud}", {0: f"baud rate {baud} not supported by the port"})
+
+    def broadcast_ping(self) -> dict[int, tuple[int, int]]:
+        """{ID: (model number, firmware version)} of every motor that answers at the
+        current speed. Takes the SDK's full wait (status packets of up to 252 IDs: about
+        0.8 s at 4 Mbps, 4.5 s at 9,600 bps), since a motor answers after a delay that
+        grows with its ID. No reply at all is an empty dict, not an error."""
+        try:
+            found, result = self.ph.broadcastPing(self.port)
+        except PORT_ERRORS as exc:
+            self.port.is_using = False
+            raise BusError("broadcast ping", {0: _port_fault(exc)}) from None
+        if result not in (self.sdk.COMM_SUCCESS, self.sdk.COMM_RX_TIMEOUT):
+            raise BusError("broadcast ping", {0: self.ph.getTxRxResult(result)})
+        return {i: (int(v[0]), int(v[1])) for i, v in found.items()}
+
     def close(self) -> None:
         if self.port.is_open:
             try:

@@ -94,6 +94,20 @@ HW_ERROR_NAMES = {
     HW_OVERLOAD: "overload",
 }
 
+# Baud Rate (address 8) values and the bus speed each selects (XL330 e-manual).
+BAUD_RATES = {0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000, 6: 4_000_000}
+
+
+def baud_code(baud: int) -> int:
+    """The Baud Rate item's value for a bus speed; ValueError naming the speeds there are."""
+    for code, b in BAUD_RATES.items():
+        if b == baud:
+            return code
+    raise ValueError(
+        f"an XL330 has no baud rate {baud}; it has {', '.join(map(str, BAUD_RATES.values()))}"
+    )
+
+
 EXTENDED_POSITION_RANGE = 1_048_575  # +-256 revolutions of 4096 pulses, minus one
 
 XL330_M288_T: tuple[Item, ...] = (

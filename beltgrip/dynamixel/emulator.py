@@ -16,11 +16,25 @@ What is emulated:
 - changing Operating Mode resets Profile Velocity/Acceleration and the gains, as the
   manual says; enabling torque sets Goal Position to Present Position (so a motor never
   jumps to a stale goal);
+- the baud rate: a motor hears only what is sent at its Baud Rate (address 8). The pty
+  carries no bits, but the speed the client set on it (pyserial's termios call) is read
+  back from the pty, so a client at the wrong speed gets silence, as on the wire. A
+  write of Baud Rate takes effect after its reply, as on the motor. Motors start at the
+  factory's 57,600 bps unless `baud=` says otherwise;
+- a write of ID renames the motor on the bus. Two motors given the same ID (which on a
+  real bus garbles both replies) is not emulated: such a write is refused (result fail);
 - motion (`physics=True`): velocity mode ramps Present Velocity toward Goal Velocity at
   Profile Acceleration; the position modes follow a velocity-based trapezoidal profile
   toward Goal Position (Profile Velocity, Profile Acceleration; 0 = unlimited, capped by
   Velocity Limit). Present Current stays 0 unless a coupling (the hardware-in-the-loop
-  mode) sets it: the emulator has no load model of its own;
+  mode) sets it or the motor pushes against an end stop: the emulator has no load model
+  of its own;
+- end stops (`Motor.stops`, pulses): a joint that cannot go further, such as a finger
+  carriage at the end of its screw or against a gauge block. The motor stops there and,
+  while it pushes into the stop, Present Current reads the current it is allowed (Goal
+  Current in current-based position mode, else Current Limit), signed as the push: the
+  stall a homing routine looks for. Not modelled: the overload error a long stall at a
+  high current trips on the real motor;
 - a hardware error bit that is in the Shutdown mask turns the torque off and keeps it off
   until a reboot, as on the motor (clearing the injected bits does not turn it back on);
 - the Bus Watchdog (98): with torque on and a value of 1-127, a motor that hears no
@@ -54,6 +68,7 @@ import contextlib
 import math
 import os
 import select
+import termios
 import threading
 import time
 import tty
@@ -63,12 +78,16 @@ from pathlib import Path
 
 from beltgrip.dynamixel import control_table as ct
 from beltgrip.dynamixel import protocol as p
+from beltgrip.dynamixel import units
+from beltgrip.hand import HandConfig
 
 _VEL_UNIT_PULSES_S = 0.229 * 4096 / 60.0  # one Goal Velocity unit (0.229 rpm) in pulses/s
 _ACC_UNIT_PULSES_S2 = 214.577 * 4096 / 3600.0  # one Profile Acceleration unit in pulses/s^2
 _MAX_STEP_S = 0.001  # integration step of the motion model
 TICK_S = 0.010  # how often an idle `serve` advances the motors (watchdog expiry)
 _GOALS = ("goal_pwm", "goal_current", "goal_velocity", "goal_position")
+# termios speed constant -> bits per second, for the speeds an XL330 has
+_SPEEDS = {getattr(termios, f"B{b}"): b for b in ct.BAUD_RATES.values()}
 
 
 @dataclass
@@ -84,10 +103,21 @@ class Faults:
 class Motor:
     """One emulated XL330-M288-T: its control-table memory and its motion state."""
 
-    def __init__(self, dxl_id: int, now: float, position_pulses: float = 0.0) -> None:
+    def __init__(
+        self,
+        dxl_id: int,
+        now: float,
+        position_pulses: float = 0.0,
+        baud: int | None = None,
+        stops: tuple[float, float] | None = None,
+    ) -> None:
         self.mem = bytearray(ct.TABLE_SIZE)
         self._init_defaults(eeprom=True)
         self.set("id", dxl_id)
+        if baud is not None:
+            self.set("baud_rate", ct.baud_code(baud))
+        # (low, high) positions (pulses, before Homing Offset) it cannot pass; None: free
+        self.stops = stops
         self.pos = float(position_pulses)  # pulses, before Homing Offset
         self.vel = 0.0  # pulses/s
         self.current = 0.0  # control-table units
@@ -294,6 +324,24 @@ class Motor:
         step = acc * dt
         self.vel = target if abs(dv) <= step else self.vel + math.copysign(step, dv)
         self.pos += self.vel * dt
+        self._at_stops(target, mode)
+
+    def _at_stops(self, target: float, mode: int) -> None:
+        """Hold the joint inside its stops; pressing into one draws the allowed current."""
+        if self.stops is None:
+            return
+        lo, hi = self.stops
+        side = -1 if self.pos <= lo and target < 0 else 1 if self.pos >= hi and target > 0 else 0
+        self.pos = min(max(self.pos, lo), hi)
+        if self.pos in (lo, hi):
+            self.vel = 0.0
+        if side:
+            cap = self.get("current_limit")
+            if mode == ct.MODE_CURRENT_BASED_POSITION:
+                cap = min(cap, abs(self.get("goal_current")))
+            self.current = side * cap
+        else:
+            self.current = 0.0
 
     def _publish_present(self) -> None:
         self.set("present_position", round(self.pos) + self.get("homing_offset"))
@@ -343,11 +391,18 @@ class Emulator:
         positions: dict[int, float] | None = None,
         clock: Callable[[], float] = time.monotonic,
         link: str | Path | None = None,
+        baud: int | None = None,
+        stops: dict[int, tuple[float, float]] | None = None,
     ) -> None:
+        """`baud`: the speed every motor is set to (None: the factory's 57,600 bps);
+        `stops`: end stops by motor ID (Motor.stops)."""
         self.clock = clock
         now = clock()
         positions = positions or {}
-        self.motors: dict[int, Motor] = {i: Motor(i, now, positions.get(i, 0.0)) for i in ids}
+        stops = stops or {}
+        self.motors: dict[int, Motor] = {
+            i: Motor(i, now, positions.get(i, 0.0), baud, stops.get(i)) for i in ids
+        }
         self.faults: dict[int, Faults] = {i: Faults() for i in self.motors}
         self.stats = Stats()
         self.lock = threading.RLock()
@@ -363,6 +418,27 @@ class Emulator:
             self.link.symlink_to(self.port)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._baud_now: int | None = None  # the port's speed while a packet is handled
+
+    def port_baud(self) -> int | None:
+        """The speed the client set on the pty (None if it is not one an XL330 has)."""
+        try:
+            speed = termios.tcgetattr(self._slave)[4]
+        except (termios.error, OSError):
+            return None
+        return _SPEEDS.get(speed)
+
+    @classmethod
+    def of_motors(
+        cls, motors: Iterable[Motor], clock: Callable[[], float] = time.monotonic
+    ) -> Emulator:
+        """A bus of motors that exist already (taken from other emulators: motors set up
+        one at a time, then connected together), their memories kept."""
+        emu = cls([], clock=clock)
+        for m in motors:
+            emu.motors[m.id] = m
+            emu.faults[m.id] = Faults()
+        return emu
 
     # -- running ---------------------------------------------------------------------------
     def start(self) -> Emulator:
@@ -394,8 +470,9 @@ class Emulator:
                 data = os.read(self._master, 4096)
             except OSError:
                 return
+            baud = self.port_baud()
             for pkt in self._parser.feed(data):
-                for delay, reply in self.handle(pkt, missed_s):
+                for delay, reply in self.handle(pkt, missed_s, baud=baud or -1):
                     if delay > 0:
                         time.sleep(delay)
                     with contextlib.suppress(OSError):
@@ -470,39 +547,72 @@ class Emulator:
         return f"motor {i}: {line.strip()}"
 
     # -- packet handling (pure apart from the motors' state) -------------------------------
-    def handle(self, pkt: p.Packet, waited_s: float = 0.0) -> list[tuple[float, bytes]]:
+    def handle(
+        self, pkt: p.Packet, waited_s: float = 0.0, baud: int | None = None
+    ) -> list[tuple[float, bytes]]:
         """Replies to one instruction packet, each as (delay before sending, bytes).
-        `waited_s`: how long before now the packet may have arrived (serve's docstring)."""
+        `waited_s`: how long before now the packet may have arrived (serve's docstring);
+        `baud`: the speed it was sent at (only motors at that speed hear it; None: every
+        motor hears it, for callers that hand packets over directly)."""
         with self.lock:
-            now = self.clock()
-            arrived = now - waited_s
-            if self.before_packet:
-                self.before_packet(now)
-            for m in self.motors.values():
-                if waited_s > 0:  # silence judged up to the packet's arrival, then heard
-                    m.advance(arrived)
-                    if pkt.crc_ok and m in self._targets(pkt.id):
-                        m.heard(arrived)
-                m.advance(now)
-            self.stats.packets += 1
-            self.stats.by_instruction[pkt.instruction] = (
-                self.stats.by_instruction.get(pkt.instruction, 0) + 1
-            )
-            out: list[tuple[int, bytes]] = []  # (id, status packet)
-            if not pkt.crc_ok:
-                self.stats.crc_errors += 1
-                m = self._present(pkt.id)
-                if m is not None:
-                    out.append((m.id, p.status(m.id, m.error_byte(p.ERR_CRC))))
-            else:
-                for m in self._targets(pkt.id):
-                    m.heard(now)
-                self._dispatch(pkt, now, out)
-            return [r for r in (self._deliver(i, b) for i, b in out) if r is not None]
+            self._baud_now = baud
+            try:
+                return self._handle(pkt, waited_s)
+            finally:
+                self._baud_now = None
+                self._rekey()
+
+    def _hears(self, m: Motor) -> bool:
+        return self._baud_now is None or ct.BAUD_RATES.get(m.get("baud_rate")) == self._baud_now
+
+    def _rekey(self) -> None:
+        """After a write of ID: the motor answers to its new ID."""
+        if all(m.id == i for i, m in self.motors.items()):
+            return
+        moved = {i: m for i, m in self.motors.items() if m.id != i}
+        for old, m in moved.items():
+            self.motors[m.id] = self.motors.pop(old)
+            self.faults[m.id] = self.faults.pop(old)
+
+    def _write(self, m: Motor, address: int, data: bytes) -> int:
+        """Motor.write, refusing an ID another motor of this bus has (module docstring)."""
+        id_item = ct.item("id")
+        if address <= id_item.address < address + len(data):
+            new = data[id_item.address - address]
+            if new != m.id and new in self.motors:
+                return p.ERR_RESULT_FAIL
+        return m.write(address, data)  # a new Baud Rate is heard from the next packet on
+
+    def _handle(self, pkt: p.Packet, waited_s: float) -> list[tuple[float, bytes]]:
+        now = self.clock()
+        arrived = now - waited_s
+        if self.before_packet:
+            self.before_packet(now)
+        for m in self.motors.values():
+            if waited_s > 0:  # silence judged up to the packet's arrival, then heard
+                m.advance(arrived)
+                if pkt.crc_ok and m in self._targets(pkt.id):
+                    m.heard(arrived)
+            m.advance(now)
+        self.stats.packets += 1
+        self.stats.by_instruction[pkt.instruction] = (
+            self.stats.by_instruction.get(pkt.instruction, 0) + 1
+        )
+        out: list[tuple[int, bytes]] = []  # (id, status packet)
+        if not pkt.crc_ok:
+            self.stats.crc_errors += 1
+            m = self._present(pkt.id)
+            if m is not None:
+                out.append((m.id, p.status(m.id, m.error_byte(p.ERR_CRC))))
+        else:
+            for m in self._targets(pkt.id):
+                m.heard(now)
+            self._dispatch(pkt, now, out)
+        return [r for r in (self._deliver(i, b) for i, b in out) if r is not None]
 
     def _present(self, dxl_id: int) -> Motor | None:
         m = self.motors.get(dxl_id)
-        return None if m is None or self.faults[dxl_id].absent else m
+        return None if m is None or self.faults[dxl_id].absent or not self._hears(m) else m
 
     def _deliver(self, dxl_id: int, reply: bytes) -> tuple[float, bytes] | None:
         f = self.faults[dxl_id]
@@ -517,15 +627,29 @@ class Emulator:
         delay = 2e-6 * self.motors[dxl_id].get("return_delay_time") + f.delay_s
         return delay, reply
 
-    def _reply(self, m: Motor, out: list, error: int, params: bytes = b"", kind: int = 2) -> None:
+    def _reply(
+        self,
+        m: Motor,
+        out: list,
+        error: int,
+        params: bytes = b"",
+        kind: int = 2,
+        dxl_id: int | None = None,
+    ) -> None:
         """Queue a status packet if Status Return Level allows (`kind`: 0 ping, 1 read,
-        2 everything else)."""
+        2 everything else). `dxl_id`: the ID it answers from, when a write just changed
+        it (the motor answers that write under the ID it was sent to)."""
+        i = m.id if dxl_id is None else dxl_id
         if kind == 0 or m.get("status_return_level") >= kind:
-            out.append((m.id, p.status(m.id, m.error_byte(error), params)))
+            out.append((i, p.status(i, m.error_byte(error), params)))
 
     def _targets(self, dxl_id: int) -> list[Motor]:
         if dxl_id == p.BROADCAST_ID:
-            return [m for i, m in sorted(self.motors.items()) if not self.faults[i].absent]
+            return [
+                m
+                for i, m in sorted(self.motors.items())
+                if not self.faults[i].absent and self._hears(m)
+            ]
         m = self._present(dxl_id)
         return [m] if m else []
 
@@ -548,7 +672,8 @@ class Emulator:
                 return self._reply(m, out, p.ERR_DATA_LENGTH)
             addr, data = p.from_le(prm[0:2]), bytes(prm[2:])
             if inst == p.INST_WRITE:
-                err = m.write(addr, data)
+                err = self._write(m, addr, data)
+                return self._reply(m, out, err, dxl_id=pkt.id)
             else:
                 err = m.check_write(addr, data)
                 if not err:
@@ -558,10 +683,10 @@ class Emulator:
         elif inst in (p.INST_WRITE, p.INST_REG_WRITE):  # broadcast write: apply, no reply
             if len(prm) >= 3:
                 for m in self._targets(pkt.id):
-                    m.write(p.from_le(prm[0:2]), bytes(prm[2:]))
+                    self._write(m, p.from_le(prm[0:2]), bytes(prm[2:]))
         elif inst == p.INST_ACTION:
             for m in self._targets(pkt.id):
-                err = p.ERR_INSTRUCTION if m.pending is None else m.write(*m.pending)
+                err = p.ERR_INSTRUCTION if m.pending is None else self._write(m, *m.pending)
                 m.pending = None
                 m.set("registered_instruction", 0)
                 if not bcast:
@@ -589,7 +714,7 @@ class Emulator:
             for k in range(0, len(body) - length, length + 1):
                 m = self._present(body[k])
                 if m is not None:
-                    m.write(addr, bytes(body[k + 1 : k + 1 + length]))
+                    self._write(m, addr, bytes(body[k + 1 : k + 1 + length]))
         elif inst == p.INST_BULK_READ and bcast:
             for k in range(0, len(prm) - 4, 5):
                 m = self._present(prm[k])
@@ -602,9 +727,26 @@ class Emulator:
                 length = p.from_le(prm[k + 3 : k + 5])
                 m = self._present(prm[k])
                 if m is not None:
-                    m.write(p.from_le(prm[k + 1 : k + 3]), bytes(prm[k + 5 : k + 5 + length]))
+                    data = bytes(prm[k + 5 : k + 5 + length])
+                    self._write(m, p.from_le(prm[k + 1 : k + 3]), data)
                 k += 5 + length
         elif not bcast:
             m = self._present(pkt.id)
             if m is not None:
                 self._reply(m, out, p.ERR_INSTRUCTION)
+
+
+def finger_stops(
+    hand: HandConfig, gauge_mm: float, finger_zero_pulses: dict[str, int] | None = None
+) -> dict[int, tuple[float, float]]:
+    """End stops (Motor.stops) of the hand's two fingers: each open stop (X = -+max_width/2)
+    and a gauge block of `gauge_mm` centred between them (0: the fingers meet), in each
+    motor's pulses; `finger_zero_pulses`: where each encoder reads at its open stop."""
+    js = units.joints(hand, finger_zero_pulses)
+    half = hand.geometry.max_width_mm / 2
+    out = {}
+    for role, sign in (("finger_left", -1), ("finger_right", 1)):
+        j = js[role]
+        a, b = j.mm_to_pulses(sign * half), j.mm_to_pulses(sign * gauge_mm / 2)
+        out[j.dxl_id] = (float(min(a, b)), float(max(a, b)))
+    return out

@@ -252,6 +252,7 @@ class HilSim:
             positions={self.ids[r]: p.pos_pulses for r, p in first.items()},
             clock=clock,
             link=link,
+            baud=hand.motors.baud,
         )
         for m in self.emulator.motors.values():
             m.physics = False

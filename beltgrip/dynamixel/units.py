@@ -8,10 +8,11 @@ A *joint* here is what one motor moves: a finger carriage (mm along X per revolu
 lead) or a belt surface (mm along Y per revolution = 2 pi r). `direction` +1 means a
 positive motor rotation moves the joint toward the hand frame's +X / +Y.
 
-Finger zero: the hand file gives no homing reference, so pulse 0 is taken to be the
-finger at its fully open stop (X = -max_width/2 for the left, +max_width/2 for the right):
-homing drives each finger to its open stop and sets Homing Offset there. This is an
-assumption the lead is asked to put in hand.toml (see the motor-bridge report).
+Finger zero: a finger's X is counted from its fully open stop (X = -max_width/2 for the
+left, +max_width/2 for the right). Where the encoder reads at that stop is this hand's,
+measured by `beltgrip calibrate fingers` (beltgrip/calibration/fingers.py) and passed in
+as `finger_zero_pulses`; without a calibration, pulse 0 is taken to be the open stop
+(the bridge's node says so at start).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def to_unsigned(value: int, size: int) -> int:
 class Joint:
     """Conversions for one motor: `mm_per_rev` of joint travel, direction, zero offset.
 
-    `zero_mm` is the joint position (hand frame) at motor pulse 0.
+    `zero_mm` is the joint position (hand frame) at motor pulse `zero_pulses`.
     """
 
     role: str
@@ -52,13 +53,16 @@ class Joint:
     pulses_per_rev: int
     velocity_unit_rpm: float
     acceleration_unit_rpm_min: float
+    zero_pulses: int = 0
 
     # positions -------------------------------------------------------------------------
     def pulses_to_mm(self, pulses: int | float) -> float:
-        return self.zero_mm + self.direction * pulses * self.mm_per_rev / self.pulses_per_rev
+        p = pulses - self.zero_pulses
+        return self.zero_mm + self.direction * p * self.mm_per_rev / self.pulses_per_rev
 
     def mm_to_pulses(self, mm: float) -> int:
-        return round(self.direction * (mm - self.zero_mm) * self.pulses_per_rev / self.mm_per_rev)
+        p = self.direction * (mm - self.zero_mm) * self.pulses_per_rev / self.mm_per_rev
+        return self.zero_pulses + round(p)
 
     # velocities ------------------------------------------------------------------------
     def mm_s_per_unit(self) -> float:
@@ -89,8 +93,9 @@ class Joint:
 ROLES = ("finger_left", "finger_right", "belt_left", "belt_right")
 
 
-def joints(hand: HandConfig) -> dict[str, Joint]:
-    """The four joints in HandState order, built from the hand file."""
+def joints(hand: HandConfig, finger_zero_pulses: dict[str, int] | None = None) -> dict[str, Joint]:
+    """The four joints in HandState order, built from the hand file; `finger_zero_pulses`:
+    each finger's encoder reading at its open stop (a calibration), else 0."""
     m = hand.motor
     half = hand.geometry.max_width_mm / 2.0
     belt_mm_per_rev = 2.0 * math.pi * hand.belt.drive_radius_mm
@@ -107,6 +112,7 @@ def joints(hand: HandConfig) -> dict[str, Joint]:
             pulses_per_rev=m.pulses_per_rev,
             velocity_unit_rpm=m.velocity_unit_rpm,
             acceleration_unit_rpm_min=m.acceleration_unit_rpm_min,
+            zero_pulses=(finger_zero_pulses or {}).get(role, 0),
         )
     return out
 
