@@ -30,8 +30,16 @@ ORDER = [
     "recover",
     "export",
     "emulator",
+    "setup-motors",
+    "calibrate",
+    "doctor",
     "bench",
 ]
+
+
+def verb_of(module: str) -> str:
+    """A verb's name from its module's: `setup_motors.py` is `beltgrip setup-motors`."""
+    return module.replace("_", "-")
 
 
 def _verbs() -> dict[str, str]:
@@ -41,7 +49,7 @@ def _verbs() -> dict[str, str]:
         if path.stem.startswith("_"):
             continue
         doc = ast.get_docstring(ast.parse(path.read_text())) or ""
-        found[path.stem] = doc.strip().splitlines()[0] if doc.strip() else ""
+        found[verb_of(path.stem)] = doc.strip().splitlines()[0] if doc.strip() else ""
     rank = {v: i for i, v in enumerate(ORDER)}
     return dict(sorted(found.items(), key=lambda kv: (rank.get(kv[0], 99), kv[0])))
 
@@ -69,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         top.print_usage(sys.stderr)
         print(f"beltgrip: unknown verb {verb!r}; see beltgrip --help", file=sys.stderr)
         return 2
-    module = importlib.import_module(f"beltgrip.commands.{verb}")
+    module = importlib.import_module(f"beltgrip.commands.{verb.replace('-', '_')}")
     parser = argparse.ArgumentParser(
         prog=f"beltgrip {verb}",
         description=module.__doc__,

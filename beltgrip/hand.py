@@ -5,11 +5,14 @@ One file, read by the simulator, the controller's dynamic limits and the motor b
 
 from __future__ import annotations
 
+import os
 import tomllib
 from pathlib import Path
 from typing import Literal
 
 import msgspec
+
+from beltgrip.dynamixel.control_table import BAUD_RATES
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_HAND_FILE = REPO_ROOT / "pipelines" / "hand.toml"
@@ -121,6 +124,12 @@ class HandConfig(_S):
     camera: Camera
 
 
+def expand_path(path: str | Path, base: Path | None = None) -> Path:
+    """`~` expanded; a relative path taken from `base` (a pipeline file's folder)."""
+    p = Path(os.path.expanduser(str(path)))
+    return p if p.is_absolute() or base is None else (base / p)
+
+
 def load_hand(path: str | Path | None = None) -> HandConfig:
     """Read and validate a hand file; errors name the file and the bad field."""
     p = Path(path) if path else DEFAULT_HAND_FILE
@@ -134,6 +143,12 @@ def load_hand(path: str | Path | None = None) -> HandConfig:
         cfg = msgspec.convert(raw, HandConfig)
     except msgspec.ValidationError as exc:
         raise ConfigError(f"{p}: {exc}") from None
+    ids = [m.id for m in cfg.motors.by_role().values()]
+    if len(set(ids)) != len(ids):
+        raise ConfigError(f"{p}: motors: two motors have the same ID ({ids})")
+    if cfg.motors.baud not in BAUD_RATES.values():
+        speeds = ", ".join(map(str, BAUD_RATES.values()))
+        raise ConfigError(f"{p}: motors.baud {cfg.motors.baud} is not an XL330 speed ({speeds})")
     g = cfg.geometry
     if not 0 <= g.min_width_mm < g.max_width_mm:
         raise ConfigError(f"{p}: geometry.min_width_mm must be in [0, max_width_mm)")

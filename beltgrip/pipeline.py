@@ -4,6 +4,8 @@ A pipeline file is TOML (or JSON, as the demo writes for a run's effective pipel
 
     namespace = "hand0"            # prefix of every topic key
     hand = "hand.toml"             # the hand configuration, relative to this file
+    calibration = "~/.config/beltgrip/hand0.toml"  # this hand's calibration (optional;
+                                   # beltgrip/calibration/store.py; "" = none)
 
     [bus]                          # how every node reaches the bus
     connect = ["tcp/127.0.0.1:7447"]
@@ -32,7 +34,7 @@ import msgspec
 
 from beltgrip.bus.runtime import BusConfig
 from beltgrip.control.workspace import goal_problem
-from beltgrip.hand import ConfigError, HandConfig, load_hand
+from beltgrip.hand import ConfigError, HandConfig, expand_path, load_hand
 
 PIPELINES_DIR = Path(__file__).resolve().parent.parent / "pipelines"
 _NOT_NODE_TYPES = {"__init__"}
@@ -72,6 +74,9 @@ class PipelineSpec(msgspec.Struct, forbid_unknown_fields=True):
     nodes: dict[str, NodeSpec]
     namespace: str = "hand0"
     hand: str = "hand.toml"
+    # The hand's calibration file (beltgrip/calibration/store.py), "~" expanded, relative
+    # to this file; "" = none (the nominal camera pose and finger zero, said at start).
+    calibration: str = ""
     bus: BusSpec = msgspec.field(default_factory=BusSpec)
 
 
@@ -92,6 +97,11 @@ class Pipeline:
 
     def hand_path(self) -> Path:
         return (self.dir / self.spec.hand).resolve()
+
+    def calibration_path(self) -> Path | None:
+        """The calibration file this pipeline names (it may not exist yet), or None."""
+        c = self.spec.calibration
+        return expand_path(c, self.dir).resolve() if c else None
 
     def bus(self, connect: tuple[str, ...] = ()) -> BusConfig:
         """The `[bus]` section's settings, optionally with other `connect` endpoints (a

@@ -32,7 +32,9 @@ from __future__ import annotations
 import time
 
 from beltgrip.bus.runtime import NodeContext
+from beltgrip.calibration import store
 from beltgrip.control.controller import ControllerParams
+from beltgrip.hand import ConfigError
 from beltgrip.lockstep import ControlStep
 from beltgrip.schemas.messages import (
     ControllerState,
@@ -59,6 +61,14 @@ def run(ctx: NodeContext, params: Params) -> int:
     if ctx.hand is None:
         ctx.error("the controller needs the hand configuration (pipeline `hand`)")
         return 2
+    try:
+        _, line = store.for_node(ctx.calibration_path)
+    except ConfigError as exc:
+        ctx.error(str(exc))
+        return 2
+    # The controller's own model is the hand file's; the calibration reaches it through
+    # the finger positions the motor bridge reports and the camera pose capture publishes.
+    ctx.log(f"{line}; finger X and camera pose arrive calibrated from the bridge and capture")
     try:
         step = ControlStep(params, ctx.hand, params.state_history, on_error=ctx.error)
     except ValueError as exc:  # a goal the hand cannot pursue (the loader checks it first)

@@ -26,9 +26,12 @@ import time
 import msgspec
 
 from beltgrip.bus.runtime import NodeContext
+from beltgrip.calibration import store
+from beltgrip.calibration.fingers import zero_pulses
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.bridge import MotorBridge, StartupError
 from beltgrip.dynamixel.bus import BusError, SdkBus
+from beltgrip.hand import ConfigError
 from beltgrip.schemas.messages import HandCommand, MotorRequest
 
 STOP_RANK = 1  # stops with the controller: belts stop and fingers hold before the bus goes
@@ -68,6 +71,17 @@ def run(ctx: NodeContext, params: Params) -> int:
         ctx.error(f"rate_hz must be > 0, got {params.rate_hz}")
         return 2
     hand = ctx.hand
+    try:
+        cal, line = store.for_node(ctx.calibration_path)
+    except ConfigError as exc:
+        ctx.error(str(exc))
+        return 2
+    zero = None
+    if cal is not None and cal.fingers is not None:
+        zero = zero_pulses(cal.fingers)
+        ctx.log(f"{line}; finger zeros (open stops) at {zero} pulses")
+    else:
+        ctx.log(f"{line}; no finger calibration: pulse 0 is taken as each open stop")
     emu = None
     port = params.port or hand.motors.port
     if params.emulate:
@@ -80,6 +94,7 @@ def run(ctx: NodeContext, params: Params) -> int:
         emu = Emulator(
             [j.dxl_id for j in js.values()],
             positions={js[r].dxl_id: js[r].mm_to_pulses(mm) for r, mm in start.items()},
+            baud=params.baud or hand.motors.baud,
         ).start()
         port = emu.port
         ctx.log(f"emulated bus on {port}")
@@ -100,7 +115,11 @@ def run(ctx: NodeContext, params: Params) -> int:
         return 2
     try:
         bridge = MotorBridge(
-            bus, hand, check_deadline=params.check_deadline, rate_hz=params.rate_hz
+            bus,
+            hand,
+            check_deadline=params.check_deadline,
+            rate_hz=params.rate_hz,
+            finger_zero_pulses=zero,
         )
     except ValueError as exc:  # the watchdog cannot be set from these settings
         ctx.error(str(exc))

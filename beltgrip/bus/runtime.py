@@ -201,6 +201,7 @@ class NodeContext:
         pipeline_path: Path | None = None,
         hand_path: Path | None = None,
         pipeline_nodes: Mapping[str, str] | None = None,
+        calibration_path: Path | None = None,
     ) -> None:
         self.name = name
         self.session = session
@@ -210,6 +211,9 @@ class NodeContext:
         # the files, for the recorder's provenance
         self.pipeline_path = pipeline_path
         self.hand_path = hand_path
+        # the pipeline's calibration file (may not exist); nodes read it with
+        # beltgrip.calibration.store.for_node and say what they found
+        self.calibration_path = calibration_path
         # every node of the pipeline file as loaded at launch, name -> type (the lock-step
         # sim finds its recorders here, without reading the file again)
         self.pipeline_nodes: dict[str, str] = dict(pipeline_nodes or {})
@@ -455,6 +459,7 @@ def run_node(
     hand_path: Path | None = None,
     pipeline_nodes: Mapping[str, str] | None = None,
     background: bool = False,
+    calibration_path: Path | None = None,
 ) -> int:
     """Open the session, run the node until it returns or a signal stops it, close cleanly.
 
@@ -482,6 +487,7 @@ def run_node(
         pipeline_path=pipeline_path,
         hand_path=hand_path,
         pipeline_nodes=pipeline_nodes,
+        calibration_path=calibration_path,
     )
 
     signals = StopSignals().install()

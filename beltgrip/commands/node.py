@@ -44,4 +44,5 @@ def main(args: argparse.Namespace) -> int:
         hand_path=pipeline.hand_path(),
         pipeline_nodes={n: node.type for n, node in pipeline.spec.nodes.items()},
         background=getattr(module, "BACKGROUND", False),
+        calibration_path=pipeline.calibration_path(),
     )
