@@ -32,6 +32,19 @@ def T_hand_camera(hand: HandConfig) -> list[float]:
     ]  # fmt: skip
 
 
+def face_distance_mm(hand: HandConfig, T: list[float]) -> float:
+    """Depth along the optical axis of camera pose `T` (camera -> hand, row-major 4x4) at
+    which the axis meets the object's face plane (hand Z = face_z_mm): CameraInfo's
+    plane_distance_mm. For the nominal pose, hand.camera.distance_mm."""
+    z_axis_hand_z, cam_z = T[10], T[11]  # hand Z of the camera's z axis, and of its centre
+    if abs(z_axis_hand_z) < 1e-3:
+        raise ValueError("the camera's optical axis is parallel to the object's face plane")
+    d = (hand.geometry.face_z_mm - cam_z) / z_axis_hand_z
+    if not d > 0:
+        raise ValueError(f"the object's face plane is behind the camera (at {d:.1f} mm)")
+    return d
+
+
 def hand_camera_info(
     hand: HandConfig,
     header: Header,
@@ -44,13 +57,22 @@ def hand_camera_info(
     cy: float,
     distortion: list[float],
     depth_scale_m: float,
+    T_calibrated: list[float] | None = None,
 ) -> CameraInfo:
     """CameraInfo of the hand's camera with the given intrinsics.
 
     The one place a CameraInfo is assembled: whoever supplies the intrinsics (the hand
     file's nominal ones here, a device's own in capture), the pose and the face's distance
     come from the hand file, so the simulator and the real camera cannot disagree on them.
+    `T_calibrated` (camera -> hand, row-major, from `beltgrip calibrate camera`) replaces
+    the nominal pose; the face's distance is then where its optical axis meets the face
+    plane, so perception's plane stays the hand's face plane.
     """
+    if T_calibrated is None:
+        T, d = T_hand_camera(hand), hand.camera.distance_mm
+    else:
+        T = [float(x) for x in T_calibrated]
+        d = face_distance_mm(hand, T)
     return CameraInfo(
         header=header,
         width=width,
@@ -61,8 +83,8 @@ def hand_camera_info(
         cy=cy,
         distortion=distortion,
         depth_scale_m=depth_scale_m,
-        T_hand_camera=T_hand_camera(hand),
-        plane_distance_mm=hand.camera.distance_mm,
+        T_hand_camera=T,
+        plane_distance_mm=d,
     )
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import os
 import tomllib
 from pathlib import Path
-from typing import Literal
+from typing import Literal, TypeVar
 
 import msgspec
 
@@ -16,6 +16,9 @@ from beltgrip.dynamixel.control_table import BAUD_RATES
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_HAND_FILE = REPO_ROOT / "pipelines" / "hand.toml"
+
+
+_T = TypeVar("_T")
 
 
 class ConfigError(ValueError):
@@ -130,19 +133,25 @@ def expand_path(path: str | Path, base: Path | None = None) -> Path:
     return p if p.is_absolute() or base is None else (base / p)
 
 
+def load_toml_as(path: Path, kind: type[_T], missing: str) -> _T:
+    """A TOML file validated as `kind`; ConfigError naming the file and what is wrong (the
+    file absent: `missing`, e.g. "no such hand file")."""
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: {missing}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        return msgspec.convert(raw, kind)
+    except msgspec.ValidationError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
 def load_hand(path: str | Path | None = None) -> HandConfig:
     """Read and validate a hand file; errors name the file and the bad field."""
     p = Path(path) if path else DEFAULT_HAND_FILE
-    try:
-        raw = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such hand file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
-    try:
-        cfg = msgspec.convert(raw, HandConfig)
-    except msgspec.ValidationError as exc:
-        raise ConfigError(f"{p}: {exc}") from None
+    cfg = load_toml_as(p, HandConfig, "no such hand file")
     ids = [m.id for m in cfg.motors.by_role().values()]
     if len(set(ids)) != len(ids):
         raise ConfigError(f"{p}: motors: two motors have the same ID ({ids})")

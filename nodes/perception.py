@@ -10,12 +10,21 @@ A thin shell around `beltgrip.perception.pipeline.Perception` (all logic lives t
 - the overlay (the paper's Fig. 8) is drawn on every `overlay_every`-th frame with the
   latest ControllerState, if any (0 = no overlay);
 - a frame the pipeline cannot use is answered found=False, never an exception; a failure
-  while drawing the overlay costs the overlay, not the observation.
+  while drawing the overlay costs the overlay, not the observation;
+- `colour_of = "NAME"`: the colour mode with the HSV ranges `beltgrip calibrate colour`
+  stored for that object in the pipeline's calibration file (a missing file or object is
+  an error naming it at start, never a silent fall-back to other ranges).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import msgspec
+
 from beltgrip.bus.runtime import NodeContext
+from beltgrip.calibration import store
+from beltgrip.hand import ConfigError
 from beltgrip.lockstep import paired_depth
 from beltgrip.perception.overlay import Fig8
 from beltgrip.perception.pipeline import Perception, PerceptionParams
@@ -29,9 +38,35 @@ class Params(PerceptionParams, forbid_unknown_fields=True):
 
     overlay_every: int = 1
     latest_frame_only: bool = True  # skip (and count) frames a newer one has overtaken
+    colour_of: str = ""  # an object of the calibration's [colours]: its ranges, colour mode
+
+
+def calibrated_colours(params: Params, calibration_path: Path | None) -> Params:
+    """`params` with the calibration's ranges for `colour_of` (ConfigError naming what is
+    missing); unchanged when `colour_of` is empty."""
+    if not params.colour_of:
+        return params
+    cal, line = store.for_node(calibration_path)
+    if cal is None:
+        raise ConfigError(f"colour_of = {params.colour_of!r}, but {line}")
+    entry = cal.colours.get(params.colour_of)
+    if entry is None:
+        known = ", ".join(cal.colours) or "none"
+        raise ConfigError(
+            f"{calibration_path}: no colours for {params.colour_of!r} (it has: {known});"
+            f" make them: beltgrip calibrate colour --object {params.colour_of}"
+        )
+    return msgspec.structs.replace(params, mode="color", object_hsv=list(entry.object_hsv))
 
 
 def run(ctx: NodeContext, params: Params) -> int:
+    try:
+        params = calibrated_colours(params, ctx.calibration_path)
+    except ConfigError as exc:
+        ctx.error(str(exc))
+        return 2
+    if params.colour_of:
+        ctx.log(f"colour mode with the calibrated ranges of {params.colour_of!r}")
     perception = Perception(params, ctx.hand)
     fig8 = Fig8(params.direction)  # the overlay: theta counted from this run's first frame
     pub_obs = ctx.publisher("perception.object")

@@ -12,6 +12,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -118,3 +119,42 @@ def wait_until(pred: Callable[[], bool], timeout_s: float, step_s: float = 0.02)
             return True
         time.sleep(step_s)
     return pred()
+
+
+class BusCamera:
+    """A camera on the bus for the tools that read it: camera.info then camera.color of
+    `frames` (BGR arrays, in turn) at 30 Hz, each CameraInfo `info` with the frame's
+    header, as the capture node publishes them. A context manager."""
+
+    def __init__(self, port: int, frames: list[Any], info: Any) -> None:
+        import msgspec
+
+        from beltgrip.capture.frames import color_image
+        from beltgrip.schemas import topics
+        from beltgrip.schemas.codec import encode
+        from beltgrip.schemas.messages import Header
+
+        self.session = client_session(port)
+        pubs = {
+            n: self.session.declare_publisher(topics.key(f"camera.{n}")) for n in ("info", "color")
+        }
+        self.stop = threading.Event()
+
+        def run() -> None:
+            seq = 0
+            while not self.stop.wait(1 / 30):
+                seq += 1
+                header = Header(seq=seq, stamp_ns=seq * 33_000_000, frame_id="camera")
+                pubs["info"].put(encode(msgspec.structs.replace(info, header=header)))
+                pubs["color"].put(encode(color_image(header, frames[seq % len(frames)])))
+
+        self.thread = threading.Thread(target=run, daemon=True)
+
+    def __enter__(self) -> BusCamera:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop.set()
+        self.thread.join(10)
+        self.session.close()

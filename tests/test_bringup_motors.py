@@ -55,6 +55,24 @@ def beltgrip(*args: str, timeout_s: float = 120.0) -> subprocess.CompletedProces
     )
 
 
+def calibrate_fingers(
+    port: str, cal: Path, gauge_mm: object, *more: str
+) -> subprocess.CompletedProcess[str]:
+    """`beltgrip calibrate fingers` on `port`, writing `cal`, the gauge given as `gauge_mm`."""
+    return beltgrip(
+        "calibrate",
+        "fingers",
+        "--port",
+        port,
+        "--file",
+        str(cal),
+        "--gauge-mm",
+        str(gauge_mm),
+        *more,
+        "--yes",
+    )
+
+
 def true_joint(role: str) -> units.Joint:
     return dataclasses.replace(units.joints(HAND)[role], zero_pulses=TRUE_ZERO[role])
 
@@ -165,13 +183,36 @@ def test_setup_motors_refuses_two_motors_and_a_wrong_model() -> None:
 
 
 def test_four_motors_set_up_one_at_a_time_make_a_hand_the_doctor_passes(tmp_path: Path) -> None:
-    done = []
-    for role in ROLES:
-        emu = Emulator([1])  # each one new from its box, connected alone
-        with emu:
-            r = beltgrip("setup-motors", "--port", emu.port, "--motor", role, "--yes")
-            assert r.returncode == 0, r.stderr
-        done.append(emu.motors[IDS[role]])
+    # Each one new from its box, connected alone (to a bus of its own: the four set-ups run
+    # side by side, since each spends its time waiting out the scan's ping timeouts).
+    emus = {role: Emulator([1]).start() for role in ROLES}
+    try:
+        procs = {
+            role: subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "beltgrip.cli",
+                    "setup-motors",
+                    "--port",
+                    emu.port,
+                    "--motor",
+                    role,
+                    "--yes",
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for role, emu in emus.items()
+        }
+        for role, proc in procs.items():
+            _, err = proc.communicate(timeout=120)
+            assert proc.returncode == 0, (role, err)
+    finally:
+        for emu in emus.values():
+            emu.close()
+    done = [emus[role].motors[IDS[role]] for role in ROLES]
     cal = tmp_path / "cal.toml"
     _camera_section(cal)
     with Emulator.of_motors(done) as hand:
@@ -202,17 +243,7 @@ def test_calibrate_fingers_finds_each_zero_and_stroke(
     healthy_hand: Emulator, tmp_path: Path
 ) -> None:
     cal = tmp_path / "cal.toml"
-    r = beltgrip(
-        "calibrate",
-        "fingers",
-        "--port",
-        healthy_hand.port,
-        "--file",
-        str(cal),
-        "--gauge-mm",
-        str(GAUGE_MM),
-        "--yes",
-    )
+    r = calibrate_fingers(healthy_hand.port, cal, str(GAUGE_MM))
     assert r.returncode == 0, r.stderr
     f = load_calibration(cal).fingers
     assert f is not None and f.gauge_mm == GAUGE_MM
@@ -228,17 +259,7 @@ def test_calibrate_fingers_refuses_a_gauge_it_did_not_find(
 ) -> None:
     """The block is 20 mm, the user says 10: the closed width disagrees, nothing is written."""
     cal = tmp_path / "cal.toml"
-    r = beltgrip(
-        "calibrate",
-        "fingers",
-        "--port",
-        healthy_hand.port,
-        "--file",
-        str(cal),
-        "--gauge-mm",
-        "10",
-        "--yes",
-    )
+    r = calibrate_fingers(healthy_hand.port, cal, "10")
     assert r.returncode == 1 and "+10.00 mm off" in r.stderr, r.stderr
     assert not cal.exists()
 
@@ -247,17 +268,7 @@ def test_the_bridge_counts_finger_x_from_the_calibration_and_refuses_a_lost_homi
     healthy_hand: Emulator, tmp_path: Path
 ) -> None:
     cal = tmp_path / "cal.toml"
-    r = beltgrip(
-        "calibrate",
-        "fingers",
-        "--port",
-        healthy_hand.port,
-        "--file",
-        str(cal),
-        "--gauge-mm",
-        str(GAUGE_MM),
-        "--yes",
-    )
+    r = calibrate_fingers(healthy_hand.port, cal, str(GAUGE_MM))
     assert r.returncode == 0, r.stderr
     from beltgrip.calibration.fingers import BACKOFF_MM, zero_pulses
 
@@ -285,17 +296,7 @@ def test_the_bridge_counts_finger_x_from_the_calibration_and_refuses_a_lost_homi
 def homed_hand(healthy_hand: Emulator, tmp_path: Path) -> tuple[Emulator, Path]:
     cal = tmp_path / "cal.toml"
     _camera_section(cal)
-    r = beltgrip(
-        "calibrate",
-        "fingers",
-        "--port",
-        healthy_hand.port,
-        "--file",
-        str(cal),
-        "--gauge-mm",
-        str(GAUGE_MM),
-        "--yes",
-    )
+    r = calibrate_fingers(healthy_hand.port, cal, str(GAUGE_MM))
     assert r.returncode == 0, r.stderr
     return healthy_hand, pipeline_with(tmp_path, cal, healthy_hand.port)
 
@@ -304,9 +305,13 @@ def doctor(pipeline: Path) -> subprocess.CompletedProcess[str]:
     return beltgrip("doctor", "--pipeline", str(pipeline), "--no-camera", "--no-bus")
 
 
-def test_doctor_passes_on_a_healthy_hand(homed_hand: tuple[Emulator, Path]) -> None:
-    _, pipeline = homed_hand
-    r = doctor(pipeline)
+def test_doctor_passes_on_a_healthy_hand(homed_hand: tuple[Emulator, Path], tmp_path: Path) -> None:
+    emu, pipeline = homed_hand
+    # --port overrides the pipeline's serial port
+    elsewhere = pipeline_with(tmp_path, tmp_path / "cal.toml", "/dev/nonexistent-adapter")
+    r = beltgrip(
+        "doctor", "--pipeline", str(elsewhere), "--port", emu.port, "--no-camera", "--no-bus"
+    )
     assert r.returncode == 0, r.stdout
     assert "FAIL" not in r.stdout and "all " in r.stdout
     for role in ROLES:
@@ -344,9 +349,64 @@ def test_doctor_names_the_motor_and_what_is_wrong(
     assert "->" in failing[0]  # a hint
 
 
+def test_doctor_no_motors_checks_the_rest(
+    homed_hand: tuple[Emulator, Path], tmp_path: Path
+) -> None:
+    _, pipeline = homed_hand
+    elsewhere = pipeline_with(tmp_path, tmp_path / "cal.toml", "/dev/nonexistent-adapter")
+    r = beltgrip("doctor", "--pipeline", str(elsewhere), "--no-motors", "--no-camera", "--no-bus")
+    assert r.returncode == 0, r.stdout
+    assert "motors/" not in r.stdout and "[ok  ] calibration: fingers" in r.stdout
+    r = beltgrip("doctor", "--pipeline", str(elsewhere), "--no-camera", "--no-bus")
+    assert (
+        r.returncode == 1
+        and "[FAIL] motors/port: /dev/nonexistent-adapter does not exist" in r.stdout
+    )
+
+
 def test_doctor_help_and_a_bad_pipeline() -> None:
     assert beltgrip("doctor", "--help").returncode == 0
     assert beltgrip("setup-motors", "--help").returncode == 0
     assert beltgrip("calibrate", "fingers", "--help").returncode == 0
     r = beltgrip("doctor", "--pipeline", "/nonexistent.toml")
     assert r.returncode == 2 and "no such pipeline file" in r.stderr
+
+
+# -- the rehearsal the docs describe: `beltgrip emulator` in place of the hand ------------------
+def _emulator(tmp_path: Path, *flags: str) -> tuple[subprocess.Popen[str], Path]:
+    link = tmp_path / "dxl"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "beltgrip.cli", "emulator", "--link", str(link), *flags],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    assert str(link) in proc.stdout.readline()  # the pty's path, printed once it serves
+    return proc, link
+
+
+def _stop(proc: subprocess.Popen[str]) -> None:
+    proc.terminate()
+    assert proc.wait(timeout=10) == 0
+
+
+def test_the_bring_up_rehearses_against_beltgrip_emulator(tmp_path: Path) -> None:
+    proc, link = _emulator(tmp_path, "--factory")
+    try:
+        r = beltgrip("setup-motors", "--port", str(link), "--motor", "finger_right", "--yes")
+        assert r.returncode == 0, r.stderr
+        assert "finger_right: set up as ID 2 at 4000000" in r.stdout
+    finally:
+        _stop(proc)
+    proc, link = _emulator(tmp_path, "--gauge-mm", "20")
+    try:
+        cal = tmp_path / "cal.toml"
+        _camera_section(cal)
+        r = calibrate_fingers(str(link), cal, "20", "--speed-mm-s", "6")
+        assert r.returncode == 0, r.stderr
+        r = doctor(pipeline_with(tmp_path, cal, str(link)))
+        assert r.returncode == 0, r.stdout
+    finally:
+        _stop(proc)

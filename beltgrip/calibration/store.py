@@ -29,7 +29,7 @@ from typing import Any
 import msgspec
 
 from beltgrip import toml_text
-from beltgrip.hand import ConfigError
+from beltgrip.hand import load_toml_as
 from beltgrip.perception.segmentation import HsvRange
 
 
@@ -106,17 +106,8 @@ def for_node(path: Path | None) -> tuple[Calibration | None, str]:
 
 def load_calibration(path: str | Path) -> Calibration:
     """Read and validate a calibration file; errors name the file and the bad field."""
-    p = Path(path)
-    try:
-        raw = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such calibration file (make one: beltgrip calibrate)") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
-    try:
-        return msgspec.convert(raw, Calibration)
-    except msgspec.ValidationError as exc:
-        raise ConfigError(f"{p}: {exc}") from None
+    missing = "no such calibration file (make one: beltgrip calibrate)"
+    return load_toml_as(Path(path), Calibration, missing)
 
 
 def _drop_none(tree: Any) -> Any:

@@ -31,9 +31,14 @@ class Intrinsics:
 
 
 def camera_info(
-    header: Header, intr: Intrinsics, depth_scale_m: float, hand: HandConfig
+    header: Header,
+    intr: Intrinsics,
+    depth_scale_m: float,
+    hand: HandConfig,
+    T_calibrated: list[float] | None = None,
 ) -> CameraInfo:
-    """CameraInfo of the colour stream (depth is aligned to it, so it shares these)."""
+    """CameraInfo of the colour stream (depth is aligned to it, so it shares these), at the
+    calibrated camera pose when one is given (else the hand file's nominal one)."""
     if not depth_scale_m >= 0:
         raise ValueError(f"depth scale must be >= 0 m per unit, got {depth_scale_m}")
     return hand_camera_info(
@@ -47,6 +52,7 @@ def camera_info(
         cy=intr.cy,
         distortion=[float(c) for c in intr.coeffs],
         depth_scale_m=float(depth_scale_m),
+        T_calibrated=T_calibrated,
     )
 
 

@@ -202,8 +202,9 @@ class RealSenseCapture:
 
     `device`: a live `rs.device`, a playback device (`open_recording`) or a software device.
     `count(name, n)` receives the counters (frames, gaps, drops; the node forwards them to
-    NodeStatus); `log(text)` the notes. Use: `start()`, then `read()` until `finished`
-    (recordings) or forever (cameras), then `stop()`.
+    NodeStatus); `log(text)` the notes; `T_calibrated` the camera pose every CameraInfo
+    carries (row-major camera -> hand; None: the hand file's nominal pose). Use: `start()`,
+    then `read()` until `finished` (recordings) or forever (cameras), then `stop()`.
     """
 
     def __init__(
@@ -217,8 +218,11 @@ class RealSenseCapture:
         log: Callable[[str], None] | None = None,
         now_ns: Callable[[], int] = time.time_ns,
         live: bool | None = None,
+        T_calibrated: list[float] | None = None,
     ) -> None:
         self.rs = sdk()
+        # the camera -> hand transform of `beltgrip calibrate camera` (None: the nominal)
+        self.T_calibrated = T_calibrated
         self.device = device
         self.settings = settings
         self.hand = hand
@@ -545,7 +549,7 @@ class RealSenseCapture:
             self.count("color_without_depth")
         color_msg = color_image(header, np.asanyarray(vcf.get_data()))
         assert self._intr is not None
-        info = camera_info(header, self._intr, depth_scale, self.hand)
+        info = camera_info(header, self._intr, depth_scale, self.hand, self.T_calibrated)
         self.count("frames")
         return CapturedFrame(
             color=color_msg, depth=depth_msg, info=info, frame_number=fn,
@@ -585,8 +589,10 @@ def open_capture(
     state: StreamState | None = None,
     count: Callable[[str, int], None] | None = None,
     log: Callable[[str], None] | None = None,
+    T_calibrated: list[float] | None = None,
 ) -> RealSenseCapture:
-    """A started capture of the camera (or of `settings.bag`, relative to `base_dir`)."""
+    """A started capture of the camera (or of `settings.bag`, relative to `base_dir`),
+    its CameraInfo at `T_calibrated` (None: the nominal camera pose)."""
     if settings.bag:
         p = Path(settings.bag)
         if not p.is_absolute() and base_dir is not None:
@@ -594,7 +600,9 @@ def open_capture(
         device = open_recording(p, settings.real_time)
     else:
         device = find_live_device(settings.serial)
-    cap = RealSenseCapture(device, settings, hand, state=state, count=count, log=log)
+    cap = RealSenseCapture(
+        device, settings, hand, state=state, count=count, log=log, T_calibrated=T_calibrated
+    )
     try:
         cap.start()
     except RuntimeError as exc:

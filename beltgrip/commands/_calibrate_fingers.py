@@ -22,15 +22,19 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from beltgrip.calibration.fingers import DEFAULT_SPEED_MM_S
-from beltgrip.hand import ConfigError
-from beltgrip.pipeline import PIPELINES_DIR, Pipeline, load_pipeline
+from beltgrip.commands._calibrate_common import calibration_file
+from beltgrip.pipeline import PIPELINES_DIR, load_pipeline
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_target_arguments(parser)
+    parser.add_argument(
+        "--pipeline",
+        default=str(PIPELINES_DIR / "robot.toml"),
+        help="the hand's pipeline (default pipelines/robot.toml): hand file, calibration path",
+    )
+    parser.add_argument("--file", default="", help="calibration file (default: the pipeline's)")
     parser.add_argument("--port", default="", help="serial port (default: the pipeline's)")
     parser.add_argument(
         "--gauge-mm",
@@ -55,31 +59,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_target_arguments(parser: argparse.ArgumentParser) -> None:
-    """--pipeline and --file: where the hand and its calibration file are."""
-    parser.add_argument(
-        "--pipeline",
-        default=str(PIPELINES_DIR / "robot.toml"),
-        help="the hand's pipeline (default pipelines/robot.toml): hand file, calibration path",
-    )
-    parser.add_argument("--file", default="", help="calibration file (default: the pipeline's)")
-
-
-def target_file(args: argparse.Namespace) -> tuple[Pipeline, Path]:
-    """(pipeline, calibration path) from --pipeline / --file; ConfigError when neither names one."""
-    pipeline = load_pipeline(args.pipeline)
-    path = Path(args.file).expanduser() if args.file else pipeline.calibration_path()
-    if path is None:
-        raise ConfigError(f"{pipeline.path} names no calibration file: give --file PATH")
-    return pipeline, path
-
-
 def main(args: argparse.Namespace) -> int:
     from beltgrip.calibration.fingers import FingerHoming, HomingError, HomingSettingsError
     from beltgrip.calibration.store import update_calibration
     from beltgrip.dynamixel.bus import BusError, SdkBus
 
-    pipeline, path = target_file(args)
+    pipeline = load_pipeline(args.pipeline)
+    path = calibration_file(args.file, pipeline.path)
     hand = pipeline.hand()
     bridge = next(
         (pipeline.params[n] for n, s in pipeline.spec.nodes.items() if s.type == "motor_bridge"),

@@ -25,6 +25,8 @@ from beltgrip.hand import ConfigError
 # part -> the module that measures it (each has add_arguments(parser) and main(args))
 PARTS = {
     "fingers": "beltgrip.commands._calibrate_fingers",
+    "camera": "beltgrip.commands._calibrate_camera",
+    "colour": "beltgrip.commands._calibrate_colour",
 }
 
 

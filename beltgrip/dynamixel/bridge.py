@@ -322,7 +322,7 @@ class MotorBridge:
         position is relative: belt_zero keeps it continuous), but a finger's 7.5-turn stroke
         would then be off by whole turns, and a goal clamped to the stroke in the wrong
         frame could drive the finger into its stop. A finger needs homing after a reboot
-        (`beltgrip calibrate fingers`, issue 23): until then it is refused, by name."""
+        (`beltgrip calibrate fingers`): until then it is refused, by name."""
         todo = self.health.needing_reboot() if roles is None else list(roles)
         errors: dict[str, str] = {}
         for role in todo:
