@@ -1,5 +1,6 @@
 """The bench's verdicts and its table: each target of the issues against the same run's
-baseline (`targets`), and the readable rows printed on stderr (`table_rows`)."""
+baseline (`targets`), and the readable rows printed on stderr (`table_rows`). A section
+that was skipped (`skipped`: why) gives no figure and its target is "not measured"."""
 
 from __future__ import annotations
 
@@ -14,6 +15,37 @@ TARGET_E2E_P50_ABOVE_FLOOR_MS = 1.0
 TARGET_E2E_P99_OVER_FLOOR = 2.0
 TARGET_PERCEPTION_OVER_OPENCV = 0.25
 TARGET_RECORDER_CORE_FRACTION = 0.30
+# ... and, where dora-rs is installed (the dora section, beltgrip/bench/dora.py), our bus
+# faster than dora-rs on the same graph at p50 and at p99, at every rate both measured:
+# ours as the e2e section measures it (the recorder beside the loop, as on the robot), and
+# ours without the recorder (the dora section's own baseline), node for node dora's graph.
+DORA_TARGET = "e2e_faster_than_dora_p50_and_p99_every_rate"
+DORA_TARGET_NO_RECORDER = "e2e_no_recorder_faster_than_dora_p50_and_p99_every_rate"
+
+
+def versus_dora(e2e: dict[str, Any] | None, dora: dict[str, Any] | None) -> dict[str, Any]:
+    """Ours (the e2e section) against dora-rs (the dora section) on the same frames, rate
+    by rate: each p50 / p99 and whether ours is lower at both; `met` only where both
+    measured every rate they share (None: not measured)."""
+    ours, theirs = (e2e or {}).get("phases") or {}, (dora or {}).get("phases") or {}
+    value: dict[str, Any] = {}
+    met: bool | None = None
+    for name in [n for n in ours if n in theirs]:
+        a, b = ours[name]["frame_to_command"], theirs[name]["frame_to_command"]
+        if not a.get("n") or not b.get("n"):
+            return {"value": value or None, "met": None}
+        faster = a["p50_ms"] < b["p50_ms"] and a["p99_ms"] < b["p99_ms"]
+        value[name] = {
+            "ours_p50_ms": a["p50_ms"],
+            "dora_p50_ms": b["p50_ms"],
+            "ours_p99_ms": a["p99_ms"],
+            "dora_p99_ms": b["p99_ms"],
+            "ours_faster_at_both": faster,
+        }
+        met = faster if met is None else met and faster
+    if value:
+        value["ours_with_recorder"] = (e2e or {}).get("recorder")
+    return {"value": value or None, "met": met}
 
 
 def _get(d: Any, *path: str) -> Any:
@@ -59,6 +91,13 @@ def targets(sections: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
         }
     else:
         t["e2e_90fps_within_floor+1ms_p50_2x_p99_0_lost"] = {"value": None, "met": None}
+    if skipped := sections.get("dora", {}).get("skipped"):
+        t[DORA_TARGET] = {"value": {"skipped": skipped}, "met": None}
+        t[DORA_TARGET_NO_RECORDER] = {"value": {"skipped": skipped}, "met": None}
+    else:
+        d = res.get("dora")
+        t[DORA_TARGET] = versus_dora(res.get("e2e"), d)
+        t[DORA_TARGET_NO_RECORDER] = versus_dora(_get(d, "ours_without_recorder"), d)
     runs = _get(res.get("recorder"), "runs") or []
     paced = [r for r in runs if r.get("paced_fps")]
     if paced:
@@ -115,6 +154,31 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
         for stage, v in (st or {}).items():
             rows.append(
                 (f"  {last} stage {stage} ms p50 / p99", f"{v['p50_ms']} / {v['p99_ms']}", "")
+            )
+    if d := s.get("dora"):
+        ours = {
+            "ours (e2e, recorder on)": (s.get("e2e") or {}).get("phases") or {},
+            "without recorder": _get(d, "ours_without_recorder", "phases") or {},
+        }
+        for name, ph in d["phases"].items():
+            f = ph["frame_to_command"]
+            lost = ph["lost_at_perception"] + ph["lost_at_controller"]
+            besides = []
+            for label, phases in ours.items():
+                o = _get(phases, name, "frame_to_command") or {}
+                if o.get("n") and f.get("n"):
+                    faster = o["p50_ms"] < f["p50_ms"] and o["p99_ms"] < f["p99_ms"]
+                    besides.append(
+                        f"{label} {o['p50_ms']} / {o['p99_ms']}"
+                        f" ({'ours faster at both' if faster else 'not faster at both'})"
+                    )
+            beside = "; ".join(besides) or "ours not run"
+            rows.append(
+                (
+                    f"dora-rs {name} ms p50 / p99 / max, lost",
+                    f"{f.get('p50_ms')} / {f.get('p99_ms')} / {f.get('max_ms')}, {lost}",
+                    beside,
+                )
             )
     if r := s.get("recorder"):
         raw = _get(s.get("io"), "write_fsync_MB_s_median")
@@ -185,6 +249,8 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
     for name, v in doc["sections"].items():
         if not v.get("ok"):
             rows.append((f"{name}: FAILED", v.get("error", "")[:80], ""))
+        elif v.get("skipped"):
+            rows.append((f"{name}: skipped", v["skipped"], ""))
     for name, t in doc["targets"].items():
         met = {True: "met", False: "MISSED", None: "not measured"}[t["met"]]
         rows.append((f"target {name}", met, json.dumps(t["value"])))
@@ -197,7 +263,8 @@ def print_table(doc: dict[str, Any], out: TextIO) -> None:
     w1 = max((len(r[1]) for r in rows), default=10)
     m = doc["machine"]
     print(
-        f"beltgrip bench: {m['cpu_count']} CPUs, load {m['loadavg_before']} -> "
+        f"beltgrip bench: {m.get('cpu', 'CPU ?')}, {m['cpu_count']} CPUs, load "
+        f"{m['loadavg_before']} -> "
         f"{m['loadavg_after']}, {doc['wall_s']} s",
         file=out,
     )

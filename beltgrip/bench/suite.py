@@ -8,7 +8,9 @@ the JSON it prints. A child keeps its own settings (perception pins itself to on
 OpenCV to one thread) without changing the others'. `--scale` multiplies the repetition
 counts (frames, cycles, seconds); 1.0 is sized so the whole run stays under 5 minutes on a
 2-core machine. A section that fails or overruns its time limit is reported with its error
-and the rest still run.
+and the rest still run. The optional `dora` section (the e2e graph on dora-rs, issue 20)
+runs when named (`--only e2e,dora`: it takes as long as e2e, past the default run's 5
+minutes), and is reported as skipped, with the reason, where dora-rs is not installed.
 
 Shared machines are noisy: the scripts report medians and p99 over many repetitions, every
 ratio is against a baseline measured in the same run (plain OpenCV beside perception, the
@@ -29,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
+from beltgrip.bench import cpu_model
 from beltgrip.bench.eval_rate import EVAL_GOAL_DEG, EVAL_OBJECTS
 from beltgrip.bench.report import print_table, targets
 
@@ -39,6 +42,9 @@ class Section:
     what: str
     argv: Callable[[float], list[str]]  # the child's arguments at a scale
     timeout_s: float  # at scale 1
+    # in a run without --only; False for an optional section that would not fit the
+    # default run's 5 minutes (dora: as long as e2e), run it with --only e2e,dora
+    default: bool = True
 
 
 def _n(base: float, scale: float, least: int) -> int:
@@ -47,6 +53,19 @@ def _n(base: float, scale: float, least: int) -> int:
 
 def _py(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", module, *args]
+
+
+def _e2e_args(scale: float) -> list[str]:
+    """The e2e section's sizes at `scale`; the dora section runs the same graph with the
+    same ones, so the two compare frame for frame."""
+    return [
+        "--seconds",
+        f"{max(1.0, 12.0 * scale):g}",
+        "--warmup",
+        f"{max(0.5, 2.0 * min(scale, 1.0)):g}",
+        "--pool",
+        str(_n(90, min(scale, 1.0), 10)),
+    ]
 
 
 SECTIONS: dict[str, Section] = {
@@ -67,15 +86,7 @@ SECTIONS: dict[str, Section] = {
         Section(
             "e2e",
             "frame publication -> command at the motor side over Zenoh, recorder on",
-            lambda k: _py(
-                "beltgrip.bench.e2e",
-                "--seconds",
-                f"{max(1.0, 12.0 * k):g}",
-                "--warmup",
-                f"{max(0.5, 2.0 * min(k, 1.0)):g}",
-                "--pool",
-                str(_n(90, min(k, 1.0), 10)),
-            ),
+            lambda k: _py("beltgrip.bench.e2e", *_e2e_args(k)),
             150,
         ),
         Section(
@@ -135,6 +146,15 @@ SECTIONS: dict[str, Section] = {
             ),
             60,
         ),
+        # not in the default run (it takes as long as e2e): --only e2e,dora
+        Section(
+            "dora",
+            "the e2e graph on dora-rs 1.1, beside e2e's bus figures (optional: skipped "
+            "without dora-rs; run with --only e2e,dora)",
+            lambda k: _py("beltgrip.bench.dora", *_e2e_args(k)),
+            150,
+            default=False,
+        ),
     )
 }
 
@@ -149,7 +169,10 @@ def parse_json_output(text: str) -> Any:
 
 
 def run_section(sec: Section, scale: float, time_left_s: float) -> dict[str, Any]:
-    """One child benchmark: {"ok", "wall_s", "result" | "error", "command"}."""
+    """One child benchmark: {"ok", "wall_s", "result" | "error" | "skipped", "command"}.
+
+    A child that prints only {"skipped": why} could not run here (an optional section
+    whose dependency is missing): ok, with `skipped` and no `result`."""
     argv = sec.argv(scale)
     limit = max(5.0, min(sec.timeout_s * max(scale, 0.2) + 30.0, time_left_s))
     t0 = time.monotonic()
@@ -165,9 +188,16 @@ def run_section(sec: Section, scale: float, time_left_s: float) -> dict[str, Any
         rec.update(ok=False, error=f"exit {p.returncode}: {(p.stderr or p.stdout)[-1500:]}")
         return rec
     try:
-        rec.update(ok=True, result=parse_json_output(p.stdout))
+        result = parse_json_output(p.stdout)
     except ValueError as exc:
         rec.update(ok=False, error=f"output not JSON ({exc}): {p.stdout[-500:]}")
+        return rec
+    if isinstance(result, dict) and set(result) == {"skipped"}:
+        # an optional section that cannot run here (dora without dora-rs): not a failure,
+        # and no figure
+        rec.update(ok=True, skipped=str(result["skipped"]))
+    else:
+        rec.update(ok=True, result=result)
     return rec
 
 
@@ -179,7 +209,7 @@ def run_suite(
     progress: TextIO | None = sys.stderr,
 ) -> dict[str, Any]:
     """Run the sections in order within `budget_s`; the whole document."""
-    names = only or list(SECTIONS)
+    names = only or [n for n, sec in SECTIONS.items() if sec.default]
     unknown = [n for n in names if n not in SECTIONS]
     if unknown:
         raise ValueError(f"unknown section(s) {unknown}; known: {', '.join(SECTIONS)}")
@@ -188,6 +218,7 @@ def run_suite(
     t0 = time.monotonic()
     doc: dict[str, Any] = {
         "machine": {
+            "cpu": cpu_model(),
             "cpu_count": os.cpu_count(),
             "platform": platform.platform(),
             "python": platform.python_version(),
@@ -224,7 +255,7 @@ def add_arguments(ap: Any) -> None:
     ap.add_argument(
         "--only",
         default="",
-        help=f"comma-separated sections to run (default all): {', '.join(SECTIONS)}",
+        help="comma-separated sections to run (default all but dora): " + ", ".join(SECTIONS),
     )
     ap.add_argument(
         "--scale",

@@ -1,0 +1,402 @@
+"""The e2e bench's graph on dora-rs: frame publication -> command at the motor side.
+
+    python -m beltgrip.bench.dora [--rates 30,60,90] [--seconds 8] [--warmup 2] [--pool 90]
+
+Optional: it runs where `import dora` works (dora-rs 1.1 and its CLI:
+`pip install dora-rs==1.1.0 dora-rs-cli==1.1.0`, not a dependency of the project) and
+otherwise prints `{"skipped": "<why>"}`, never a figure. Issue 20 asks for our bus to be
+faster than dora at p50 and at p99 on the same graph; `beltgrip bench --only e2e,dora`
+measures both in one run, and report.py's two targets compare them (against the e2e
+section, and against this section's own baseline below).
+
+The graph (beltgrip/bench/dora_nodes/, one process per node, started by `dora run`):
+
+- camera: the e2e bench camera's pool of pre-rendered simulator frames (848x480 bgr8,
+  the same `render_pool`, the same seed and noise), the same phases (a warm-up at the
+  first rate, then each rate) and pacing, each frame restamped just before it is sent
+  and preceded by its hand state;
+- perception: `Perception.step` with sim.toml's parameters, newest frame only (the
+  colour input's queue is one, as our node's keep="latest");
+- controller: `ControlStep` with sim.toml's parameters and our node's answering rule
+  (wait up to state_wait_s for a hand state as new as the observation);
+- motor_side: takes each command's arrival first thing; latency = arrival - stamp.
+
+Before it, by default, our own graph over Zenoh without the recorder (`e2e.measure` with
+`recorder=False`; `--no-baseline` leaves it out): that is the graph dora runs here, node
+for node, where the e2e section's figures have the recorder recording beside the loop.
+
+Every message crosses as the MessagePack bytes our bus carries (a pyarrow uint8 array
+whose bytes msgspec decodes in place). The figures have the e2e section's key names
+(`phases.<rate>fps.frame_to_command`, `lost_at_perception`, `lost_at_controller`,
+`slow_runs`, `stages`).
+
+What is not the same, and in whose favour (see docs/benchmarks.md): the e2e section runs
+our recorder beside the loop, recording every topic, and this graph has none (dora's
+favour, hence the baseline); our nodes send heartbeats and count every message through
+the runtime (a little, dora's favour); our subscriber copies each payload out of Zenoh
+before decoding, the dora nodes decode from dora's shared memory in place (a copy of
+the 1.2 MB frame less, dora's favour); no watchdog holds (answer no frame in either).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.metadata
+import json
+import math
+import os
+import pickle
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from beltgrip.bench import cpu_model, e2e, stages
+from beltgrip.bench.dora_nodes import RunParams
+from beltgrip.bench.e2e_camera import plan, render_pool
+from beltgrip.eval.trial import IMAGE_NOISE_SIGMA
+
+INSTALL = "pip install dora-rs==1.1.0 dora-rs-cli==1.1.0"
+NOT_INSTALLED = f"dora-rs not installed: {INSTALL}"
+NO_CLI = f"dora-rs-cli not installed (no `dora` command next to {sys.executable}): {INSTALL}"
+
+# The stages of a frame's path (stages.STAGES's form and names) less the hand-offs from
+# Zenoh's thread to the node's loop: dora's Python API has no such thread (`node.next()`
+# returns the event in the node's loop, so that wait is inside the `to_*` before it), and
+# the node's own work starts where the message is decoded.
+_STARTS = {
+    "perception": ("perception", "camera.color", "decoded"),
+    "controller": ("controller", "perception.object", "decoded"),
+}
+STAGES: tuple[tuple[str, tuple[str, str, str], tuple[str, str, str]], ...] = tuple(
+    (name, _STARTS.get(name, a), b) for name, a, b in stages.STAGES if not name.endswith("_handoff")
+)
+
+
+def unavailable(module: str = "dora") -> str | None:
+    """Why the section cannot run here, or None: `module` must import (the tests point
+    it at a missing one) and the dora CLI must be installed beside this Python."""
+    try:
+        importlib.import_module(module)
+    except ImportError as exc:
+        return NOT_INSTALLED if exc.name == module else f"{NOT_INSTALLED} ({exc})"
+    return None if dora_cli() else NO_CLI
+
+
+def dora_cli() -> str | None:
+    """The `dora` command of this Python's environment (dora-rs-cli), else the PATH's."""
+    here = Path(sys.executable).parent / "dora"
+    return str(here) if here.exists() else shutil.which("dora")
+
+
+def versions() -> dict[str, str | None]:
+    """The installed dora-rs packages (the issue's reference figures are dora-rs 1.1)."""
+    out: dict[str, str | None] = {}
+    for dist in ("dora-rs", "dora-rs-cli"):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            out[dist] = None
+    return out
+
+
+def dataflow(params_file: Path) -> dict[str, Any]:
+    """The graph as dora's descriptor: each node this Python running one module of
+    beltgrip/bench/dora_nodes/ with the run's parameter file."""
+
+    def node(name: str, inputs: dict[str, Any], outputs: list[str]) -> dict[str, Any]:
+        return {
+            "id": name,
+            "path": sys.executable,
+            "args": f"-m beltgrip.bench.dora_nodes.{name} {params_file}",
+            "inputs": inputs,
+            "outputs": outputs,
+        }
+
+    every = 10_000  # a queue that never fills: the input keeps every message, in order
+    return {
+        "nodes": [
+            node("camera", {}, ["info", "state", "color"]),
+            node(
+                "perception",
+                {
+                    "color": {"source": "camera/color", "queue_size": 1},  # keep="latest"
+                    "info": {"source": "camera/info", "queue_size": 1},
+                    "control_state": {"source": "controller/state", "queue_size": 1},
+                },
+                ["object"],
+            ),
+            node(
+                "controller",
+                {
+                    "object": {"source": "perception/object", "queue_size": every},
+                    "state": {"source": "camera/state", "queue_size": 1},  # keep="latest"
+                },
+                ["command", "state"],
+            ),
+            node(
+                "motor_side",
+                {
+                    "command": {"source": "controller/command", "queue_size": every},
+                    "object": {"source": "perception/object", "queue_size": every},
+                },
+                [],
+            ),
+        ]
+    }
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _end(proc: subprocess.Popen[bytes], folder: Path) -> None:
+    """Stop `dora run` and everything it started: Ctrl-C first (dora stops the graph),
+    then its process group, then any node still alive (the nodes leave their pids in the
+    run's folder; one is ended only if its command line names this run's folder)."""
+    if proc.poll() is None:
+        for sig, wait_s in ((signal.SIGINT, 10.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                proc.wait(timeout=wait_s)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+    for f in (folder / "pids").glob("*"):
+        pid = int(f.name)
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+        except OSError:
+            continue  # gone
+        if str(folder) in cmdline and _alive(pid):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
+def run_graph(folder: Path, params_file: Path, timeout_s: float) -> str:
+    """`dora run` the graph in `folder` (its logs go there too) within `timeout_s`; the
+    end of dora's log. The graph ends by itself when the camera is done."""
+    cli = dora_cli()
+    if cli is None:
+        raise RuntimeError(NO_CLI)
+    yml = folder / "dataflow.yml"
+    yml.write_text(json.dumps(dataflow(params_file), indent=2))  # JSON is YAML
+    log_path = folder / "dora.log"
+    # RUST_BACKTRACE (set in some shells) would make each timed wait of the controller
+    # capture a backtrace inside dora: a cost of the environment, not of dora.
+    env = {**os.environ, "RUST_BACKTRACE": "0"}
+    argv = [cli, "run", str(yml), "--stop-after", f"{math.ceil(timeout_s)}s"]
+    with log_path.open("wb") as log:
+        proc = subprocess.Popen(
+            argv, cwd=folder, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+        )
+        try:
+            proc.wait(timeout=timeout_s + 15.0)
+        except subprocess.TimeoutExpired:
+            pass
+        finally:
+            _end(proc, folder)
+    text = log_path.read_text(errors="replace")
+    if proc.returncode != 0:
+        raise RuntimeError(f"dora run exited {proc.returncode}:\n{text[-3000:]}")
+    return text[-3000:]
+
+
+def breakdown(instants: stages.Instants, seqs: Iterable[int]) -> dict[str, Any]:
+    """`stages.breakdown` over this graph's STAGES (same output, same rules)."""
+    per_stage: dict[str, list[float]] = {name: [] for name, _, _ in STAGES}
+    total: list[float] = []
+    incomplete = 0
+    for s in seqs:
+        times = []
+        for _, a, b in STAGES:
+            ta = instants.get((a[0], a[1], s, a[2]))
+            tb = instants.get((b[0], b[1], s, b[2]))
+            if ta is None or tb is None:
+                break
+            times.append((tb - ta) / 1e6)
+        else:
+            for (name, _, _), t in zip(STAGES, times, strict=True):
+                per_stage[name].append(t)
+            total.append(sum(times))
+            continue
+        incomplete += 1
+
+    def st(v: list[float]) -> dict[str, float]:
+        a = np.asarray(v)
+        return {
+            "p50_ms": round(float(np.median(a)), 3),
+            "p99_ms": round(float(np.percentile(a, 99)), 3),
+            "mean_ms": round(float(a.mean()), 3),
+        }
+
+    if not total:
+        return {"frames": 0, "incomplete": incomplete}
+    return {
+        "frames": len(total),
+        "incomplete": incomplete,
+        "stages": {name: st(v) for name, v in per_stage.items()},
+        "whole_path": st(total),
+    }
+
+
+def _phase_figures(
+    ph: dict[str, Any], side: dict[str, Any], instants: stages.Instants
+) -> dict[str, Any]:
+    """One phase's figures, as e2e's `_phase_figures` makes them."""
+    seqs = range(ph["first_seq"], ph["first_seq"] + ph["count"])
+    cmd, obs = side["cmd_ms"], side["obs"]
+    lat = [cmd[s] for s in seqs if s in cmd]
+    return {
+        "rate_hz": ph["rate_hz"],
+        "published": ph["sent"],
+        "publisher_achieved_hz": ph["achieved_hz"],
+        "publisher_late": ph["late"],
+        "lost_at_perception": sum(1 for s in seqs if s not in obs),
+        "lost_at_controller": sum(1 for s in seqs if s not in cmd),
+        "frame_to_command": e2e.stats_ms(lat),
+        "slow_runs": e2e.stall_episodes(lat, 20.0),
+        "stages": breakdown(instants, seqs),
+    }
+
+
+def measure(
+    rates_hz: list[float] | tuple[float, ...] = (30.0, 60.0, 90.0),
+    seconds: float = 8.0,
+    warmup_s: float = 2.0,
+    pool_frames: int = 90,
+    noise: float = IMAGE_NOISE_SIGMA,
+    start_timeout_s: float = 60.0,
+    module: str = "dora",
+    baseline: bool = True,
+) -> dict[str, Any]:
+    """Run the graph on dora at each rate; the figures, or {"skipped": why} where dora
+    is not installed (`module` is the import that says so). With `baseline`, first our
+    own graph over Zenoh without the recorder (e2e.measure), which is the graph dora
+    runs here exactly: the e2e section's figures have the recorder beside the loop."""
+    why = unavailable(module)
+    if why is not None:
+        return {"skipped": why}
+    rates = [float(r) for r in rates_hz]
+    phases = plan(rates, seconds, warmup_s)
+    t_begin = time.monotonic()
+    ours = None
+    if baseline:
+        e = e2e.measure(rates, seconds, warmup_s, pool_frames, noise, recorder=False)
+        keep = ("frame_to_command", "lost_at_perception", "lost_at_controller", "slow_runs")
+        ours = {
+            "what": "our graph over Zenoh, recorder off (e2e.measure), just before dora's",
+            "recorder": False,
+            "phases": {n: {k: ph[k] for k in keep} for n, ph in e["phases"].items()},
+            "wall_s": e["wall_s"],
+        }
+    pool = render_pool(pool_frames, noise=noise)
+    out: dict[str, Any] = {
+        "framework": versions(),
+        "source": f"simulator frames square/large, {pool_frames}-frame pool played back and "
+        f"forth, noise sigma {noise}, 848x480 bgr8, restamped at publication",
+        "graph": "camera -> perception -> controller -> motor_side, one process each, "
+        "dora run (one daemon, shared memory); no recorder",
+        "phases": {},
+    }
+    with tempfile.TemporaryDirectory(prefix="beltgrip-dora-") as d:
+        folder = Path(d)
+        pool_file = folder / "pool.pkl"
+        with pool_file.open("wb") as f:
+            pickle.dump(pool, f, protocol=pickle.HIGHEST_PROTOCOL)
+        params = RunParams(folder=str(folder), pool_file=str(pool_file), phases=phases)
+        params_file = folder / "params.json"
+        params_file.write_bytes(msgspec.json.encode(params))
+        frames_s = sum(ph["count"] / ph["rate_hz"] for ph in phases)
+        run_graph(folder, params_file, frames_s + params.linger_s + start_timeout_s)
+        try:
+            sent = json.loads((folder / "publisher.json").read_text())
+            raw = json.loads((folder / "motor_side.json").read_text())
+        except OSError as exc:
+            log = (folder / "dora.log").read_text(errors="replace")[-3000:]
+            raise RuntimeError(f"the graph left no figures ({exc}):\n{log}") from None
+        side = {
+            "cmd_ms": {int(k): v for k, v in raw["cmd_ms"].items()},
+            "obs": set(raw["obs"]),
+        }
+        instants = stages.read_traces(
+            folder / "trace",
+            {"camera": "bench_camera", "perception": "perception", "controller": "controller"},
+        )
+        for seq, t in raw["cmd_arrived"].items():
+            instants[("motor_side", "control.command", int(seq), "arrived")] = int(t)
+    for ph in sent:
+        if ph["name"] != "warmup":
+            out["phases"][ph["name"]] = _phase_figures(ph, side, instants)
+    if ours is not None:
+        out["ours_without_recorder"] = ours
+    out["observations_found"] = raw["obs_found"]
+    out["observations"] = len(raw["obs"])
+    out["perception_processing_ms"] = e2e.stats_ms(raw["proc_ms"])
+    out["bad_messages"] = raw["bad"]
+    out["cpu"] = cpu_model()
+    out["wall_s"] = round(time.monotonic() - t_begin, 1)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rates", default="30,60,90", help="comma-separated frame rates (Hz)")
+    ap.add_argument("--seconds", type=float, default=8.0, help="seconds per rate")
+    ap.add_argument("--warmup", type=float, default=2.0, help="warm-up seconds (not counted)")
+    ap.add_argument("--pool", type=int, default=90, help="pre-rendered frames")
+    ap.add_argument("--noise", type=float, default=IMAGE_NOISE_SIGMA, help="sensor noise sigma")
+    ap.add_argument(
+        "--no-baseline",
+        action="store_true",
+        help="dora only: leave out our own graph without the recorder (run first)",
+    )
+    ap.add_argument(
+        "--dora-module",
+        default="dora",
+        help="the module whose import says dora-rs is installed (tests name a missing one)",
+    )
+    a = ap.parse_args(argv)
+    try:
+        rates = [float(x) for x in a.rates.split(",") if x.strip()]
+    except ValueError:
+        ap.error(f"--rates: not a list of numbers: {a.rates!r}")
+    if a.seconds <= 0 or a.pool < 1 or not rates or any(r <= 0 or math.isnan(r) for r in rates):
+        ap.error("--seconds, --pool and --rates must be positive")
+    out = measure(
+        rates,
+        a.seconds,
+        a.warmup,
+        a.pool,
+        a.noise,
+        module=a.dora_module,
+        baseline=not a.no_baseline,
+    )
+    if "skipped" not in out:  # a skip is the reason alone: `beltgrip bench` reads it so
+        out["cpu_count"] = os.cpu_count()
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
