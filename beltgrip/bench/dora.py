@@ -109,6 +109,12 @@ def versions() -> dict[str, str | None]:
     return out
 
 
+def source(node_id: str, output: str) -> str:
+    """A dora input's source, `node/output`: dora's naming of a node's output, not a key
+    of our bus (those are schemas/topics.py's alone)."""
+    return f"{node_id}/{output}"
+
+
 def dataflow(params_file: Path) -> dict[str, Any]:
     """The graph as dora's descriptor: each node this Python running one module of
     beltgrip/bench/dora_nodes/ with the run's parameter file."""
@@ -129,25 +135,25 @@ def dataflow(params_file: Path) -> dict[str, Any]:
             node(
                 "perception",
                 {
-                    "color": {"source": "camera/color", "queue_size": 1},  # keep="latest"
-                    "info": {"source": "camera/info", "queue_size": 1},
-                    "control_state": {"source": "controller/state", "queue_size": 1},
+                    "color": {"source": source("camera", "color"), "queue_size": 1},  # "latest"
+                    "info": {"source": source("camera", "info"), "queue_size": 1},
+                    "control_state": {"source": source("controller", "state"), "queue_size": 1},
                 },
                 ["object"],
             ),
             node(
                 "controller",
                 {
-                    "object": {"source": "perception/object", "queue_size": every},
-                    "state": {"source": "camera/state", "queue_size": 1},  # keep="latest"
+                    "object": {"source": source("perception", "object"), "queue_size": every},
+                    "state": {"source": source("camera", "state"), "queue_size": 1},  # "latest"
                 },
                 ["command", "state"],
             ),
             node(
                 "motor_side",
                 {
-                    "command": {"source": "controller/command", "queue_size": every},
-                    "object": {"source": "perception/object", "queue_size": every},
+                    "command": {"source": source("controller", "command"), "queue_size": every},
+                    "object": {"source": source("perception", "object"), "queue_size": every},
                 },
                 [],
             ),

@@ -39,7 +39,7 @@ from beltgrip.calibration.store import FingerCalibration, Fingers, now_iso
 from beltgrip.dynamixel import control_table as ct
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.bridge import HOMED_MARK
-from beltgrip.dynamixel.bus import MotorBus
+from beltgrip.dynamixel.bus import BusError, MotorBus
 from beltgrip.hand import HandConfig
 
 FINGERS = ("finger_left", "finger_right")
@@ -51,6 +51,7 @@ BACKOFF_MM = 0.5  # CHOICE: off the open stop, so the motor does not press it wh
 WIDTH_TOLERANCE_MM = 1.0  # CHOICE: a 0.25-turn error of the lead over the stroke
 DEFAULT_SPEED_MM_S = 2.0  # CHOICE: slow enough to stop on a printed part without damage
 TRAVEL_MARGIN_MM = 5.0  # a goal this far past either end, so the stop is what halts it
+MAX_MISSED_POLLS = 10  # CHOICE: 0.2 s of reads lost in a row is a bus fault, not noise
 
 
 class HomingError(RuntimeError):
@@ -163,11 +164,20 @@ class FingerHoming:
         window = max(2, round(STALL_S / POLL_S) + 1)
         history = {r: deque[Sample](maxlen=window * 2) for r in self.joints}
         found: dict[str, int] = {}
+        missed = dict.fromkeys(self.joints, 0)
         while len(found) < len(self.joints):
             for role in self.joints:
                 if role in found:
                     continue
-                s = self._read(role)
+                try:
+                    s = self._read(role)
+                except BusError:
+                    # a lost status packet costs this poll; MAX_MISSED_POLLS in a row end it
+                    missed[role] += 1
+                    if missed[role] >= MAX_MISSED_POLLS:
+                        raise
+                    continue
+                missed[role] = 0
                 h = history[role]
                 h.append(s)
                 while len(h) > 1 and h[-1].t - h[1].t >= STALL_S:

@@ -82,7 +82,7 @@ def main(args: argparse.Namespace) -> int:
             print("\nbeltgrip calibrate fingers: no input (use --yes)", file=sys.stderr)
             return 2
     try:
-        bus = SdkBus(port, hand.motors.baud, tries=2)
+        bus = SdkBus(port, hand.motors.baud, tries=3)
     except BusError as exc:
         print(f"beltgrip calibrate fingers: {exc}", file=sys.stderr)
         return 2
