@@ -37,7 +37,7 @@ def check_motors(
             )
         ]
     try:
-        bus = SdkBus(port, baud, tries=2)
+        bus = SdkBus(port, baud, tries=3)
     except BusError as exc:
         return [
             Check(
