@@ -41,7 +41,7 @@ if [[ $verb == lock ]]; then
   rm -rf .venv-lock
   "$PY" -m venv .venv-lock
   .venv-lock/bin/python -m pip install -q --upgrade pip
-  .venv-lock/bin/python -m pip install -q -e '.[test,cluster]'
+  .venv-lock/bin/python -m pip install -q -e '.[test,cluster,live]'
   {
     sed -n '/^#/p' constraints.txt
     .venv-lock/bin/python -m pip freeze --all --exclude-editable | grep -i '^pip=='
@@ -58,7 +58,7 @@ stamp=.venv/.beltgrip-installed
 if [[ ! -f $stamp || pyproject.toml -nt $stamp || constraints.txt -nt $stamp ]]; then
   echo "setup.sh: installing beltgrip and the tested dependency set (constraints.txt) into .venv (a few minutes the first time)"
   .venv/bin/python -m pip install -q -c constraints.txt pip
-  .venv/bin/python -m pip install -q -c constraints.txt -e '.[test,cluster]'
+  .venv/bin/python -m pip install -q -c constraints.txt -e '.[test,cluster,live]'
   touch "$stamp"
 fi
 

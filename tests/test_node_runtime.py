@@ -85,3 +85,39 @@ def test_a_traced_node_writes_each_instant_of_a_message_in_order(tmp_path, monke
     assert [by_what[w] for w in order] == sorted(by_what[w] for w in order)
     assert by_what["put_start"] <= by_what["put_end"]
     assert not any(topic == "node.status" for topic, *_ in events)  # heartbeats left out
+
+
+def test_a_thinned_subscription_takes_one_sample_per_interval_and_loses_none() -> None:
+    """min_interval_s (the live view's camera): within an interval only the first sample
+    is delivered; the rest are counted as thinned, and their seq gaps are not losses."""
+    from beltgrip.schemas.messages import HandState
+
+    bus = BusConfig(mode="peer", listen=(endpoint(free_port()),))
+    session = zenoh.open(zenoh_config(bus))
+    ctx = NodeContext("runtime-test", session, "", None, None)
+    try:
+        ctx.subscribe("hand.state", min_interval_s=3600.0)
+        pub = ctx.publisher("hand.state")
+        n = 20
+        for k in range(n):
+            pub.put(
+                HandState(
+                    Header(k, k),
+                    LR(0.0, 0.0),
+                    LR(0.0, 0.0),
+                    LR(0.0, 0.0),
+                    LR(0.0, 0.0),
+                    [0.0] * 4,
+                    [0] * 4,
+                    True,
+                )  # fmt: skip
+            )
+        thinned = lambda: ctx.counters.get("thinned:hand.state", 0)  # noqa: E731
+        assert wait_until(lambda: thinned() + ctx.counters.get("received:hand.state", 0) == n, 10)
+        assert ctx.counters["received:hand.state"] == 1 and thinned() == n - 1
+        assert "lost:hand.state" not in ctx.counters
+        first = next(ctx.events(timeout_s=0.3))
+        assert first.msg is not None and first.msg.header.seq == 0
+    finally:
+        ctx.close()
+        session.close()

@@ -44,6 +44,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -155,9 +156,16 @@ def floor(pool: dict[str, Any], phase: dict[str, Any]) -> dict[str, Any]:
 
 
 # -- the run ---------------------------------------------------------------------------------
-def _pipeline(folder: Path, port: int, overlay_every: int, recorder: bool = True) -> Path:
+def _pipeline(
+    folder: Path,
+    port: int,
+    overlay_every: int,
+    recorder: bool = True,
+    extra_nodes: dict[str, Any] | None = None,
+) -> Path:
     """sim.toml's perception, controller and recorder (their parameters as shipped) with a
-    router on `port` and the recording in `folder`; no simulator (the bench camera)."""
+    router on `port` and the recording in `folder`; no simulator (the bench camera).
+    `extra_nodes`: more node tables (name -> {"type", "params"}), e.g. the live view."""
     base = load_pipeline("sim.toml")
     ep = f"tcp/127.0.0.1:{port}"
     nodes: dict[str, Any] = {"router": {"type": "router", "params": {"listen": [ep]}}}
@@ -169,6 +177,7 @@ def _pipeline(folder: Path, port: int, overlay_every: int, recorder: bool = True
     if recorder:
         nodes["recorder"]["params"]["output"] = str(folder / "e2e.mcap")
         nodes["recorder"]["params"]["progress_every_s"] = 3600.0
+    nodes.update(extra_nodes or {})
     # sim.toml's bus (its mode: peers on one host), on this run's port
     bus = {**msgspec.to_builtins(base.spec.bus), "connect": [ep]}
     doc = {"hand": str(base.hand_path()), "bus": bus, "nodes": nodes}
@@ -321,8 +330,14 @@ def measure(
     overlay_every: int = 0,
     start_timeout_s: float = 60.0,
     recorder: bool = True,
+    extra_nodes: dict[str, Any] | None = None,
+    while_running: Callable[[], Callable[[], None]] | None = None,
 ) -> dict[str, Any]:
-    """Run the pipeline over Zenoh at each rate and the in-process floor; the figures."""
+    """Run the pipeline over Zenoh at each rate and the in-process floor; the figures.
+
+    `extra_nodes` join the pipeline (waited for like the others); `while_running` is
+    called once they run, before the first frame, and what it returns after the last
+    (beltgrip/bench/live.py: a viewer that stops reading, for the whole run)."""
     rates = [float(r) for r in rates_hz]
     phases = plan(rates, seconds, warmup_s)
     t_begin = time.monotonic()
@@ -341,7 +356,7 @@ def measure(
         with pool_file.open("wb") as f:
             pickle.dump(pool, f, protocol=pickle.HIGHEST_PROTOCOL)
         port = _free_port()
-        pipeline_file = _pipeline(folder, port, overlay_every, recorder)
+        pipeline_file = _pipeline(folder, port, overlay_every, recorder, extra_nodes)
         pipeline = load_pipeline(pipeline_file)
         # every node of the run (and the bench camera) writes its trace here on stop
         trace_dir = folder / "trace"
@@ -355,9 +370,12 @@ def measure(
         session = zenoh.open(zenoh_config(pipeline.bus()))
         side = _MotorSide(session, ns)
         pub: subprocess.Popen[str] | None = None
+        undo: Callable[[], None] | None = None
         try:
             need = {"perception", "controller"} | ({"recorder"} if recorder else set())
-            side.wait_running(need, start_timeout_s, log)
+            side.wait_running(need | set(extra_nodes or {}), start_timeout_s, log)
+            if while_running is not None:
+                undo = while_running()
             report = folder / "publisher.json"
             params = PublisherParams(str(pool_file), phases, report=str(report))
             pub = _start_camera(pipeline_file, params)
@@ -365,6 +383,8 @@ def measure(
             sent = json.loads(report.read_text())
             side.wait_answered(phases[-1]["first_seq"] + phases[-1]["count"] - 1, 5.0)
         finally:
+            if undo is not None:
+                undo()
             side.close()
             session.close()
             done.set()

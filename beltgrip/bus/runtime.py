@@ -310,19 +310,35 @@ class NodeContext:
         return Publisher(self, topic_name, paced_by_consumers=paced_by_consumers)
 
     def subscribe(
-        self, topic_name: str, key_expr: str | None = None, keep: str | None = None
+        self,
+        topic_name: str,
+        key_expr: str | None = None,
+        keep: str | None = None,
+        min_interval_s: float = 0.0,
     ) -> None:
         """Deliver decoded messages of `topic_name` through `events()`.
 
         `keep` overrides the topic table's policy for this consumer: "latest" for one that
-        only wants the newest sample (what it skips is counted as `superseded:<topic>`)."""
+        only wants the newest sample (what it skips is counted as `superseded:<topic>`).
+        `min_interval_s` > 0: at most one sample per interval, the first to arrive after
+        it (the newest there is then); the others are left on Zenoh's thread before their
+        payload is copied or decoded, counted as `thinned:<topic>`, and their seqs are not
+        counted as lost (for a viewer that shows a few camera frames a second, and must not
+        spend a copy and a decode of 1.2 MB on each of the others)."""
         t = topics.topic(topic_name)
         ke = key_expr or topics.wildcard(topic_name, self.namespace)
         latest = (keep or t.keep) == "latest"
         seqs: dict[str, SeqCount] = {}  # per concrete key: lost:<topic> from seq gaps
+        thin_ns = int(min_interval_s * 1e9)
+        last_taken = [-(1 << 62)]
 
         def on_sample(sample: zenoh.Sample) -> None:
             arrived = time.time_ns()
+            if thin_ns:
+                if arrived - last_taken[0] < thin_ns:
+                    self.count(f"thinned:{t.name}")
+                    return
+                last_taken[0] = arrived
             key = str(sample.key_expr)
             try:
                 msg = decode(t.type, sample.payload.to_bytes(), where=key)
@@ -333,7 +349,7 @@ class NodeContext:
                     self.error(f"rejected bad message: {exc} (further rejects only counted)")
                 return
             self.count(f"received:{t.name}")
-            if not t.copies_header:
+            if not t.copies_header and not thin_ns:
                 sc = seqs.get(key)
                 if sc is None:
                     sc = seqs[key] = SeqCount()

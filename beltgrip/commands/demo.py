@@ -10,6 +10,11 @@ old camera.mp4 under --no-video). After the live line, each output being written
 named with its time, as the plot and the video of a long run take minutes.
 --shapes-file F --object NAME rotates the outline NAME of F (simulator JSON) as drawn;
 --size does not apply to it (its size is "custom").
+--live adds the live view (nodes/foxglove.py) to the pipeline and prints the address to
+open in Foxglove (ws://127.0.0.1:8765, --live-port); after the run and its outputs it
+keeps serving the run, replayed from its recording in a loop, until Ctrl-C (a lock-step
+run is often over before a viewer has connected; docs/live-view.md). Ctrl-C then ends the
+demo with status 0.
 Exit status: 0 when the run completed (whatever the outcome), 1 when the pipeline
 failed to start or run, 2 for bad arguments (an unknown object, a bad shapes file, an
 --out that cannot be written, named).
@@ -27,12 +32,19 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from beltgrip.commands._args import check_goal_deg, trial_seed_arg, writable_out
+from beltgrip.commands._live import (
+    DEFAULT_PORT,
+    live_available,
+    port_free,
+    replay_pipeline,
+    with_live_node,
+)
 from beltgrip.eval.bus_trial import Progress, run_over_bus
 from beltgrip.eval.paper import METHODS
 from beltgrip.eval.plots import plot_run
 from beltgrip.eval.trial import TrialSpec, trial_pipeline
 from beltgrip.hand import ConfigError
-from beltgrip.pipeline import load_pipeline
+from beltgrip.pipeline import Pipeline, load_pipeline
 from beltgrip.sim.objects import ObjectError, find_object
 
 
@@ -57,11 +69,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pipeline", default="sim.toml", help="pipeline file to run")
     parser.add_argument("--no-video", action="store_true", help="skip camera.mp4")
     parser.add_argument("--out", default="", help="output folder (default runs/demo-TIME)")
+    parser.add_argument(
+        "--live",
+        action="store_true",
+        help="serve the run to Foxglove (ws://127.0.0.1:PORT), then replay it there until Ctrl-C",
+    )
+    parser.add_argument(
+        "--live-port",
+        type=int,
+        default=DEFAULT_PORT,
+        metavar="PORT",
+        help=f"the live view's port (default {DEFAULT_PORT})",
+    )
 
 
 # Every file a run writes into --out (bus_trial: recording.mcap, nodes.log, pipeline.json):
 # removed before a rerun, so what is there afterwards is this run's.
-OUTPUTS = ("summary.json", "recording.mcap", "pipeline.json", "nodes.log", "plot.png", "camera.mp4")
+OUTPUTS = (
+    "summary.json", "recording.mcap", "pipeline.json", "nodes.log", "plot.png", "camera.mp4",
+    "live-replay.json", "live.log",
+)  # fmt: skip
+LIVE_HOST = "127.0.0.1"
 
 
 @contextmanager
@@ -112,6 +140,11 @@ def main(args: argparse.Namespace) -> int:
         obj = find_object(args.object, args.size, args.shapes_file or None)
         spec = TrialSpec(args.method, obj.name, size, 0, args.seed, args.shapes_file)
         pipeline = trial_pipeline(base, spec, args.goal_deg, perturb=False)
+        if args.live:
+            problem = live_available() or _live_port_problem(args.live_port)
+            if problem:
+                raise ConfigError(problem)
+            pipeline = with_live_node(pipeline, args.live_port, LIVE_HOST)
     except (ConfigError, ObjectError) as exc:
         print(f"beltgrip demo: {exc}", file=sys.stderr)
         return 2
@@ -123,6 +156,13 @@ def main(args: argparse.Namespace) -> int:
         f"beltgrip demo: {obj.name} ({size}), method {args.method}, {clock} -> {out}",
         file=sys.stderr,
     )
+    if args.live:
+        print(
+            f"beltgrip demo: live view on ws://{LIVE_HOST}:{args.live_port}: in Foxglove, "
+            "Open connection > Foxglove WebSocket, layout docs/foxglove-layout.json",
+            file=sys.stderr,
+            flush=True,
+        )
     tty = sys.stderr.isatty()
     t0, last = time.monotonic(), [0.0]
     try:
@@ -170,4 +210,34 @@ def main(args: argparse.Namespace) -> int:
         + ("" if args.no_video else ", camera.mp4")
         + ", nodes.log"
     )
+    if args.live:
+        return _serve_replay(pipeline, out, args.live_port)
     return 0
+
+
+def _live_port_problem(port: int) -> str:
+    if not 1 <= port <= 65535:
+        return f"--live-port must be in 1..65535, got {port}"
+    if not port_free(LIVE_HOST, port):
+        return f"--live-port {port}: something already listens there (another demo --live?)"
+    return ""
+
+
+def _serve_replay(run: Pipeline, out: Path, port: int) -> int:
+    """Serve the run's recording to the live view in a loop until Ctrl-C (why:
+    beltgrip/commands/_live.py); 0 on Ctrl-C, 1 when the replay pipeline fails."""
+    from beltgrip.launch import Launcher
+
+    p = replay_pipeline(run, out / "recording.mcap", out, port, LIVE_HOST)
+    print(
+        f"beltgrip demo: replaying the run to ws://{LIVE_HOST}:{port} in a loop; Ctrl-C to stop",
+        file=sys.stderr,
+        flush=True,
+    )
+    with (out / "live.log").open("w") as log:
+        try:
+            code = Launcher(p, p.path, out=log).run(until=None)
+        except KeyboardInterrupt:  # before the launcher took over Ctrl-C: nothing to stop
+            code = 0
+    print("beltgrip demo: live view stopped", file=sys.stderr)
+    return 0 if code == 0 else 1

@@ -2,7 +2,10 @@
 
 --format foxglove: a copy with JSON message encoding (Foxglove does not decode msgpack);
   images (camera colour, depth as a colour map, perception overlay) become
-  foxglove.CompressedImage JPEGs, so the Image panel shows them.
+  foxglove.CompressedImage JPEGs, so the Image panel shows them; and the live view's
+  channels (hand0/view/...: the Fig. 8 annotations, the signals, the hand as a scene), made
+  by the live node's own conversion, so the layout docs/foxglove-layout.json shows a
+  recording as it shows a running pipeline (docs/live-view.md; --no-view leaves them out).
 --format mp4: the recorded overlay (perception.overlay) as H.264 video (browsers play it), or,
   when the recording has none, the colour camera with the recorded observation drawn by
   the same overlay drawer (Fig. 8, caption, legend); frame rate from the stamps unless --fps.
@@ -40,6 +43,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="GLOB",
         help="foxglove: skip matching topics (repeatable)",
     )
+    parser.add_argument(
+        "--no-view",
+        action="store_true",
+        help="foxglove: without the live view's channels (annotations, signals, scene)",
+    )
     parser.add_argument("--jpeg-quality", type=int, default=90)
     parser.add_argument("--fps", type=float, default=None, help="mp4 frame rate")
 
@@ -54,6 +62,7 @@ def main(args: argparse.Namespace) -> int:
                 args.output,
                 TopicFilter(args.include, args.exclude),
                 jpeg_quality=args.jpeg_quality,
+                view=not args.no_view,
             )
             for k, n in sorted(counts.items()):
                 print(f"{k:<32} {n:>8}")

@@ -69,21 +69,39 @@ def _cross(img: np.ndarray, p, color, r: int = 6) -> None:
     cv2.line(img, _i((x - r, y + r)), _i((x + r, y - r)), color, 1, cv2.LINE_AA, _SHIFT)
 
 
-def _beta_arc(img: np.ndarray, pc, pn, beta_rad: float, s: int, r: int = 22) -> None:
+BETA_ARC_R = 22  # px: the radius of a contact's beta arc
+
+
+def beta_arc(
+    pc: Sequence[float], pn: Sequence[float], beta_rad: float, s: int, r: float = BETA_ARC_R
+) -> tuple[float, float, tuple[float, float]] | None:
+    """The geometry of beta at contact p_c: the image angles (degrees, OpenCV's: from +u
+    toward +v) of the line p_c -> p_n and of where that edge will lie on the belt, turned
+    through beta in the rotation direction `s` (+1 CCW), and the end of the belt line.
+    None when p_c = p_n or beta is not finite. The one geometry of the video's arc and of
+    the live view's (beltgrip/live/annotations.py)."""
+    du, dv = pn[0] - pc[0], pn[1] - pc[1]
+    if (du == 0 and dv == 0) or not math.isfinite(beta_rad):
+        return None
+    a_line = math.degrees(math.atan2(dv, du))
+    # CCW seen from the camera is CCW on screen, i.e. a decreasing image angle
+    a_belt = a_line - s * math.degrees(beta_rad)
+    a = math.radians(a_belt)
+    end_belt = (pc[0] + 1.6 * r * math.cos(a), pc[1] + 1.6 * r * math.sin(a))
+    return a_line, a_belt, end_belt
+
+
+def _beta_arc(img: np.ndarray, pc, pn, beta_rad: float, s: int, r: int = BETA_ARC_R) -> None:
     """Orange arc at p_c from the line p_c -> p_n through beta, in the rotation direction
     `s` (+1 CCW), to where that edge will lie on the belt; plus both lines. beta is the
     observation's own (perception/contacts.py, up to 180 deg), so the arc shows the
     angle the text gives: drawn from the nearest vertical it folded angles over 90 deg."""
-    du, dv = pn[0] - pc[0], pn[1] - pc[1]
-    if (du == 0 and dv == 0) or not math.isfinite(beta_rad):
+    geo = beta_arc(pc, pn, beta_rad, s, r)
+    if geo is None:
         return
-    a_line = math.degrees(math.atan2(dv, du))  # OpenCV angles: from +u toward +v
-    # CCW seen from the camera is CCW on screen, i.e. a decreasing image angle
-    a_belt = a_line - s * math.degrees(beta_rad)
+    a_line, a_belt, end_belt = geo
     c = (int(round(pc[0])), int(round(pc[1])))
     cv2.ellipse(img, c, (r, r), 0, min(a_line, a_belt), max(a_line, a_belt), ORANGE, 2, cv2.LINE_AA)
-    a = math.radians(a_belt)
-    end_belt = (pc[0] + 1.6 * r * math.cos(a), pc[1] + 1.6 * r * math.sin(a))
     cv2.line(img, _i(pc), _i(end_belt), ORANGE, 1, cv2.LINE_AA, _SHIFT)
     cv2.line(img, _i(pc), _i(pn), ORANGE, 1, cv2.LINE_AA, _SHIFT)
 
@@ -202,6 +220,12 @@ class Fig8:
         self.direction = direction
         self.theta0_rad: float | None = None
 
+    def observe(self, obs: ObjectObservation) -> None:
+        """Take the run's start orientation from the first frame whose marker is seen
+        (draw() calls it; so does the live view, which draws no pixels)."""
+        if obs.found and obs.marker_found and self.theta0_rad is None:
+            self.theta0_rad = obs.theta_rad
+
     def lines(
         self, obs: ObjectObservation, ctrl: ControllerState | None = None
     ) -> list[tuple[str, Color]]:
@@ -243,8 +267,7 @@ class Fig8:
         """A BGR copy of `bgr` (mono is made BGR) with Fig. 8, the caption and the legend.
         Without a projection the prediction, which is in mm, is not drawn."""
         img = cv2.cvtColor(bgr, cv2.COLOR_GRAY2BGR) if bgr.ndim == 2 else bgr.copy()
-        if obs.found and obs.marker_found and self.theta0_rad is None:
-            self.theta0_rad = obs.theta_rad
+        self.observe(obs)
         if obs.found:
             _poly(img, obs.contour_px, PALE_BLUE, thickness=2)
             _poly(img, obs.hull_px, GREEN, thickness=1)

@@ -6,16 +6,16 @@ them; errors are `RecordingError` naming the file and the cause.
 
 from __future__ import annotations
 
-import base64
 import json
 import statistics
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 
+from beltgrip.hand import HandConfig, load_hand
 from beltgrip.recording.accounting import SeqCount, saturating_add, seq_is_copied
 from beltgrip.recording.mcap_writer import McapWriter, WriterOptions
 from beltgrip.recording.provenance import META_START, META_STOP, wall_time_iso
@@ -27,6 +27,7 @@ from beltgrip.recording.reader import (
     TopicFilter,
     open_recording,
 )
+from beltgrip.schemas import topics
 from beltgrip.schemas.codec import MessageError, decode
 from beltgrip.schemas.messages import (
     ALL_MESSAGES,
@@ -35,6 +36,9 @@ from beltgrip.schemas.messages import (
     NodeStatus,
     ObjectObservation,
 )
+
+if TYPE_CHECKING:
+    from beltgrip.live.view import LiveView, ViewMessage
 
 MESSAGE_TYPES: dict[str, type[Message]] = {c.schema_name(): c for c in ALL_MESSAGES}
 
@@ -437,53 +441,20 @@ def recover(
 # export
 # --------------------------------------------------------------------------------------------
 
-FOXGLOVE_COMPRESSED_IMAGE_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.CompressedImage",
-    "description": "A compressed image",
-    "type": "object",
-    "properties": {
-        "timestamp": {
-            "type": "object",
-            "title": "time",
-            "properties": {
-                "sec": {"type": "integer", "minimum": 0},
-                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-            },
-        },
-        "frame_id": {"type": "string"},
-        "data": {"type": "string", "contentEncoding": "base64"},
-        "format": {"type": "string"},
-    },
-    "required": ["timestamp", "frame_id", "data", "format"],
-}
 
+def _recorded_hand(f: McapFile) -> HandConfig:
+    """The hand the recording was made with (its hand file is in the metadata), for the
+    view's scene; the default hand when it cannot be read (an old or foreign file)."""
+    import tomllib
 
-def image_to_bgr(img: Image) -> Any:
-    """A displayable 8-bit BGR (or mono) array of a project image. Depth (`z16`) becomes
-    a colour map over its 1st-99th percentile of non-zero values (0 = no depth stays black),
-    since a 16-bit PNG shows as nearly black in most viewers."""
-    import cv2
-    import numpy as np
-
-    if img.encoding == "bgr8":
-        a = np.frombuffer(img.data, np.uint8).reshape(img.height, img.step)
-        return a[:, : img.width * 3].reshape(img.height, img.width, 3)
-    if img.encoding == "mono8":
-        a = np.frombuffer(img.data, np.uint8).reshape(img.height, img.step)
-        return a[:, : img.width]
-    d = np.frombuffer(img.data, "<u2").reshape(img.height, img.step // 2)[:, : img.width]
-    valid = d[d > 0]
-    if valid.size == 0:
-        return np.zeros((img.height, img.width, 3), np.uint8)
-    lo, hi = np.percentile(valid, [1, 99])
-    scaled = np.clip((d.astype(np.float32) - lo) / max(hi - lo, 1.0) * 255, 0, 255)
-    out = cv2.applyColorMap(scaled.astype(np.uint8), cv2.COLORMAP_TURBO)
-    out[d == 0] = 0
-    return out
-
-
-def _stamp(ns: int) -> dict[str, int]:
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    for name, data in f.metadata:
+        text = data.get("hand_toml", "") if name == "beltgrip" else ""
+        if text:
+            try:
+                return msgspec.convert(tomllib.loads(text), HandConfig)
+            except (tomllib.TOMLDecodeError, msgspec.ValidationError):
+                break
+    return load_hand()
 
 
 def export_foxglove(
@@ -491,10 +462,17 @@ def export_foxglove(
     dst: str | Path,
     keep: TopicFilter | None = None,
     jpeg_quality: int = 90,
+    view: bool = True,
 ) -> dict[str, int]:
     """A copy Foxglove opens: JSON channels for every message, images as
-    `foxglove.CompressedImage` (JPEG). Returns messages written per key."""
-    import cv2
+    `foxglove.CompressedImage` (JPEG), and (`view`) the live view's channels made from the
+    recorded messages by the live node's own conversion (beltgrip/live/view.py: the Fig. 8
+    annotations of every frame, the signals, the scene), so that the layout of
+    docs/live-view.md shows a recording as it showed the live session. Returns messages
+    written per key."""
+    from beltgrip.live.foxglove_schemas import COMPRESSED_IMAGE
+    from beltgrip.live.image import compressed_image
+    from beltgrip.live.view import CHANNELS, LiveView
 
     f = open_recording(src)
     counts: dict[str, int] = {}
@@ -504,6 +482,17 @@ def export_foxglove(
         img_schema = 0
         schemas: dict[str, int] = {}
         json_enc = msgspec.json.Encoder()
+        live = LiveView(_recorded_hand(f), _recorded_direction(f)) if view else None
+        view_chan: dict[str, int] = {}
+
+        def view_channel(name: str, topic: str) -> int:
+            cid = view_chan.get(name)
+            if cid is None:
+                c = CHANNELS[name]
+                sid = w.add_schema(c.schema_name, "jsonschema", json.dumps(c.schema).encode())
+                cid = view_chan[name] = w.add_channel(topic, sid, "json", {})
+            return cid
+
         try:
             for m in f.messages(keep):
                 ch = m.channel
@@ -518,7 +507,7 @@ def export_foxglove(
                             img_schema = w.add_schema(
                                 "foxglove.CompressedImage",
                                 "jsonschema",
-                                json.dumps(FOXGLOVE_COMPRESSED_IMAGE_SCHEMA).encode(),
+                                json.dumps(COMPRESSED_IMAGE).encode(),
                             )
                         sid = img_schema
                     elif cls is not None:
@@ -530,25 +519,27 @@ def export_foxglove(
                         sid = 0
                     chan[ch.id] = w.add_channel(ch.topic, sid, "json", ch.metadata)
                 if isinstance(msg, Image):
-                    ok, jpg = cv2.imencode(
-                        ".jpg", image_to_bgr(msg), [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]
-                    )
-                    if not ok:
+                    image = compressed_image(msg, jpeg_quality)
+                    if image is None:
                         continue
-                    payload = json.dumps(
-                        {
-                            "timestamp": _stamp(msg.header.stamp_ns),
-                            "frame_id": msg.header.frame_id or "camera",
-                            "data": base64.b64encode(jpg.tobytes()).decode(),
-                            "format": "jpeg",
-                        }
-                    ).encode()
+                    payload = image
                 elif msg is not None:
                     payload = json_enc.encode(msg)
                 else:
                     continue
                 w.add_message(chan[ch.id], m.log_time, m.publish_time, m.sequence, payload)
                 counts[ch.topic] = counts.get(ch.topic, 0) + 1
+                if live is None or msg is None:
+                    continue
+                try:
+                    made = _view_messages(live, ch.topic_name, msg)
+                except Exception:  # what the view cannot show, it leaves out
+                    made = []
+                for vm in made:
+                    topic = CHANNELS[vm.channel].topic(_namespace_of(ch))
+                    cid = view_channel(vm.channel, topic)
+                    w.add_message(cid, m.log_time, m.publish_time, vm.seq, vm.payload)
+                    counts[topic] = counts.get(topic, 0) + 1
             for name, data in f.metadata:
                 w.add_metadata(name, data)
         finally:
@@ -556,6 +547,28 @@ def export_foxglove(
     finally:
         f.close()
     return counts
+
+
+def _namespace_of(ch: ChannelInfo) -> str:
+    """The namespace of a recorded channel: the recorder's metadata, else what its key
+    holds before the topic's own key (`hand0` of `hand0/hand/state`)."""
+    if ch.namespace:
+        return ch.namespace
+    rel = topics.topic(ch.topic_name).key if ch.topic_name in topics.TOPICS else ""
+    if rel and "*" not in rel and ch.topic.endswith("/" + rel):
+        return ch.topic[: -len(rel) - 1]
+    return topics.DEFAULT_NAMESPACE
+
+
+def _view_messages(live: LiveView, topic_name: str, msg: Message) -> list[ViewMessage]:
+    """What the live view makes of one recorded message; the scene with every hand state
+    and observation (a recording has no rate to keep to)."""
+    out = live.feed(topic_name, msg)
+    if topic_name in ("hand.state", "perception.object"):
+        scene = live.scene()
+        if scene is not None:
+            out.append(scene)
+    return out
 
 
 def _recorded_direction(f: McapFile) -> str:
@@ -585,6 +598,7 @@ def _video_frames(f: McapFile) -> Iterator[tuple[int, Any]]:
     """(stamp_ns, BGR frame): the recorded overlay when there is one, else the camera
     with the recorded observation drawn by the overlay's own drawer (overlay.Fig8: the
     same picture, caption and legend, less the prediction, which needs the projection)."""
+    from beltgrip.live.image import image_to_bgr
     from beltgrip.perception.overlay import Fig8
 
     names = {ch.topic_name for ch in f.channels.values()}
