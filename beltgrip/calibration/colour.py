@@ -16,9 +16,9 @@ an edge pixel half covered by the object, against the grey frames or background 
 or the black belts (V ~ 30), keeps about half the object's S or V, so the range draws
 the outline where the object covers half a pixel, as a hand-set range does, instead of
 a pixel inside it (measured: the contacts then agree with the hand-set range's within a
-pixel, tests/test_calibration_colour.py); hue is circular (red sits on both sides of 0/180), so it is
-measured as offsets from its circular mean and spans the same percentiles, widened by
-H_MARGIN. A hue spread over MAX_HUE_SPAN is not one colour and is refused.
+pixel, tests/test_calibration_colour.py). Hue is circular (red sits on both sides of
+0/180), so it is measured as offsets from its circular mean and spans the same
+percentiles, widened by H_MARGIN. A hue spread over MAX_HUE_SPAN is not one colour and is refused.
 """
 
 from __future__ import annotations
