@@ -53,12 +53,10 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import msgspec
-import numpy as np
 
 from beltgrip.bench import cpu_model, e2e, stages
 from beltgrip.bench.dora_nodes import RunParams
@@ -77,7 +75,7 @@ _STARTS = {
     "perception": ("perception", "camera.color", "decoded"),
     "controller": ("controller", "perception.object", "decoded"),
 }
-STAGES: tuple[tuple[str, tuple[str, str, str], tuple[str, str, str]], ...] = tuple(
+STAGES: tuple[stages.Stage, ...] = tuple(
     (name, _STARTS.get(name, a), b) for name, a, b in stages.STAGES if not name.endswith("_handoff")
 )
 
@@ -228,44 +226,6 @@ def run_graph(folder: Path, params_file: Path, timeout_s: float) -> str:
     return text[-3000:]
 
 
-def breakdown(instants: stages.Instants, seqs: Iterable[int]) -> dict[str, Any]:
-    """`stages.breakdown` over this graph's STAGES (same output, same rules)."""
-    per_stage: dict[str, list[float]] = {name: [] for name, _, _ in STAGES}
-    total: list[float] = []
-    incomplete = 0
-    for s in seqs:
-        times = []
-        for _, a, b in STAGES:
-            ta = instants.get((a[0], a[1], s, a[2]))
-            tb = instants.get((b[0], b[1], s, b[2]))
-            if ta is None or tb is None:
-                break
-            times.append((tb - ta) / 1e6)
-        else:
-            for (name, _, _), t in zip(STAGES, times, strict=True):
-                per_stage[name].append(t)
-            total.append(sum(times))
-            continue
-        incomplete += 1
-
-    def st(v: list[float]) -> dict[str, float]:
-        a = np.asarray(v)
-        return {
-            "p50_ms": round(float(np.median(a)), 3),
-            "p99_ms": round(float(np.percentile(a, 99)), 3),
-            "mean_ms": round(float(a.mean()), 3),
-        }
-
-    if not total:
-        return {"frames": 0, "incomplete": incomplete}
-    return {
-        "frames": len(total),
-        "incomplete": incomplete,
-        "stages": {name: st(v) for name, v in per_stage.items()},
-        "whole_path": st(total),
-    }
-
-
 def _phase_figures(
     ph: dict[str, Any], side: dict[str, Any], instants: stages.Instants
 ) -> dict[str, Any]:
@@ -282,7 +242,7 @@ def _phase_figures(
         "lost_at_controller": sum(1 for s in seqs if s not in cmd),
         "frame_to_command": e2e.stats_ms(lat),
         "slow_runs": e2e.stall_episodes(lat, 20.0),
-        "stages": breakdown(instants, seqs),
+        "stages": stages.breakdown(instants, seqs, STAGES),
     }
 
 
@@ -367,11 +327,7 @@ def measure(
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rates", default="30,60,90", help="comma-separated frame rates (Hz)")
-    ap.add_argument("--seconds", type=float, default=8.0, help="seconds per rate")
-    ap.add_argument("--warmup", type=float, default=2.0, help="warm-up seconds (not counted)")
-    ap.add_argument("--pool", type=int, default=90, help="pre-rendered frames")
-    ap.add_argument("--noise", type=float, default=IMAGE_NOISE_SIGMA, help="sensor noise sigma")
+    e2e.add_graph_arguments(ap)
     ap.add_argument(
         "--no-baseline",
         action="store_true",
@@ -383,12 +339,7 @@ def main(argv: list[str] | None = None) -> int:
         help="the module whose import says dora-rs is installed (tests name a missing one)",
     )
     a = ap.parse_args(argv)
-    try:
-        rates = [float(x) for x in a.rates.split(",") if x.strip()]
-    except ValueError:
-        ap.error(f"--rates: not a list of numbers: {a.rates!r}")
-    if a.seconds <= 0 or a.pool < 1 or not rates or any(r <= 0 or math.isnan(r) for r in rates):
-        ap.error("--seconds, --pool and --rates must be positive")
+    rates = e2e.graph_rates(ap, a)
     out = measure(
         rates,
         a.seconds,

@@ -424,22 +424,34 @@ def measure(
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_graph_arguments(ap: argparse.ArgumentParser) -> None:
+    """The frame source's settings, shared by this bench and the dora one (bench/dora.py),
+    so the two graphs are driven alike."""
     ap.add_argument("--rates", default="30,60,90", help="comma-separated frame rates (Hz)")
     ap.add_argument("--seconds", type=float, default=8.0, help="seconds per rate")
     ap.add_argument("--warmup", type=float, default=2.0, help="warm-up seconds (not counted)")
     ap.add_argument("--pool", type=int, default=90, help="pre-rendered frames")
     ap.add_argument("--noise", type=float, default=IMAGE_NOISE_SIGMA, help="sensor noise sigma")
-    ap.add_argument("--overlay-every", type=int, default=0, help="perception overlay (0: off)")
-    ap.add_argument("--no-recorder", action="store_true", help="leave the recorder out")
-    a = ap.parse_args(argv)
+
+
+def graph_rates(ap: argparse.ArgumentParser, a: argparse.Namespace) -> list[float]:
+    """--rates as numbers, with --seconds and --pool checked (ap.error otherwise)."""
     try:
         rates = [float(x) for x in a.rates.split(",") if x.strip()]
     except ValueError:
         ap.error(f"--rates: not a list of numbers: {a.rates!r}")
     if a.seconds <= 0 or a.pool < 1 or not rates or any(r <= 0 or math.isnan(r) for r in rates):
         ap.error("--seconds, --pool and --rates must be positive")
+    return rates
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_graph_arguments(ap)
+    ap.add_argument("--overlay-every", type=int, default=0, help="perception overlay (0: off)")
+    ap.add_argument("--no-recorder", action="store_true", help="leave the recorder out")
+    a = ap.parse_args(argv)
+    rates = graph_rates(ap, a)
     out = measure(
         rates, a.seconds, a.warmup, a.pool, a.noise, a.overlay_every, recorder=not a.no_recorder
     )

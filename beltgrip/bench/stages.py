@@ -33,7 +33,9 @@ import numpy as np
 
 # (stage, (node, topic, instant) where it starts, (node, topic, instant) where it ends);
 # "camera" is the bench camera node, "motor_side" the bench's own subscriber.
-STAGES: tuple[tuple[str, tuple[str, str, str], tuple[str, str, str]], ...] = (
+# (name, from instant, to instant); an instant is (node, topic, what)
+Stage = tuple[str, tuple[str, str, str], tuple[str, str, str]]
+STAGES: tuple[Stage, ...] = (
     ("state_first", ("camera", "camera.color", "stamp"), ("camera", "camera.color", "put_start")),
     ("camera_put", ("camera", "camera.color", "put_start"), ("camera", "camera.color", "put_end")),
     (
@@ -110,23 +112,27 @@ def read_traces(folder: Path, nodes: Mapping[str, str]) -> Instants:
     return out
 
 
-def breakdown(instants: Instants, seqs: Iterable[int]) -> dict[str, Any]:
+def breakdown(
+    instants: Instants, seqs: Iterable[int], table: tuple[Stage, ...] | None = None
+) -> dict[str, Any]:
     """Each stage's p50 / p99 / mean (ms) over the frames of `seqs` whose every instant was
     traced (a frame superseded or lost on the way has no complete path, and is counted in
-    `incomplete`), and the whole path's figures over the same frames."""
-    per_stage: dict[str, list[float]] = {name: [] for name, _, _ in STAGES}
+    `incomplete`), and the whole path's figures over the same frames. `table`: the stages
+    (default STAGES, our graph's; the dora bench passes its own)."""
+    table = STAGES if table is None else table
+    per_stage: dict[str, list[float]] = {name: [] for name, _, _ in table}
     total: list[float] = []
     incomplete = 0
     for s in seqs:
         times = []
-        for _, a, b in STAGES:
+        for _, a, b in table:
             ta = instants.get((a[0], a[1], s, a[2]))
             tb = instants.get((b[0], b[1], s, b[2]))
             if ta is None or tb is None:
                 break
             times.append((tb - ta) / 1e6)
         else:
-            for (name, _, _), t in zip(STAGES, times, strict=True):
+            for (name, _, _), t in zip(table, times, strict=True):
                 per_stage[name].append(t)
             total.append(sum(times))
             continue
