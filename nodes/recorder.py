@@ -43,6 +43,7 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     # chosen by measurement: beltgrip/recording/mcap_writer.py, WriterOptions
     compression: Literal["zstd", "lz4", "none"] = WriterOptions().compression
     compression_level: int = WriterOptions().compression_level
+    zstd_hash_log: int = WriterOptions().zstd_hash_log  # 0: the level's own
     compression_threads: int = 0
     chunk_size_mb: float = 4.0
     chunk_duration_s: float = 0.5  # what a kill -9 can lose at most (plus the queue)
@@ -79,6 +80,7 @@ def recorder_options(params: Params) -> RecorderOptions:
         writer=WriterOptions(
             compression=params.compression,
             compression_level=params.compression_level,
+            zstd_hash_log=params.zstd_hash_log,
             compression_threads=params.compression_threads,
             chunk_size_bytes=int(params.chunk_size_mb * mb),
             chunk_duration_s=params.chunk_duration_s,

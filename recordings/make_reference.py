@@ -135,6 +135,7 @@ def session_pipeline(s: Session, out: Path, port: int, pipeline_file: Path) -> d
         exclude=["perception.overlay", "node.status"],
         compression="zstd",
         compression_level=9,
+        zstd_hash_log=0,  # the level's own search: offline, the ratio is worth the CPU
         # the recorder stores its own pipeline file anyway; named here so that a session
         # says which file regress rebuilds the parameters from, whoever launches it
         pipeline_file=str(pipeline_file),

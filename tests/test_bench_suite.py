@@ -51,12 +51,15 @@ def test_bench_tiny_budget_prints_json_and_table(tmp_path) -> None:
     assert rec["met"] in (True, False) and len(rec["value"]["lost"]) == 2
     # the compression the recorder's default is chosen by, each measured
     compared = doc["sections"]["recorder"]["result"]["compressions"]
-    assert [(c["compression"], c["level"]) for c in compared] == list(COMPARED)
+    assert [(c["compression"], c["level"], c["zstd_hash_log"] or 0) for c in compared] == list(
+        COMPARED
+    )
     assert all(c["core_fraction"] > 0 and c["compression_ratio"] >= 1 for c in compared)
     # the readable table on stderr names the figures
     assert "sim square x real time" in p.stderr
     assert re.search(r"target perception_p50<=0.25x_opencv\s+not measured", p.stderr)
     assert "recorder noisy 90 fps none 0: ratio, CPU" in p.stderr
+    assert "recorder noisy 90 fps zstd 1 hash 10: ratio, CPU" in p.stderr
 
 
 def test_bench_unknown_section_is_a_clear_error() -> None:

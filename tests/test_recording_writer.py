@@ -146,6 +146,8 @@ def test_bad_options_are_named() -> None:
         WriterOptions(compression="gzip")  # type: ignore[arg-type]
     with pytest.raises(WriterError, match="chunk_duration_s"):
         WriterOptions(chunk_duration_s=0)
+    with pytest.raises(WriterError, match="zstd_hash_log"):
+        WriterOptions(zstd_hash_log=3)
     with pytest.raises(WriterError, match="split_bytes"):
         RecorderOptions(split_bytes=0)
 

@@ -14,6 +14,7 @@ measurement the recorder's default (recording/mcap_writer.py, WriterOptions) is 
 beside the recorder's CPU budget (BUDGET_CORE_FRACTION).
 
     python -m beltgrip.bench.recorder [--seconds 5] [--compression zstd] [--level 1]
+        [--hash-log 10]
 """
 
 from __future__ import annotations
@@ -37,14 +38,19 @@ from beltgrip.schemas.messages import Header, Image
 
 DEFAULT_COMPRESSION = WriterOptions().compression  # the recorder node's too
 DEFAULT_LEVEL = WriterOptions().compression_level
-# (compression, level) pairs compared; zstd's negative levels are its fast modes
-COMPARED: tuple[tuple[str, int], ...] = (
-    ("zstd", 3),
-    ("zstd", 1),
-    ("zstd", -1),
-    ("zstd", -5),
-    ("lz4", 0),
-    ("none", 0),
+DEFAULT_HASH_LOG = WriterOptions().zstd_hash_log
+# (compression, level, zstd hash log) compared; zstd's negative levels are its fast
+# modes, hash log 0 is the level's own match-finder table
+COMPARED: tuple[tuple[str, int, int], ...] = (
+    ("zstd", 3, 0),
+    ("zstd", 1, 0),
+    ("zstd", 1, 12),
+    ("zstd", 1, 10),
+    ("zstd", 1, 8),
+    ("zstd", -1, 0),
+    ("zstd", -5, 0),
+    ("lz4", 0, 0),
+    ("none", 0, 0),
 )
 # The recorder may use at most this much of one core at 90 fps colour + depth (issue 20:
 # two cores, and the loop's nodes need the rest).
@@ -72,14 +78,24 @@ def frames(kind: str, w: int, h: int, n: int = 8) -> list[tuple[Image, Image]]:
 
 
 def run(
-    kind: str, seconds: float, fps: float, compression: str, paced: bool, level: int = 1
+    kind: str,
+    seconds: float,
+    fps: float,
+    compression: str,
+    paced: bool,
+    level: int = DEFAULT_LEVEL,
+    hash_log: int = DEFAULT_HASH_LOG,
 ) -> dict:
     cam = load_hand().camera
     pool = frames(kind, cam.width, cam.height)
     kc, kd = topics.key("camera.color"), topics.key("camera.depth")
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "bench.mcap"
-        opts = WriterOptions(compression=compression, compression_level=level)  # type: ignore[arg-type]
+        opts = WriterOptions(
+            compression=compression,  # type: ignore[arg-type]
+            compression_level=level,
+            zstd_hash_log=hash_log,
+        )
         rec = Recorder(path, options=RecorderOptions(writer=opts))
         n = int(seconds * fps)
         late = 0
@@ -120,6 +136,7 @@ def run(
         "images": kind,
         "compression": compression,
         "level": level,
+        "zstd_hash_log": hash_log if compression == "zstd" else None,
         "uncompressed_chunks": summary.uncompressed_chunks,
         "paced_fps": fps if paced else None,
         "frames": n,
@@ -147,19 +164,30 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--compression", default=DEFAULT_COMPRESSION, choices=["zstd", "lz4", "none"])
     ap.add_argument("--level", type=int, default=DEFAULT_LEVEL, help="compression level")
+    ap.add_argument(
+        "--hash-log",
+        type=int,
+        default=DEFAULT_HASH_LOG,
+        help="zstd's match-finder table, log2 entries (0: the level's own)",
+    )
     ap.add_argument("--no-compare", action="store_true", help="skip the compression comparison")
     a = ap.parse_args(argv)
     fps = float(load_hand().camera.fps)
+    mode = {"level": a.level, "hash_log": a.hash_log}
     results = [
-        run("noisy", a.seconds, fps, a.compression, paced=True, level=a.level),
-        run("flat", a.seconds, fps, a.compression, paced=True, level=a.level),
-        run("noisy", a.seconds, fps, a.compression, paced=False, level=a.level),
+        run("noisy", a.seconds, fps, a.compression, paced=True, **mode),
+        run("flat", a.seconds, fps, a.compression, paced=True, **mode),
+        run("noisy", a.seconds, fps, a.compression, paced=False, **mode),
     ]
     doc = {"cpu_count": os.cpu_count(), "runs": results}
     if not a.no_compare:
-        compared = [run("noisy", a.seconds, fps, c, paced=True, level=lv) for c, lv in COMPARED]
+        compared = [
+            run("noisy", a.seconds, fps, c, paced=True, level=lv, hash_log=hl)
+            for c, lv, hl in COMPARED
+        ]
+        keys = ("compression", "level", "zstd_hash_log", "compression_ratio", "file_MB_s", "lost")
         doc["compressions"] = [
-            {k: r[k] for k in ("compression", "level", "compression_ratio", "file_MB_s", "lost")}
+            {k: r[k] for k in keys}
             | {"core_fraction": round(r["cpu_s"] / r["seconds_incl_close"], 3)}
             for r in compared
         ]

@@ -194,9 +194,11 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
             )
         budget = r.get("budget_core_fraction")
         for c in r.get("compressions", []):
+            hl = c.get("zstd_hash_log")  # absent in figures from before it was compared
+            table = f" hash {hl}" if hl else ""
             rows.append(
                 (
-                    f"recorder noisy 90 fps {c['compression']} {c['level']}: ratio, CPU",
+                    f"recorder noisy 90 fps {c['compression']} {c['level']}{table}: ratio, CPU",
                     f"{c['compression_ratio']}x, {c['core_fraction'] * 100:.0f}% of a core",
                     f"lost {c['lost']}; file {c['file_MB_s']} MB/s; budget {budget}",
                 )

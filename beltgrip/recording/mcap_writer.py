@@ -69,11 +69,23 @@ class WriterOptions:
     # Chosen by measurement (`python -m beltgrip.bench.recorder`, its `compressions`; the
     # figures are in docs/benchmarks.md): zstd 1 has the best ratio of those compared
     # (2.5x on noisy 848x480 colour + depth) for no more CPU than the faster modes, whose
-    # ratio is 1.4-1.5x. Storing uncompressed takes half the CPU but writes 2.5x the
-    # bytes, and cost the 90 fps loop more (e2e p99 ~11 ms against ~7.5 ms) than
-    # compressing did.
+    # ratio is 1.4-1.5x (zstd's negative levels and lz4 store the literals as they are,
+    # and in a noisy image nearly every byte is a literal). Storing uncompressed takes
+    # less CPU but writes 2.5x the bytes, and cost the 90 fps loop more (e2e p99 ~11 ms
+    # against ~7.5 ms) than compressing did.
     compression: Compression = "zstd"
     compression_level: int = 1
+    # zstd's match-finder table, for camera images (0: the level's own). Sensor noise
+    # breaks nearly every match, so level 1's search (zstd 1.6: a 16k-entry hash table,
+    # 64 KiB, beyond the L1 cache; matches from 7 bytes) spends its time probing for
+    # matches that are not there. A 1k-entry table (4 KiB, in L1) still finds the long
+    # runs that exist (flat background, the same row in the next frame) and leaves the
+    # rest to the literals' Huffman coding, which is where a noisy image's ratio comes
+    # from. Measured (docs/benchmarks.md): the bench's noisy colour + depth compressed
+    # 1.5x faster at 2.42x instead of 2.49x, rendered frames with sensor noise 2.2x
+    # faster at the same 1.89x. Writers that are not live (export, the reference
+    # recordings) pass 0 and a higher level: there the ratio is worth the CPU.
+    zstd_hash_log: int = 10
     compression_threads: int = 0
     chunk_size_bytes: int = 4 * 1024 * 1024
     chunk_duration_s: float = 0.5
@@ -88,14 +100,19 @@ class WriterOptions:
             raise WriterError(f"chunk_size_bytes must be > 0, got {self.chunk_size_bytes}")
         if not self.chunk_duration_s > 0:
             raise WriterError(f"chunk_duration_s must be > 0, got {self.chunk_duration_s}")
+        if self.zstd_hash_log and not 6 <= self.zstd_hash_log <= 30:
+            raise WriterError(f"zstd_hash_log must be 0 or 6..30, got {self.zstd_hash_log}")
 
 
 def _compressor(opts: WriterOptions) -> tuple[str, Callable[[bytes], bytes]]:
     if opts.compression == "zstd":
         import zstandard
 
-        c = zstandard.ZstdCompressor(level=opts.compression_level, threads=opts.compression_threads)
-        return "zstd", c.compress
+        search = {"hash_log": opts.zstd_hash_log} if opts.zstd_hash_log else {}
+        params = zstandard.ZstdCompressionParameters.from_level(
+            opts.compression_level, threads=opts.compression_threads, **search
+        )
+        return "zstd", zstandard.ZstdCompressor(compression_params=params).compress
     if opts.compression == "lz4":
         import lz4.frame
 

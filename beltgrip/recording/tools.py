@@ -477,7 +477,7 @@ def export_foxglove(
     f = open_recording(src)
     counts: dict[str, int] = {}
     try:
-        w = McapWriter(dst, WriterOptions(compression="zstd", compression_level=3))
+        w = McapWriter(dst, WriterOptions(compression="zstd", compression_level=3, zstd_hash_log=0))
         chan: dict[int, int] = {}
         img_schema = 0
         schemas: dict[str, int] = {}
