@@ -24,7 +24,11 @@ that it must never slow the loop it shows:
   and skipped: the node never dies of a bad message (the runtime has already rejected
   the undecodable ones).
 - The annotations of a frame are made and sent with its image only (`Pairing`); the
-  scene at `scene_hz`; the signals with every message.
+  scene at `scene_hz`; the signals at `signal_hz`: perception's and the simulator's
+  truth are followed whole (the turned angles count from them, and the chosen frame's
+  observation must not be thinned away) and their signals thinned in the node
+  (`signal_thinned:<channel>`), the other plotted topics thinned before they are
+  copied or decoded (`thinned:<topic>`).
 """
 
 from __future__ import annotations
@@ -37,12 +41,14 @@ import msgspec
 
 from beltgrip.bus.runtime import NodeContext
 from beltgrip.hand import load_hand
-from beltgrip.live.view import CHANNELS, LiveView, Pairing, ViewMessage, needed_topics
+from beltgrip.live.view import ALWAYS, CHANNELS, LiveView, Pairing, ViewMessage, needed_topics
 from beltgrip.schemas.messages import Image, ObjectObservation
 
 STOP_RANK = 7  # a consumer: after the loop's nodes, before the recorder (8) and router (9)
 BACKGROUND = True  # the lowest CPU priority (bus/runtime.run_node): see the docstring
 CHECK_CLIENTS_S = 0.2  # how often the node looks at what clients subscribe to
+# The signal channel of each topic the node follows whole (ALWAYS): sent at signal_hz
+SIGNAL_OF_WHOLE = {"perception.object": "perception", "sim.truth": "truth"}
 
 
 class Params(msgspec.Struct, forbid_unknown_fields=True):
@@ -53,6 +59,14 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     image_hz: float = 10.0  # camera frames sent per second at most; 0: no image
     jpeg_quality: int = 80
     scene_hz: float = 20.0  # scene updates per second at most
+    # The plotted signals at most this many times a second; 0: every message. The topics
+    # that are not ALWAYS followed (hand.state, control.command, control.state) are
+    # thinned on Zenoh's thread before they are copied or decoded; those that are
+    # (perception's and the truth's) are taken whole and their signals sent at this rate.
+    # A plot at 30 Hz shows what a person can see of a loop at 90; the loop's rate would
+    # cost the node, the viewer and the two cores they share with the loop three times
+    # the work for lines no one can tell apart (docs/benchmarks.md, "The live view").
+    signal_hz: float = 30.0
     message_backlog: int = 256  # per client: the SDK drops the oldest beyond this
     direction: Literal["ccw", "cw"] = "ccw"  # the overlay's rotation direction
     server_name: str = "beltgrip"
@@ -60,8 +74,8 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     def __post_init__(self) -> None:
         if not 0 <= self.port <= 65535:
             raise ValueError(f"port must be in 0..65535, got {self.port}")
-        if self.image_hz < 0 or self.scene_hz < 0:
-            raise ValueError("image_hz and scene_hz must be >= 0")
+        if self.image_hz < 0 or self.scene_hz < 0 or self.signal_hz < 0:
+            raise ValueError("image_hz, scene_hz and signal_hz must be >= 0")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
         if self.message_backlog < 1:
@@ -179,8 +193,10 @@ def _loop(
     watched: set[str] = set()
     pairing = Pairing()
     image_period = 1.0 / params.image_hz if params.image_hz > 0 else 0.0
+    signal_period = 1.0 / params.signal_hz if params.signal_hz > 0 else 0.0
     scene_period = 1.0 / params.scene_hz if params.scene_hz > 0 else 0.0
     last_scene = last_check = -1e9
+    last_signal: dict[str, float] = {}
     scene_due = False
     warned: set[str] = set()
 
@@ -195,8 +211,10 @@ def _loop(
         for t in sorted(need - subscribed):
             if t == "camera.color":  # a few frames a second, thinned before any copy
                 ctx.subscribe(t, keep="latest", min_interval_s=image_period)
-            else:
+            elif t in ALWAYS:  # every one: the turned angles, the image's observation
                 ctx.subscribe(t)
+            else:
+                ctx.subscribe(t, min_interval_s=signal_period)
         for t in sorted(subscribed - need):
             ctx.unsubscribe(t)
         subscribed.clear()
@@ -229,6 +247,13 @@ def _loop(
             elif ev.msg is not None:
                 paired = "image" in watched and "overlay" in watched
                 wanted = watched - {"overlay"} if paired else watched
+                sig = SIGNAL_OF_WHOLE.get(ev.topic)
+                if sig in wanted and signal_period:
+                    if now - last_signal.get(sig, -1e9) < signal_period:
+                        wanted = wanted - {sig}
+                        ctx.count(f"signal_thinned:{sig}")
+                    else:
+                        last_signal[sig] = now
                 for vm in view.feed(ev.topic, ev.msg, wanted):
                     send(vm)
                 obs = ev.msg if isinstance(ev.msg, ObjectObservation) else None

@@ -59,7 +59,7 @@ def test_the_node_serves_what_the_in_process_view_makes(tmp_path: Path) -> None:
     observation's contacts as annotation points; a bad sample is rejected and the node
     serves on."""
     info, frames = run()
-    proc, port, ws_port, lines = _start(tmp_path, image_hz=1000.0, scene_hz=1e6)
+    proc, port, ws_port, lines = _start(tmp_path, image_hz=1000.0, scene_hz=1e6, signal_hz=0)
     status: list[NodeStatus] = []
     try:
         c = open_client(ws_port)
@@ -175,13 +175,18 @@ def test_a_client_that_stops_reading_costs_the_bus_and_the_others_nothing(
     tmp_path: Path,
 ) -> None:
     """One client subscribes to everything and then never reads (its socket fills, the
-    SDK drops its oldest messages beyond the backlog); meanwhile the node takes every
-    sample the bus brings (nothing lost, nothing waiting) and a second client receives
-    every hand state the node took, up to the last. The stuck client's own losses show
-    that it was stuck: its 150 JPEGs of noise (~75 MB) far exceed its socket's buffers
-    and the 64 messages the SDK queues for it."""
+    SDK drops its oldest messages beyond the backlog); meanwhile the node accounts for
+    every sample the bus brings (taken, or thinned to its rate before any copy; nothing
+    lost, nothing waiting) and a second client receives every hand state the node sent.
+    The stuck client's own losses show that it was stuck: its 150 JPEGs of noise
+    (~75 MB) far exceed its socket's buffers and the 64 messages the SDK queues for it.
+    The hand states and observations come at several times its default signal_hz
+    (30 Hz): hand states are thinned before they are decoded, observations taken whole
+    (the turned angle counts from them) and only their signals thinned."""
     n = 150
     rng = np.random.default_rng(0)
+    _, frames = run(1)
+    obs0 = frames[0].obs
     proc, port, ws_port, lines = _start(tmp_path, image_hz=1000.0, message_backlog=64)
     status: list[NodeStatus] = []
     try:
@@ -199,25 +204,34 @@ def test_a_client_that_stops_reading_costs_the_bus_and_the_others_nothing(
         )
         pub_img = s.declare_publisher(key("camera.color"), **BLOCK)
         pub_state = s.declare_publisher(key("hand.state"), **BLOCK)
-        assert wait_matched(pub_state) and wait_matched(pub_img)
+        pub_obs = s.declare_publisher(key("perception.object"), **BLOCK)
+        assert wait_matched(pub_state) and wait_matched(pub_img) and wait_matched(pub_obs)
         for k in range(n):
             pub_img.put(encode(_noise_frame(k, rng)))
+            header = Header(seq=k, stamp_ns=(k + 1) * 20_000_000)
+            pub_obs.put(encode(msgspec.structs.replace(obs0, header=header)))
             pub_state.put(encode(_state(k)))
             healthy.pump(lambda: False, 0.005)  # the healthy one reads as it goes
 
-        def last_state() -> bool:
-            got = healthy.of(TOPIC["hand"])
-            return bool(got) and got[-1].json()["seq"] == n - 1
-
-        assert healthy.pump(last_state, 60), len(healthy.of(TOPIC["hand"]))
-
         def settled() -> bool:
             cnt = status[-1].counters if status else {}
+            received = cnt.get("received:hand.state", 0)
             taken = cnt.get("sent:hand", 0) + cnt.get("superseded:hand.state", 0)
-            return cnt.get("received:hand.state", 0) == n and taken == n
+            obs_taken = cnt.get("sent:perception", 0) + cnt.get("signal_thinned:perception", 0)
+            return (
+                received + cnt.get("thinned:hand.state", 0) == n
+                and taken == received
+                and cnt.get("received:perception.object", 0) == n
+                and obs_taken == n
+            )
 
         assert wait_until(settled, 30), status[-1].counters if status else None
         counters = status[-1].counters
+        sent = counters["sent:hand"]
+        assert healthy.pump(lambda: len(healthy.of(TOPIC["hand"])) == sent, 60), (
+            len(healthy.of(TOPIC["hand"])),
+            sent,
+        )
         # now let the stuck client read what it was left with
         stuck.pump(lambda: False, 3.0)
         s.close()
@@ -228,7 +242,9 @@ def test_a_client_that_stops_reading_costs_the_bus_and_the_others_nothing(
     # every hand state the node took (the table keeps the newest hand state only: one
     # that a newer overtook in the node's queue is counted as superseded), in order
     seqs = [m.json()["seq"] for m in healthy.of(TOPIC["hand"])]
-    assert seqs == sorted(set(seqs)) and len(seqs) == counters["sent:hand"]
+    assert seqs == sorted(set(seqs)) and len(seqs) == sent
+    assert counters.get("thinned:hand.state", 0) > 0, counters
+    assert counters.get("signal_thinned:perception", 0) > 0, counters
     # every frame reached the node: taken, or thinned to image_hz before any copy
     taken = counters.get("received:camera.color", 0)
     assert taken + counters.get("thinned:camera.color", 0) == n
