@@ -107,6 +107,57 @@ class ControlStep:
         return self.controller.hold(header, WATCHDOG_PHASE)
 
 
+class StateWait:
+    """When an observation is answered on a bus: once a hand state stamped at or after it
+    has arrived (`ControlStep.is_current`), when `wait_s` has passed without one, or when
+    a newer observation overtakes it (nodes/controller.py says why; the dora bench's
+    controller answers by this same rule). Each method returns the observations to answer
+    now, in order, each with whether it goes without its own state (overtaken or waited
+    out: the node's `state_wait_timeouts`). `now` is monotonic seconds: the wall clock
+    decides only how long to wait, never what the answer is."""
+
+    def __init__(self, step: ControlStep, wait_s: float) -> None:
+        self.step = step
+        self.wait_s = wait_s
+        self.pending: ObjectObservation | None = None
+        self._since = 0.0
+
+    def state(self, state: HandState) -> list[tuple[ObjectObservation, bool]]:
+        self.step.add_state(state)
+        if self.pending is not None and self.step.is_current(self.pending):
+            return [self._release(timed_out=False)]
+        return []
+
+    def observation(
+        self, obs: ObjectObservation, now: float
+    ) -> list[tuple[ObjectObservation, bool]]:
+        out = [self._release(timed_out=True)] if self.pending is not None else []
+        if self.step.is_current(obs) or self.step.latest is None:
+            out.append((obs, False))
+        else:
+            self.pending, self._since = obs, now
+        return out
+
+    def due(self, now: float) -> list[tuple[ObjectObservation, bool]]:
+        """The waiting observation, once `wait_s` has passed (call on every event/tick)."""
+        if self.pending is not None and now - self._since >= self.wait_s:
+            return [self._release(timed_out=True)]
+        return []
+
+    def left_s(self, now: float) -> float | None:
+        """How long the waiting observation may still wait; None when none waits."""
+        return None if self.pending is None else max(0.0, self.wait_s - (now - self._since))
+
+    def flush(self) -> list[tuple[ObjectObservation, bool]]:
+        """The waiting observation now, whatever the time (at the end of a run)."""
+        return [self._release(timed_out=True)] if self.pending is not None else []
+
+    def _release(self, timed_out: bool) -> tuple[ObjectObservation, bool]:
+        obs, self.pending = self.pending, None
+        assert obs is not None
+        return obs, timed_out
+
+
 class Answer(NamedTuple):
     """One colour frame's way through the loop."""
 

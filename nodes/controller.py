@@ -35,7 +35,7 @@ from beltgrip.bus.runtime import NodeContext
 from beltgrip.calibration import store
 from beltgrip.control.controller import ControllerParams
 from beltgrip.hand import ConfigError
-from beltgrip.lockstep import ControlStep
+from beltgrip.lockstep import ControlStep, StateWait
 from beltgrip.schemas.messages import (
     ControllerState,
     Goal,
@@ -85,8 +85,7 @@ def run(ctx: NodeContext, params: Params) -> int:
     last_hold_wall = 0.0
     timed_out = False
 
-    pending: ObjectObservation | None = None
-    pending_since = 0.0
+    wait = StateWait(step, params.state_wait_s)
     refusing = False  # the last goal was refused (its reason logged)
 
     def publish(out: tuple[HandCommand, ControllerState]) -> None:
@@ -95,16 +94,17 @@ def run(ctx: NodeContext, params: Params) -> int:
         pub_state.put(cs)
         ctx.count(f"phase:{cmd.phase}")
 
-    def answer(obs: ObjectObservation) -> None:
-        publish(step.answer(obs, step.latest))
+    def answer(due: list[tuple[ObjectObservation, bool]]) -> None:
+        for obs, waited_out in due:
+            if waited_out:
+                ctx.count("state_wait_timeouts")
+            publish(step.answer(obs, step.latest))
 
     for ev in ctx.events(timeout_s=min(params.tick_s, params.state_wait_s)):
         msg = ev.msg
+        now = time.monotonic()
         if isinstance(msg, HandState):
-            step.add_state(msg)
-            if pending is not None and step.is_current(pending):
-                answer(pending)
-                pending = None
+            answer(wait.state(msg))
         elif isinstance(msg, Goal):
             try:
                 step.controller.set_goal(msg)
@@ -117,24 +117,13 @@ def run(ctx: NodeContext, params: Params) -> int:
                 ctx.count("goals")
                 refusing = False
         elif isinstance(msg, ObjectObservation):
-            last_obs_wall = time.monotonic()
+            last_obs_wall = now
             last_header = msg.header
             if timed_out:
                 ctx.log("observations resumed")
                 timed_out = False
-            if pending is not None:  # a newer frame: the older one is answered as it stands
-                ctx.count("state_wait_timeouts")
-                answer(pending)
-                pending = None
-            if step.is_current(msg) or step.latest is None:
-                answer(msg)
-            else:
-                pending, pending_since = msg, time.monotonic()
-        now = time.monotonic()
-        if pending is not None and now - pending_since >= params.state_wait_s:
-            ctx.count("state_wait_timeouts")
-            answer(pending)
-            pending = None
+            answer(wait.observation(msg, now))  # an older one waiting is answered first
+        answer(wait.due(now))
         if (
             last_header is not None
             and now - last_obs_wall > params.observation_timeout_s

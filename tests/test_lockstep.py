@@ -6,13 +6,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import msgspec
+import pytest
 from test_control_controller import hand_state, observation, rect
 
 from beltgrip.control.controller import ControllerParams
 from beltgrip.eval.bus_trial import run_over_bus
 from beltgrip.eval.trial import TrialSpec, run_in_process, trial_pipeline, trial_seed
 from beltgrip.hand import load_hand
-from beltgrip.lockstep import WATCHDOG_PHASE, Answer, ControlStep, paired_depth
+from beltgrip.lockstep import WATCHDOG_PHASE, Answer, ControlStep, StateWait, paired_depth
 from beltgrip.pipeline import load_pipeline
 from beltgrip.recording.reader import open_recording
 from beltgrip.recording.regress import regress_file
@@ -93,3 +94,28 @@ def test_control_step_plans_with_the_newest_state_and_the_frames_own_belts() -> 
     assert hold.phase == WATCHDOG_PHASE
     # it answers no new frame, and its deadline counts from the newest stamp known
     assert hold.header.seq == 1 and hold.header.stamp_ns == states[2].header.stamp_ns
+
+
+def test_state_wait_answers_with_the_frames_state_or_once_it_can_wait_no_more() -> None:
+    """The node's rule of when to answer (nodes/controller.py and the dora bench's
+    controller both use StateWait): at once when the frame's state is in, else when that
+    state comes, when a newer frame overtakes it, or when the wait runs out."""
+    step = ControlStep(ControllerParams(method="proposed"), load_hand(), state_history=8)
+    wait = StateWait(step, wait_s=0.05)
+    obs = [observation(k, rect(0.3), 0.0) for k in range(4)]
+    # no state yet at all: answered at once (by a hold), nothing to wait for
+    assert wait.observation(obs[0], now=0.0) == [(obs[0], False)]
+    assert wait.state(hand_state(0)) == [] and wait.left_s(0.0) is None
+    # frame 1 before its state: it waits, and its state releases it
+    assert wait.observation(obs[1], now=1.0) == [] and wait.left_s(1.01) == pytest.approx(0.04)
+    assert wait.due(now=1.04) == []
+    assert wait.state(hand_state(1)) == [(obs[1], False)] and wait.pending is None
+    # frame 2 waits; frame 3 overtakes it: 2 is answered first, as it stands
+    assert wait.observation(obs[2], now=2.0) == []
+    assert wait.observation(obs[3], now=2.01) == [(obs[2], True)]
+    # frame 3 waits out its time
+    assert wait.due(now=2.05) == [] and wait.due(now=2.07) == [(obs[3], True)]
+    assert wait.due(now=3.0) == [] and wait.flush() == []
+    # a frame whose state is already in is answered at once
+    step.add_state(hand_state(9))
+    assert wait.observation(obs[3], now=4.0) == [(obs[3], False)]

@@ -1,9 +1,10 @@
 """The dora graph's controller: nodes/controller.py's answering rules on dora's events.
 
 The same `beltgrip.lockstep.ControlStep` with sim.toml's controller parameters, and the
-node's own rule of when to answer: an observation is answered once a hand state stamped
-at or after it has arrived, waiting at most `state_wait_s` (or until a newer observation
-overtakes it). The command is sent, then the ControllerState, as our node puts them. Not
+node's own rule of when to answer, `beltgrip.lockstep.StateWait`: an observation is
+answered once a hand state stamped at or after it has arrived, waiting at most
+`state_wait_s` (or until a newer observation overtakes it). The command is sent, then
+the ControllerState, as our node puts them. Not
 carried over: the watchdog's holds when observations stop (the bench never stops them,
 and the motor side does not count such holds as answers) and goals (none are sent).
 """
@@ -13,7 +14,7 @@ from __future__ import annotations
 import time
 
 from beltgrip.bench.dora_nodes import Trace, is_timeout, load_params, to_arrow, view
-from beltgrip.lockstep import ControlStep
+from beltgrip.lockstep import ControlStep, StateWait
 from beltgrip.pipeline import load_pipeline
 from beltgrip.schemas.codec import MessageError, decode, encode
 from beltgrip.schemas.messages import HandState, ObjectObservation
@@ -28,28 +29,27 @@ def main() -> int:
     from dora import Node
 
     node = Node()
-    pending: ObjectObservation | None = None
-    pending_since = 0.0
+    wait = StateWait(step, params.state_wait_s)
     waits = 0
 
-    def answer(obs: ObjectObservation) -> None:
-        cmd, cs = step.answer(obs, step.latest)
-        t0 = time.time_ns()
-        node.send_output("command", to_arrow(encode(cmd)))
-        t1 = time.time_ns()
-        node.send_output("state", to_arrow(encode(cs)))
-        trace("control.command", obs.header.seq, "put_start", t0)
-        trace("control.command", obs.header.seq, "put_end", t1)
+    def answer(due: list[tuple[ObjectObservation, bool]]) -> None:
+        nonlocal waits
+        for obs, waited_out in due:
+            waits += waited_out
+            cmd, cs = step.answer(obs, step.latest)
+            t0 = time.time_ns()
+            node.send_output("command", to_arrow(encode(cmd)))
+            t1 = time.time_ns()
+            node.send_output("state", to_arrow(encode(cs)))
+            trace("control.command", obs.header.seq, "put_start", t0)
+            trace("control.command", obs.header.seq, "put_end", t1)
 
     try:
         while True:
             # block, except while an observation waits for its hand state (dora's timed
             # wait returns an ERROR event; a blocking one costs nothing)
-            if pending is None:
-                event = node.next()
-            else:
-                left = params.state_wait_s - (time.monotonic() - pending_since)
-                event = node.next(timeout=max(left, 1e-4))
+            left = wait.left_s(time.monotonic())
+            event = node.next() if left is None else node.next(timeout=max(left, 1e-4))
             if event is None or event["type"] == "STOP":
                 break
             kind = event["type"]
@@ -57,33 +57,20 @@ def main() -> int:
                 arrived = time.time_ns()
                 try:
                     if event["id"] == "state":
-                        step.add_state(decode(HandState, view(event["value"]), "hand.state"))
-                        if pending is not None and step.is_current(pending):
-                            answer(pending)
-                            pending = None
+                        answer(wait.state(decode(HandState, view(event["value"]), "hand.state")))
                     elif event["id"] == "object":
                         obs = decode(ObjectObservation, view(event["value"]), "perception.object")
                         trace("perception.object", obs.header.seq, "arrived", arrived)
                         trace("perception.object", obs.header.seq, "decoded")
-                        if pending is not None:  # a newer frame: the older one answered
-                            waits += 1
-                            answer(pending)
-                            pending = None
-                        if step.is_current(obs) or step.latest is None:
-                            answer(obs)
-                        else:
-                            pending, pending_since = obs, time.monotonic()
+                        answer(wait.observation(obs, time.monotonic()))
                 except MessageError as exc:
                     print(f"[controller] rejected: {exc}", flush=True)
             elif kind == "ERROR" and not is_timeout(event):
                 print(f"[controller] {str(event.get('error', ''))[:300]}", flush=True)
-            if pending is not None and time.monotonic() - pending_since >= params.state_wait_s:
-                waits += 1
-                answer(pending)
-                pending = None
-        if pending is not None:  # the last frame's answer, if dora still takes it
+            answer(wait.due(time.monotonic()))
+        if wait.pending is not None:  # the last frame's answer, if dora still takes it
             try:
-                answer(pending)
+                answer(wait.flush())
             except Exception as exc:  # whatever dora raises once the graph is stopping
                 print(f"[controller] last answer not sent: {exc}", flush=True)
     finally:
