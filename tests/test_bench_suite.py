@@ -99,6 +99,40 @@ def test_e2e_plan_and_playback() -> None:
         e2e_camera.playback_order(0, 3)
 
 
+def test_paced_frames_feed_both_bench_graphs_the_same_frames() -> None:
+    """What the bench camera and the dora graph's camera send: the pool in playback
+    order, each frame's hand state stamped as the frame, camera info every info_every
+    frames, a report line per phase; a stop ends the phase early."""
+    from beltgrip.schemas.messages import LR, HandState, Header
+
+    def state(k: int) -> HandState:
+        return HandState(
+            Header(seq=100 + k, stamp_ns=1),
+            LR(-10.0 - k, 10.0),
+            LR(0.0, 0.0),
+            LR(0.0, 0.0),
+            LR(0.0, 0.0),
+            [0.0] * 4,
+            [0] * 4,
+            True,
+        )
+
+    pool = {"states": [state(k) for k in range(3)], "datas": [bytes([k]) * 6 for k in range(3)]}
+    pool |= {"width": 2, "height": 1}
+    phases = e2e_camera.plan([1000.0], seconds=0.004, warmup_s=0.002)
+    report: list[dict] = []
+    got = list(e2e_camera.paced_frames(pool, phases, 3, report))
+    assert [img.header.seq for _, _, img in got] == list(range(6))
+    assert [img.data[0] for _, _, img in got] == e2e_camera.playback_order(3, 6)
+    for info_due, st, img in got:
+        assert st.header == img.header and info_due == (img.header.seq % 3 == 0)
+        assert st.finger_pos_mm == pool["states"][img.data[0]].finger_pos_mm
+    assert [(r["name"], r["sent"]) for r in report] == [("warmup", 2), ("1000fps", 4)]
+    stopped: list[dict] = []
+    assert list(e2e_camera.paced_frames(pool, phases, 3, stopped, lambda: True)) == []
+    assert [r["sent"] for r in stopped] == [0, 0]
+
+
 def test_e2e_bench_breaks_each_answered_frame_into_its_stages() -> None:
     """The real pipeline's nodes trace each frame (BELTGRIP_TRACE_DIR); the bench joins
     the traces of four processes by seq, and the stages of a frame add up to its whole

@@ -17,6 +17,7 @@ import argparse
 import json
 import pickle
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -92,48 +93,65 @@ class PublisherParams(msgspec.Struct, forbid_unknown_fields=True):
     report: str = ""
 
 
+def paced_frames(
+    pool: dict[str, Any],
+    phases: list[dict[str, Any]],
+    info_every: int,
+    report: list[dict[str, Any]],
+    stopping: Callable[[], bool] | None = None,
+) -> Iterator[tuple[bool, HandState, Image]]:
+    """The pool's frames phase by phase at each rate, each restamped with the wall clock
+    when its time comes: (camera info due first, the frame's hand state, the frame), the
+    state stamped as the frame. Per phase, `report` gets what was sent, how many were
+    late and the rate achieved. The bench camera and the dora graph's camera both send
+    what this yields, so the two graphs are fed alike."""
+    states: list[HandState] = pool["states"]
+    datas: list[bytes] = pool["datas"]
+    w, h = pool["width"], pool["height"]
+    order = playback_order(len(datas), sum(ph["count"] for ph in phases))
+    for ph in phases:
+        period = 1.0 / ph["rate_hz"]
+        t_start = time.monotonic()
+        late = sent = 0
+        for k in range(ph["count"]):
+            if stopping is not None and stopping():
+                break
+            seq = ph["first_seq"] + k
+            dt = t_start + k * period - time.monotonic()
+            if dt > 0:
+                time.sleep(dt)
+            elif dt < -period:
+                late += 1
+            idx = order[seq]
+            hdr = Header(seq=seq, stamp_ns=time.time_ns(), frame_id="camera_color")
+            state = msgspec.structs.replace(states[idx], header=hdr)
+            info_due = bool(info_every and seq % info_every == 0)
+            yield info_due, state, Image(hdr, w, h, "bgr8", w * 3, datas[idx])
+            sent += 1
+        wall = time.monotonic() - t_start
+        report.append({**ph, "sent": sent, "late": late, "achieved_hz": round(sent / wall, 2)})
+
+
 def publisher_run(ctx: NodeContext, p: PublisherParams) -> int:
     """Publish the pool's frames by the phases' rates, restamped at publication."""
     with open(p.pool_file, "rb") as f:
         pool = pickle.load(f)
     info: CameraInfo = pool["info"]
-    states: list[HandState] = pool["states"]
-    datas: list[bytes] = pool["datas"]
-    w, h = pool["width"], pool["height"]
     pub_info = ctx.publisher("camera.info")
     pub_state = ctx.publisher("hand.state")
     pub_color = ctx.publisher("camera.color")
     time.sleep(p.start_delay_s)
     pub_info.put(info)
     time.sleep(0.2)
-    total = sum(ph["count"] for ph in p.phases)
-    order = playback_order(len(datas), total)
-    report = []
-    for ph in p.phases:
-        period = 1.0 / ph["rate_hz"]
-        t_start = time.monotonic()
-        late = sent = 0
-        for k in range(ph["count"]):
-            if ctx.stopping.is_set():
-                break
-            seq = ph["first_seq"] + k
-            due = t_start + k * period
-            dt = due - time.monotonic()
-            if dt > 0:
-                time.sleep(dt)
-            elif dt < -period:
-                late += 1
-            if p.info_every and seq % p.info_every == 0:
-                pub_info.put(info)
-            idx = order[seq]
-            stamp = time.time_ns()
-            ctx.trace("camera.color", seq, "stamp", stamp)
-            hdr = Header(seq=seq, stamp_ns=stamp, frame_id="camera_color")
-            pub_state.put(msgspec.structs.replace(states[idx], header=hdr))
-            pub_color.put(Image(hdr, w, h, "bgr8", w * 3, datas[idx]))
-            sent += 1
-        wall = time.monotonic() - t_start
-        report.append({**ph, "sent": sent, "late": late, "achieved_hz": round(sent / wall, 2)})
+    report: list[dict[str, Any]] = []
+    for info_due, state, image in paced_frames(
+        pool, p.phases, p.info_every, report, ctx.stopping.is_set
+    ):
+        if info_due:
+            pub_info.put(info)
+        ctx.trace("camera.color", image.header.seq, "stamp", image.header.stamp_ns)
+        pub_state.put(state)
+        pub_color.put(image)
     if p.report:
         Path(p.report).write_text(json.dumps(report))
     return 0
