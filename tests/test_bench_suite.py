@@ -12,6 +12,7 @@ import subprocess
 import sys
 
 import pytest
+from test_control_controller import hand_state
 
 from beltgrip.bench import e2e_camera, report, stages, suite
 from beltgrip.bench.recorder import COMPARED
@@ -103,22 +104,12 @@ def test_paced_frames_feed_both_bench_graphs_the_same_frames() -> None:
     """What the bench camera and the dora graph's camera send: the pool in playback
     order, each frame's hand state stamped as the frame, camera info every info_every
     frames, a report line per phase; a stop ends the phase early."""
-    from beltgrip.schemas.messages import LR, HandState, Header
-
-    def state(k: int) -> HandState:
-        return HandState(
-            Header(seq=100 + k, stamp_ns=1),
-            LR(-10.0 - k, 10.0),
-            LR(0.0, 0.0),
-            LR(0.0, 0.0),
-            LR(0.0, 0.0),
-            [0.0] * 4,
-            [0] * 4,
-            True,
-        )
-
-    pool = {"states": [state(k) for k in range(3)], "datas": [bytes([k]) * 6 for k in range(3)]}
-    pool |= {"width": 2, "height": 1}
+    pool = {
+        "states": [hand_state(100 + k, f=(-10.0 - k, 10.0)) for k in range(3)],
+        "datas": [bytes([k]) * 6 for k in range(3)],
+        "width": 2,
+        "height": 1,
+    }
     phases = e2e_camera.plan([1000.0], seconds=0.004, warmup_s=0.002)
     report: list[dict] = []
     got = list(e2e_camera.paced_frames(pool, phases, 3, report))
