@@ -24,11 +24,16 @@ that it must never slow the loop it shows:
   and skipped: the node never dies of a bad message (the runtime has already rejected
   the undecodable ones).
 - The annotations of a frame are made and sent with its image only (`Pairing`); the
-  scene at `scene_hz`; the signals at `signal_hz`: perception's and the simulator's
-  truth are followed whole (the turned angles count from them, and the chosen frame's
-  observation must not be thinned away) and their signals thinned in the node
-  (`signal_thinned:<channel>`), the other plotted topics thinned before they are
-  copied or decoded (`thinned:<topic>`).
+  scene at `scene_hz`; the signals at `signal_hz`. Perception's observations and the
+  simulator's truth are taken whole (the turned angles count from them, and the chosen
+  frame's observation must not be thinned away), and so is the controller state while
+  the overlay is watched (each frame's prediction is drawn with it); their signals are
+  thinned in the node (`signal_thinned:<channel>`). The other plotted topics are thinned
+  before they are copied or decoded (`thinned:<topic>`). Either way the newest value is
+  sent once its period is up, so a stream that stops still shows its last value (the
+  trial's outcome, the final phase). A topic taken whole keeps only its newest message
+  queued: a node starved of CPU lags by one message, never by an ever longer queue
+  (`superseded:<topic>`).
 """
 
 from __future__ import annotations
@@ -47,8 +52,15 @@ from beltgrip.schemas.messages import Image, ObjectObservation
 STOP_RANK = 7  # a consumer: after the loop's nodes, before the recorder (8) and router (9)
 BACKGROUND = True  # the lowest CPU priority (bus/runtime.run_node): see the docstring
 CHECK_CLIENTS_S = 0.2  # how often the node looks at what clients subscribe to
-# The signal channel of each topic the node follows whole (ALWAYS): sent at signal_hz
-SIGNAL_OF_WHOLE = {"perception.object": "perception", "sim.truth": "truth"}
+# The signal channel of each topic: a topic the node follows whole has its signals thinned
+# to signal_hz in the node; the others are thinned on Zenoh's thread, before decoding
+SIGNAL_OF = {
+    "perception.object": "perception",
+    "sim.truth": "truth",
+    "control.state": "controller",
+    "hand.state": "hand",
+    "control.command": "command",
+}
 
 
 class Params(msgspec.Struct, forbid_unknown_fields=True):
@@ -58,11 +70,11 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     port: int = 8765  # 0: any free port (the log line says which)
     image_hz: float = 10.0  # camera frames sent per second at most; 0: no image
     jpeg_quality: int = 80
-    scene_hz: float = 20.0  # scene updates per second at most
-    # The plotted signals at most this many times a second; 0: every message. The topics
-    # that are not ALWAYS followed (hand.state, control.command, control.state) are
-    # thinned on Zenoh's thread before they are copied or decoded; those that are
-    # (perception's and the truth's) are taken whole and their signals sent at this rate.
+    scene_hz: float = 20.0  # scene updates per second at most; 0: no scene
+    # The plotted signals at most this many times a second; 0: every message. Hand state,
+    # commands and (unless the overlay is watched) controller state are thinned on
+    # Zenoh's thread before they are copied or decoded; the topics taken whole (see the
+    # module docstring) have their signals sent at this rate.
     # A plot at 30 Hz shows what a person can see of a loop at 90; the loop's rate would
     # cost the node, the viewer and the two cores they share with the loop three times
     # the work for lines no one can tell apart (docs/benchmarks.md, "The live view").
@@ -189,7 +201,7 @@ def _loop(
     channels: dict[str, Any],
     encoder: _Encoder,
 ) -> None:
-    subscribed: set[str] = set()
+    subscribed: dict[str, str] = {}  # topic -> how: "camera", "whole" or "thinned"
     watched: set[str] = set()
     pairing = Pairing()
     image_period = 1.0 / params.image_hz if params.image_hz > 0 else 0.0
@@ -197,8 +209,20 @@ def _loop(
     scene_period = 1.0 / params.scene_hz if params.scene_hz > 0 else 0.0
     last_scene = last_check = -1e9
     last_signal: dict[str, float] = {}
+    held_signals: dict[str, ViewMessage] = {}  # per channel: the newest one held back
     scene_due = False
     warned: set[str] = set()
+
+    def how(t: str) -> str:
+        """How the node takes topic `t`: the camera at image_hz; whole (the newest queued
+        only, so a starved node's queue stays bounded) what the turned angles count from,
+        what each annotation needs (the controller state of its own frame) and anything
+        when signals are not thinned; the rest thinned to signal_hz before decoding."""
+        if t == "camera.color":
+            return "camera"
+        if t in ALWAYS or (t == "control.state" and "overlay" in watched) or not signal_period:
+            return "whole"
+        return "thinned"
 
     def follow_clients() -> None:
         """Subscribe to what the watched channels are made of, and only to that (and the
@@ -207,18 +231,23 @@ def _loop(
         watched = {n for n, ch in channels.items() if ch.has_sinks()}
         if params.image_hz <= 0:
             watched.discard("image")
-        need = needed_topics(watched)
-        for t in sorted(need - subscribed):
-            if t == "camera.color":  # a few frames a second, thinned before any copy
+        if params.scene_hz <= 0:
+            watched.discard("scene")
+        wanted = {t: how(t) for t in needed_topics(watched)}
+        for t in sorted(subscribed):
+            if wanted.get(t) != subscribed[t]:
+                ctx.unsubscribe(t)
+                del subscribed[t]
+        for t, mode in sorted(wanted.items()):
+            if t in subscribed:
+                continue
+            if mode == "camera":  # a few frames a second, thinned before any copy
                 ctx.subscribe(t, keep="latest", min_interval_s=image_period)
-            elif t in ALWAYS:  # every one: the turned angles, the image's observation
-                ctx.subscribe(t)
+            elif mode == "whole":
+                ctx.subscribe(t, keep="latest")
             else:
                 ctx.subscribe(t, min_interval_s=signal_period)
-        for t in sorted(subscribed - need):
-            ctx.unsubscribe(t)
-        subscribed.clear()
-        subscribed.update(need)
+            subscribed[t] = mode
         ctx.gauge("watched_channels", len(watched))
 
     def send(vm: ViewMessage | None) -> None:
@@ -226,8 +255,26 @@ def _loop(
             channels[vm.channel].log(vm.payload, log_time=time.time_ns())
             ctx.count(f"sent:{vm.channel}")
 
+    def send_signal(vm: ViewMessage, now: float) -> None:
+        """A signal of a topic taken whole, at signal_hz: sent when its period is up, else
+        held (replacing, and counting as thinned, one held before) until it is."""
+        ch = vm.channel
+        if held_signals.pop(ch, None) is not None:
+            ctx.count(f"signal_thinned:{ch}")
+        if now - last_signal.get(ch, -1e9) >= signal_period:
+            last_signal[ch] = now
+            send(vm)
+        else:
+            held_signals[ch] = vm
+
+    def release_signals(now: float) -> None:
+        due = [c for c in held_signals if now - last_signal.get(c, -1e9) >= signal_period]
+        for ch in due:
+            last_signal[ch] = now
+            send(held_signals.pop(ch))
+
     follow_clients()
-    for ev in ctx.events(timeout_s=0.1):
+    for ev in ctx.events(timeout_s=min(0.1, signal_period or 0.1)):
         now = time.monotonic()
         if now - last_check >= CHECK_CLIENTS_S:
             last_check = now
@@ -239,27 +286,25 @@ def _loop(
                     if replaced is not None:
                         ctx.count("image_dropped")
                         pairing.image_dropped(replaced.header.seq)
-                    held = pairing.image_chosen(ev.msg.header.seq)
-                    if held is not None and "overlay" in watched:
-                        send(view.annotation(held))
+                    chosen_obs = pairing.image_chosen(ev.msg.header.seq)
+                    if chosen_obs is not None and "overlay" in watched:
+                        send(view.annotation(chosen_obs))
                 else:
                     ctx.count("image_dropped")
             elif ev.msg is not None:
                 paired = "image" in watched and "overlay" in watched
                 wanted = watched - {"overlay"} if paired else watched
-                sig = SIGNAL_OF_WHOLE.get(ev.topic)
-                if sig in wanted and signal_period:
-                    if now - last_signal.get(sig, -1e9) < signal_period:
-                        wanted = wanted - {sig}
-                        ctx.count(f"signal_thinned:{sig}")
-                    else:
-                        last_signal[sig] = now
+                thin_here = signal_period and subscribed.get(ev.topic) == "whole"
                 for vm in view.feed(ev.topic, ev.msg, wanted):
-                    send(vm)
+                    if thin_here and vm.channel == SIGNAL_OF.get(ev.topic):
+                        send_signal(vm, now)
+                    else:
+                        send(vm)
                 obs = ev.msg if isinstance(ev.msg, ObjectObservation) else None
                 if paired and obs is not None and pairing.observation(obs):
                     send(view.annotation(obs))
                 scene_due = scene_due or ev.topic in ("hand.state", "perception.object")
+            release_signals(now)
             if scene_due and scene_period and now - last_scene >= scene_period:
                 if "scene" in watched:
                     send(view.scene())

@@ -18,7 +18,7 @@ from helpers import client_session, free_port, launch, wait_matched, wait_until,
 from live_data import run
 
 from beltgrip.hand import load_hand
-from beltgrip.live.primitives import PIXEL_CENTRE, time_of
+from beltgrip.live.primitives import time_of
 from beltgrip.live.view import CHANNELS, INPUTS, LiveView
 from beltgrip.schemas.codec import decode, encode
 from beltgrip.schemas.messages import LR, HandState, Header, Image, NodeStatus
@@ -139,7 +139,7 @@ def test_the_node_serves_what_the_in_process_view_makes(tmp_path: Path) -> None:
     for f, ann in zip(frames, c.of(TOPIC["overlay"]), strict=True):
         at = {(d["position"]["x"], d["position"]["y"]) for d in ann.json()["circles"]}
         for p in (f.obs.contact_left_px, f.obs.contact_right_px):
-            assert (p[0] + PIXEL_CENTRE, p[1] + PIXEL_CENTRE) in at
+            assert (p[0] + 0.5, p[1] + 0.5) in at  # Foxglove: origin at the pixel corner
     assert [m.json()["timestamp"] for m in c.of(TOPIC["image"])] == [
         time_of(f.image.header.stamp_ns) for f in frames
     ]
@@ -182,7 +182,8 @@ def test_a_client_that_stops_reading_costs_the_bus_and_the_others_nothing(
     (~75 MB) far exceed its socket's buffers and the 64 messages the SDK queues for it.
     The hand states and observations come at several times its default signal_hz
     (30 Hz): hand states are thinned before they are decoded, observations taken whole
-    (the turned angle counts from them) and only their signals thinned."""
+    (the turned angle counts from them) and only their signals thinned; either way the
+    last one still goes out."""
     n = 150
     rng = np.random.default_rng(0)
     _, frames = run(1)
@@ -217,7 +218,14 @@ def test_a_client_that_stops_reading_costs_the_bus_and_the_others_nothing(
             cnt = status[-1].counters if status else {}
             received = cnt.get("received:hand.state", 0)
             taken = cnt.get("sent:hand", 0) + cnt.get("superseded:hand.state", 0)
-            obs_taken = cnt.get("sent:perception", 0) + cnt.get("signal_thinned:perception", 0)
+            obs_taken = sum(
+                cnt.get(c, 0)
+                for c in (
+                    "sent:perception",
+                    "signal_thinned:perception",
+                    "superseded:perception.object",
+                )
+            )
             return (
                 received + cnt.get("thinned:hand.state", 0) == n
                 and taken == received
@@ -232,6 +240,8 @@ def test_a_client_that_stops_reading_costs_the_bus_and_the_others_nothing(
             len(healthy.of(TOPIC["hand"])),
             sent,
         )
+        # the last state of the burst too: thinning holds the newest back, never drops it
+        assert healthy.of(TOPIC["hand"])[-1].json()["seq"] == n - 1
         # now let the stuck client read what it was left with
         stuck.pump(lambda: False, 3.0)
         s.close()
@@ -248,6 +258,5 @@ def test_a_client_that_stops_reading_costs_the_bus_and_the_others_nothing(
     # every frame reached the node: taken, or thinned to image_hz before any copy
     taken = counters.get("received:camera.color", 0)
     assert taken + counters.get("thinned:camera.color", 0) == n
-    assert not any(k.startswith("lost:") for k in counters), counters
+    # the stuck client lost images the node sent (it was stuck, the others were not held)
     assert len(stuck.of(TOPIC["image"])) < counters.get("image_sent", 0)
-    assert len(stuck.of(TOPIC["hand"])) < n

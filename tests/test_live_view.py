@@ -13,7 +13,7 @@ import pytest
 from live_data import run
 
 from beltgrip.hand import load_hand
-from beltgrip.live.primitives import PIXEL_CENTRE, rgba
+from beltgrip.live.primitives import rgba
 from beltgrip.live.view import CHANNELS, LiveView, Pairing, ViewMessage
 from beltgrip.perception import overlay as ov
 from beltgrip.schemas.messages import ObjectObservation
@@ -66,7 +66,7 @@ def test_the_annotations_are_the_observations_fig8_in_the_videos_colours() -> No
     ann = json.loads(ann_msg.payload)
 
     def at(p: tuple[float, float]) -> dict[str, float]:
-        return {"x": p[0] + PIXEL_CENTRE, "y": p[1] + PIXEL_CENTRE}
+        return {"x": p[0] + 0.5, "y": p[1] + 0.5}  # Foxglove: origin at the pixel corner
 
     circles = {(c["position"]["x"], c["position"]["y"]): c for c in ann["circles"]}
     for p, fill in (

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import zenoh
 from helpers import endpoint, free_port, wait_until
 
-from beltgrip.bus.runtime import TRACE_ENV, BusConfig, NodeContext, zenoh_config
+from beltgrip.bus.runtime import TRACE_ENV, BusConfig, NodeContext, Thinning, zenoh_config
 from beltgrip.schemas.messages import LR, HandCommand, Header
 
 
@@ -87,37 +88,50 @@ def test_a_traced_node_writes_each_instant_of_a_message_in_order(tmp_path, monke
     assert not any(topic == "node.status" for topic, *_ in events)  # heartbeats left out
 
 
-def test_a_thinned_subscription_takes_one_sample_per_interval_and_loses_none() -> None:
-    """min_interval_s (the live view's camera): within an interval only the first sample
-    is delivered; the rest are counted as thinned, and their seq gaps are not losses."""
+def test_a_thinned_subscription_takes_one_sample_per_interval_and_the_last_one() -> None:
+    """min_interval_s (the live view's camera and signals): of a burst, the first sample
+    is delivered at once and the newest when its interval is up (a stream that stops
+    still shows its last value); those in between are counted as thinned, and their seq
+    gaps are not losses."""
     from beltgrip.schemas.messages import HandState
+
+    def state(k: int) -> HandState:
+        zero = LR(0.0, 0.0)
+        return HandState(Header(k, k), zero, zero, zero, zero, [0.0] * 4, [0] * 4, True)
 
     bus = BusConfig(mode="peer", listen=(endpoint(free_port()),))
     session = zenoh.open(zenoh_config(bus))
     ctx = NodeContext("runtime-test", session, "", None, None)
+    n = 20
     try:
-        ctx.subscribe("hand.state", min_interval_s=3600.0)
+        ctx.subscribe("hand.state", min_interval_s=0.3)
         pub = ctx.publisher("hand.state")
-        n = 20
         for k in range(n):
-            pub.put(
-                HandState(
-                    Header(k, k),
-                    LR(0.0, 0.0),
-                    LR(0.0, 0.0),
-                    LR(0.0, 0.0),
-                    LR(0.0, 0.0),
-                    [0.0] * 4,
-                    [0] * 4,
-                    True,
-                )  # fmt: skip
-            )
-        thinned = lambda: ctx.counters.get("thinned:hand.state", 0)  # noqa: E731
-        assert wait_until(lambda: thinned() + ctx.counters.get("received:hand.state", 0) == n, 10)
-        assert ctx.counters["received:hand.state"] == 1 and thinned() == n - 1
+            pub.put(state(k))
+        seqs = []
+        for ev in ctx.events(timeout_s=0.1):
+            if ev.msg is not None:
+                seqs.append(ev.msg.header.seq)
+            if len(seqs) == 2 or ctx.counters.get("thinned:hand.state", 0) > n:
+                break
+        assert seqs == [0, n - 1]
+        assert ctx.counters["received:hand.state"] == 2
+        assert ctx.counters["thinned:hand.state"] == n - 2
         assert "lost:hand.state" not in ctx.counters
-        first = next(ctx.events(timeout_s=0.3))
-        assert first.msg is not None and first.msg.header.seq == 0
+
     finally:
         ctx.close()
         session.close()
+
+
+def test_thinning_takes_the_first_at_once_and_the_newest_when_its_interval_is_up() -> None:
+    """The rule under subscribe(min_interval_s=), on explicit clocks (ns)."""
+    th = Thinning(100)
+    assert th.offer("a", 1000) == ("a", False)  # the first: at once
+    assert th.offer("b", 1010) == (None, False) and th.left_s(1010) == pytest.approx(9e-8)
+    assert th.offer("c", 1020) == (None, True)  # replaces b, which is thinned away
+    assert th.due(1099) is None and th.due(1100) == "c"  # the newest, once due
+    assert th.left_s(1100) is None and th.due(5000) is None  # nothing held
+    assert th.offer("d", 1150) == (None, False)
+    assert th.offer("e", 1200) == ("e", True)  # due anyway: the new one, d thinned
+    assert th.offer("f", 1250) == (None, False) and th.drop_held() and not th.drop_held()

@@ -187,6 +187,55 @@ class Publisher:
         self._pub.undeclare()
 
 
+class Thinning:
+    """At most one sample per `interval_ns` (monotonic clock: a wall-clock step must not
+    silence a stream): the first to arrive once the interval since the last one taken is
+    up is taken at once; one arriving sooner is held back, replacing any held before it
+    (the replaced one is thinned away), and is taken when its interval is up if nothing
+    newer came first (`due`, from the node's event loop). So a stream that stops still
+    delivers its last value, and a stream at any rate yields at most one per interval.
+    Zenoh's thread offers; the node's thread takes what is due: one lock."""
+
+    def __init__(self, interval_ns: int) -> None:
+        self.interval_ns = interval_ns
+        self._last_taken = -(1 << 62)
+        self._held: Any = None
+        self._lock = threading.Lock()
+
+    def offer(self, item: Any, now_ns: int) -> tuple[Any, bool]:
+        """(the item to take now or None, whether a held item was replaced unseen)."""
+        with self._lock:
+            replaced = self._held is not None
+            self._held = None
+            if now_ns - self._last_taken >= self.interval_ns:
+                self._last_taken = now_ns
+                return item, replaced
+            self._held = item
+            return None, replaced
+
+    def due(self, now_ns: int) -> Any:
+        """The held item once its interval is up (it is then taken), else None."""
+        with self._lock:
+            if self._held is None or now_ns - self._last_taken < self.interval_ns:
+                return None
+            item, self._held = self._held, None
+            self._last_taken = now_ns
+            return item
+
+    def left_s(self, now_ns: int) -> float | None:
+        """Seconds until the held item is due; None when none is held."""
+        with self._lock:
+            if self._held is None:
+                return None
+            return max(0.0, (self._last_taken + self.interval_ns - now_ns) / 1e9)
+
+    def drop_held(self) -> bool:
+        """Forget the held item (an unsubscribe); whether there was one."""
+        with self._lock:
+            had, self._held = self._held is not None, None
+            return had
+
+
 class NodeContext:
     """What a running node gets from the runtime (see the module docstring)."""
 
@@ -226,6 +275,8 @@ class NodeContext:
         self._cv = threading.Condition()
         self._subs: list[Any] = []
         self._subs_by_topic: dict[str, list[Any]] = {}  # subscribe()'s, for unsubscribe()
+        # subscribe(min_interval_s=)'s: each thinning and how to deliver what it held back
+        self._thinnings: dict[str, list[tuple[Thinning, Callable[[Any, int], None]]]] = {}
         self._warned: set[str] = set()
         self._lock = threading.Lock()
         self._status_seq = 0
@@ -320,25 +371,32 @@ class NodeContext:
 
         `keep` overrides the topic table's policy for this consumer: "latest" for one that
         only wants the newest sample (what it skips is counted as `superseded:<topic>`).
-        `min_interval_s` > 0: at most one sample per interval, the first to arrive after
-        it (the newest there is then); the others are left on Zenoh's thread before their
-        payload is copied or decoded, counted as `thinned:<topic>`, and their seqs are not
-        counted as lost (for a viewer that shows a few camera frames a second, and must not
-        spend a copy and a decode of 1.2 MB on each of the others)."""
+        `min_interval_s` > 0: at most one sample per interval (`Thinning`): the first to
+        arrive after it, or, when the stream pauses, the newest held back, delivered once
+        its interval is up (so the last value of a stream that stops is not lost). The
+        others are left on Zenoh's thread before their payload is copied or decoded,
+        counted as `thinned:<topic>`, and their seqs are not counted as lost (for a viewer
+        that shows a few camera frames a second, and must not spend a copy and a decode of
+        1.2 MB on each of the others)."""
         t = topics.topic(topic_name)
         ke = key_expr or topics.wildcard(topic_name, self.namespace)
         latest = (keep or t.keep) == "latest"
         seqs: dict[str, SeqCount] = {}  # per concrete key: lost:<topic> from seq gaps
         thin_ns = int(min_interval_s * 1e9)
-        last_taken = [-(1 << 62)]
+        thinning = Thinning(thin_ns) if thin_ns else None
 
         def on_sample(sample: zenoh.Sample) -> None:
             arrived = time.time_ns()
-            if thin_ns:
-                if arrived - last_taken[0] < thin_ns:
+            if thinning is not None:
+                taken, replaced = thinning.offer((sample, arrived), time.monotonic_ns())
+                if replaced:
                     self.count(f"thinned:{t.name}")
+                if taken is None:
                     return
-                last_taken[0] = arrived
+                sample, arrived = taken
+            take(sample, arrived)
+
+        def take(sample: zenoh.Sample, arrived: int) -> None:
             key = str(sample.key_expr)
             try:
                 msg = decode(t.type, sample.payload.to_bytes(), where=key)
@@ -366,6 +424,23 @@ class NodeContext:
         sub = self.session.declare_subscriber(ke, on_sample)
         self._subs.append(sub)
         self._subs_by_topic.setdefault(t.name, []).append(sub)
+        if thinning is not None:
+            self._thinnings.setdefault(t.name, []).append((thinning, take))
+
+    def _release_held(self) -> float | None:
+        """Deliver every held-back thinned sample whose interval is up; the seconds until
+        the next one is due (None: none held)."""
+        now = time.monotonic_ns()
+        soonest: float | None = None
+        for pairs in list(self._thinnings.values()):
+            for thinning, take in pairs:
+                held = thinning.due(now)
+                if held is not None:
+                    take(*held)
+                left = thinning.left_s(now)
+                if left is not None and (soonest is None or left < soonest):
+                    soonest = left
+        return soonest
 
     def unsubscribe(self, topic_name: str) -> None:
         """Stop delivering `topic_name` (every subscribe() of it) and drop its queued
@@ -375,6 +450,9 @@ class NodeContext:
             with contextlib.suppress(Exception):
                 sub.undeclare()
             self._subs.remove(sub)
+        for thinning, _ in self._thinnings.pop(topic_name, []):
+            if thinning.drop_held():
+                self.count(f"thinned:{topic_name}")
         with self._cv:
             self._queue = collections.deque(e for e in self._queue if e.topic != topic_name)
 
@@ -402,9 +480,10 @@ class NodeContext:
         """The node's inputs in arrival order, a `tick` after `timeout_s` of silence; ends
         when the node is asked to stop."""
         while not self.stopping.is_set():
+            due_s = self._release_held() if self._thinnings else None
             with self._cv:
                 if not self._queue:
-                    self._cv.wait(timeout_s)
+                    self._cv.wait(timeout_s if due_s is None else min(timeout_s, due_s))
                 ev = self._queue.popleft() if self._queue else None
             if self.stopping.is_set():
                 return
@@ -427,6 +506,7 @@ class NodeContext:
                 s.undeclare()
         self._subs.clear()
         self._subs_by_topic.clear()
+        self._thinnings.clear()
         self._write_trace()
 
 
