@@ -226,26 +226,6 @@ def run_graph(folder: Path, params_file: Path, timeout_s: float) -> str:
     return text[-3000:]
 
 
-def _phase_figures(
-    ph: dict[str, Any], side: dict[str, Any], instants: stages.Instants
-) -> dict[str, Any]:
-    """One phase's figures, as e2e's `_phase_figures` makes them."""
-    seqs = range(ph["first_seq"], ph["first_seq"] + ph["count"])
-    cmd, obs = side["cmd_ms"], side["obs"]
-    lat = [cmd[s] for s in seqs if s in cmd]
-    return {
-        "rate_hz": ph["rate_hz"],
-        "published": ph["sent"],
-        "publisher_achieved_hz": ph["achieved_hz"],
-        "publisher_late": ph["late"],
-        "lost_at_perception": sum(1 for s in seqs if s not in obs),
-        "lost_at_controller": sum(1 for s in seqs if s not in cmd),
-        "frame_to_command": e2e.stats_ms(lat),
-        "slow_runs": e2e.stall_episodes(lat, 20.0),
-        "stages": stages.breakdown(instants, seqs, STAGES),
-    }
-
-
 def measure(
     rates_hz: list[float] | tuple[float, ...] = (30.0, 60.0, 90.0),
     seconds: float = 8.0,
@@ -313,7 +293,9 @@ def measure(
             instants[("motor_side", "control.command", int(seq), "arrived")] = int(t)
     for ph in sent:
         if ph["name"] != "warmup":
-            out["phases"][ph["name"]] = _phase_figures(ph, side, instants)
+            out["phases"][ph["name"]] = e2e.phase_figures(
+                ph, side["cmd_ms"], side["obs"], instants, STAGES
+            )
     if ours is not None:
         out["ours_without_recorder"] = ours
     out["observations_found"] = raw["obs_found"]

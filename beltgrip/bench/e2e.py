@@ -44,7 +44,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Container, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -301,23 +301,29 @@ def _wait_camera(pub: subprocess.Popen[str], timeout_s: float) -> None:
         raise RuntimeError(f"the bench camera failed ({pub.returncode}): {pub_log[-2000:]}")
 
 
-def _phase_figures(
-    ph: dict[str, Any], side: _MotorSide, instants: stages.Instants
+def phase_figures(
+    ph: dict[str, Any],
+    cmd_ms: Mapping[int, float],
+    obs: Container[int],
+    instants: stages.Instants,
+    table: tuple[stages.Stage, ...] | None = None,
 ) -> dict[str, Any]:
     """One phase's figures: what was published, answered and lost, the latencies and the
-    per-stage breakdown of its frames."""
+    per-stage breakdown of its frames. `cmd_ms`: seq -> frame-to-command ms of the frames
+    answered; `obs`: the seqs perception answered; `table`: see stages.breakdown. The
+    dora bench makes its figures with this too, so the two compare key for key."""
     seqs = range(ph["first_seq"], ph["first_seq"] + ph["count"])
-    lat = [side.cmd[s] for s in seqs if s in side.cmd]
+    lat = [cmd_ms[s] for s in seqs if s in cmd_ms]
     return {
         "rate_hz": ph["rate_hz"],
         "published": ph["sent"],
         "publisher_achieved_hz": ph["achieved_hz"],
         "publisher_late": ph["late"],
-        "lost_at_perception": sum(1 for s in seqs if s not in side.obs),
-        "lost_at_controller": sum(1 for s in seqs if s not in side.cmd),
+        "lost_at_perception": sum(1 for s in seqs if s not in obs),
+        "lost_at_controller": sum(1 for s in seqs if s not in cmd_ms),
         "frame_to_command": stats_ms(lat),
         "slow_runs": stall_episodes(lat, 20.0),
-        "stages": stages.breakdown(instants, seqs),
+        "stages": stages.breakdown(instants, seqs, table),
     }
 
 
@@ -407,7 +413,7 @@ def measure(
             instants[("motor_side", "control.command", seq, "arrived")] = t
     for ph in sent:
         if ph["name"] != "warmup":
-            out["phases"][ph["name"]] = _phase_figures(ph, side, instants)
+            out["phases"][ph["name"]] = phase_figures(ph, side.cmd, side.obs, instants)
     all_seqs = range(sent[0]["first_seq"], sent[-1]["first_seq"] + sent[-1]["count"])
     rec = out.get("recorder_file", {})
     out["lost_at_recorder"] = (
