@@ -52,14 +52,12 @@ from beltgrip.schemas.messages import Image, ObjectObservation
 STOP_RANK = 7  # a consumer: after the loop's nodes, before the recorder (8) and router (9)
 BACKGROUND = True  # the lowest CPU priority (bus/runtime.run_node): see the docstring
 CHECK_CLIENTS_S = 0.2  # how often the node looks at what clients subscribe to
-# The signal channel of each topic: a topic the node follows whole has its signals thinned
-# to signal_hz in the node; the others are thinned on Zenoh's thread, before decoding
+# The signal channel of each topic the node may take whole (`how`), whose signals it then
+# thins to signal_hz itself; the other plotted topics are thinned on Zenoh's thread
 SIGNAL_OF = {
     "perception.object": "perception",
     "sim.truth": "truth",
     "control.state": "controller",
-    "hand.state": "hand",
-    "control.command": "command",
 }
 
 

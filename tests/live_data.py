@@ -8,6 +8,8 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
+import msgspec
+
 from beltgrip.hand import load_hand
 from beltgrip.perception import synthetic as syn
 from beltgrip.perception.pipeline import Perception
@@ -32,6 +34,17 @@ class Frame:
     state: HandState
     cmd: HandCommand
     truth: SimTruth
+
+    def messages(self) -> tuple[tuple[str, msgspec.Struct], ...]:
+        """The frame's messages after its image, by topic, in the order the loop sends
+        them: observation, controller state, hand state, command, truth."""
+        return (
+            ("perception.object", self.obs),
+            ("control.state", self.ctrl),
+            ("hand.state", self.state),
+            ("control.command", self.cmd),
+            ("sim.truth", self.truth),
+        )
 
 
 @lru_cache(maxsize=1)

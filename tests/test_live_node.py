@@ -110,13 +110,7 @@ def test_the_node_serves_what_the_in_process_view_makes(tmp_path: Path) -> None:
             assert img is not None
             expected["image"].append(json.loads(img.payload))
             send("camera.color", f.image)
-            for topic, msg in (
-                ("perception.object", f.obs),
-                ("control.state", f.ctrl),
-                ("hand.state", f.state),
-                ("control.command", f.cmd),
-                ("sim.truth", f.truth),
-            ):
+            for topic, msg in f.messages():
                 send(topic, msg)
         pubs["perception.object"].put(b"not a message")  # rejected, the node lives on
         truth = msgspec.structs.replace(frames[-1].truth, x_mm=1.0)

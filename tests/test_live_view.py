@@ -27,13 +27,7 @@ def _view_of_run() -> tuple[LiveView, list[ViewMessage]]:
         img = view.image(f.image)
         assert img is not None
         out.append(img)
-        for topic, msg in (
-            ("perception.object", f.obs),
-            ("control.state", f.ctrl),
-            ("hand.state", f.state),
-            ("control.command", f.cmd),
-            ("sim.truth", f.truth),
-        ):
+        for topic, msg in f.messages():
             out += view.feed(topic, msg)
         scene = view.scene()
         assert scene is not None
