@@ -63,6 +63,20 @@ def test_bench_tiny_budget_prints_json_and_table(tmp_path) -> None:
     assert "recorder noisy 90 fps zstd 1 hash 10: ratio, CPU" in p.stderr
 
 
+def test_recorder_bench_takes_the_match_table_and_names_a_bad_one() -> None:
+    def bench(*args: str) -> subprocess.CompletedProcess[str]:
+        cmd = [sys.executable, "-m", "beltgrip.bench.recorder", "--no-compare", *args]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+    p = bench("--seconds", "0.2", "--hash-log", "0")
+    assert p.returncode == 0, p.stderr[-2000:]
+    runs = json.loads(p.stdout)["runs"]
+    assert [r["zstd_hash_log"] for r in runs] == [0, 0, 0]  # the level's own table
+    bad = bench("--hash-log", "3")
+    assert bad.returncode == 2 and "zstd_hash_log must be 0 or 6..30, got 3" in bad.stderr
+    assert bad.stdout == ""
+
+
 def test_bench_unknown_section_is_a_clear_error() -> None:
     p = _bench("--only", "perception,warp_drive", timeout=30)
     assert p.returncode == 2

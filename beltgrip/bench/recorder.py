@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from beltgrip.hand import load_hand
-from beltgrip.recording.mcap_writer import WriterOptions
+from beltgrip.recording.mcap_writer import WriterError, WriterOptions
 from beltgrip.recording.recorder import Recorder, RecorderOptions
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import encode
@@ -172,6 +172,12 @@ def main(argv: list[str] | None = None) -> None:
     )
     ap.add_argument("--no-compare", action="store_true", help="skip the compression comparison")
     a = ap.parse_args(argv)
+    try:  # a bad level or table is named before any run, not in a traceback
+        WriterOptions(
+            compression=a.compression, compression_level=a.level, zstd_hash_log=a.hash_log
+        )
+    except WriterError as exc:
+        ap.error(str(exc))
     fps = float(load_hand().camera.fps)
     mode = {"level": a.level, "hash_log": a.hash_log}
     results = [
