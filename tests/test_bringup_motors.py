@@ -30,7 +30,7 @@ from beltgrip.camera_model import T_hand_camera
 from beltgrip.dynamixel import control_table as ct
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.bridge import MotorBridge, StartupError
-from beltgrip.dynamixel.bus import READ_BLOCK_S, SdkBus
+from beltgrip.dynamixel.bus import SdkBus
 from beltgrip.dynamixel.emulator import Emulator, Motor, finger_stops
 from beltgrip.dynamixel.setup import targets
 from beltgrip.hand import load_hand
@@ -123,9 +123,6 @@ def test_a_motor_hears_only_its_own_baud() -> None:
         assert bus.broadcast_ping() == {}
         bus.set_baud(57_600)
         assert bus.broadcast_ping() == {1: (ct.MODEL_NUMBER_XL330_M288_T, 46)}
-        # the SDK reopens the port with timeout=0 at each speed (its reads then spin);
-        # ours waits in select() at every speed, the first included
-        assert bus.port.ser.timeout == READ_BLOCK_S
         bus.close()
 
 

@@ -128,17 +128,6 @@ def _error_fault(error: int) -> str | None:
     return text if number == p.ERR_CRC else "!" + text
 
 
-# How long one read of the port may wait for its bytes. The SDK opens the port with
-# pyserial's timeout=0 and polls it in a tight loop until a status packet is in or its
-# packet timeout passes: every reply waited for on a busy core. Against the emulator on
-# two cores the motor bridge took 21 % of a core at 100 Hz so, and the spinning starved
-# the process that was to answer (the hardware-in-the-loop simulator fell behind real
-# time). With a timeout pyserial waits in select() and returns as soon as the bytes
-# asked for are in, so a reply is read no later; the SDK's own packet timeout still
-# decides when to give up, to within this.
-READ_BLOCK_S = 0.001
-
-
 class SdkBus:
     """MotorBus over dynamixel_sdk on a serial port (or the emulator's pty)."""
 
@@ -160,16 +149,8 @@ class SdkBus:
             opened = self.port.openPort()
         except Exception as exc:  # pyserial raises SerialException / OSError
             raise BusError(f"open {port}", {0: f"{type(exc).__name__}: {exc}"}) from None
-        if not opened or not self._set_speed(baud):
+        if not opened or not self.port.setBaudRate(baud):
             raise BusError(f"open {port}", {0: f"baud rate {baud} not supported"})
-
-    def _set_speed(self, baud: int) -> bool:
-        """The SDK's setBaudRate (which reopens the port with timeout=0), then the read
-        timeout that makes its reads wait in select() instead of spinning."""
-        if not self.port.setBaudRate(baud):
-            return False
-        self.port.ser.timeout = READ_BLOCK_S
-        return True
 
     def _comm_fault(self, result: int) -> str | None:
         return None if result == self.sdk.COMM_SUCCESS else self.ph.getTxRxResult(result)
@@ -321,7 +302,7 @@ class SdkBus:
     # -- bring-up (beltgrip setup-motors, doctor): not part of the bridge's MotorBus ------
     def set_baud(self, baud: int) -> None:
         """Talk at another speed from now on (a motor just moved to it, or a scan)."""
-        if not self._set_speed(baud):
+        if not self.port.setBaudRate(baud):
             raise BusError(f"baud {baud}", {0: f"baud rate {baud} not supported by the port"})
 
     def broadcast_ping(self) -> dict[int, tuple[int, int]]:
