@@ -16,6 +16,16 @@ motors, plus `start_delay_s`: until then the hand is "unpowered" and no frame is
 published, so a trial never starts without the bridge. Frame k is then computed at wall
 time t0 + k T and stepped with the goal registers as they are at that instant.
 
+When the simulator cannot keep real time (its physics costs more than a period: a
+face flat on a belt makes ~28 contacts a side, about three times the cost of a corner's),
+frames fall behind their schedule. Up to `max_lag_frames` periods late it catches up, as a
+camera delivers a late frame with its true exposure stamp. Beyond that the world slows
+instead (a "slip"): the schedule, and the stamps with it, move on by the excess, so no
+frame is stamped further in the past than that. Falling further behind would stamp every
+frame, and so every command's deadline, ever further in the past, and the bridge would
+hold the hand for the simulator's slowness, which the real world never has. Slips are
+counted (`slips`, `slipped_ms`): a run with slips ran its world slower than real time.
+
 Stamps (`bus_clock`): true (default) puts every header's stamp_ns on the bus time base,
 CLOCK_REALTIME (the capture node's, beltgrip.capture.timing): frame k's stamp is the wall
 time of t0 plus k T, its nominal exposure. The controller's deadlines (stamp + validity)
@@ -52,6 +62,11 @@ class Params(SourceParams, forbid_unknown_fields=True):
     bus_clock: bool = True  # stamps on CLOCK_REALTIME (see the module docstring)
     torque_timeout_s: float = 60.0  # the bridge must have torque on by then, else exit 2
     start_delay_s: float = 0.0  # after torque on, before frame 0
+    # How far behind its schedule a frame may fall before the world slows instead (module
+    # docstring); 0: never slow, every frame keeps its schedule however late. CHOICE: a
+    # D405 on a busy USB bus delivers a frame about a period late; two periods is past
+    # what a camera does and well inside the command validity (100 ms).
+    max_lag_frames: float = 2.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -59,6 +74,8 @@ class Params(SourceParams, forbid_unknown_fields=True):
             raise ValueError("port_link must name a path for the emulated bus")
         if self.torque_timeout_s <= 0 or self.start_delay_s < 0:
             raise ValueError("torque_timeout_s > 0 and start_delay_s >= 0")
+        if not self.max_lag_frames >= 0:  # also refuses NaN
+            raise ValueError(f"max_lag_frames must be >= 0, got {self.max_lag_frames}")
 
 
 def run(ctx: NodeContext, params: Params) -> int:
@@ -98,6 +115,7 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
     # real time: the table's DROP, as a camera; the hand state is the motor bridge's
     frames = Frames(ctx, sim, params.info_every, paced_by_consumers=False, with_state=False)
     period = sim.params.control_period_s
+    max_lag = params.max_lag_frames * period
     t0 = time.monotonic()
     if params.bus_clock:
         frames.offset_ns = time.time_ns()  # frame 0's exposure is now
@@ -108,9 +126,17 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
             ctx.log(f"trial ended: {tr.status} at {tr.sim_time_s:.2f} s ({tr.detail})")
             return 0
         due = t0 + (sim.seq + 1) * period
-        wait = due - time.monotonic()
+        wait, slip = frame_timing(due, time.monotonic(), max_lag)
         if wait > 0 and ctx.stopping.wait(wait):
             break
+        if slip:  # the world slows: this frame and the ones after are due later
+            slip_ns = round(slip * 1e9)
+            t0 += slip_ns * 1e-9
+            due += slip_ns * 1e-9
+            if params.bus_clock:
+                frames.offset_ns += slip_ns
+            ctx.count("slips")
+            ctx.count("slipped_ms", round(slip * 1e3))
         late = time.monotonic() - due
         if late > period:
             ctx.count("late_frames")
@@ -121,3 +147,13 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
         ctx.gauge("late_ms", max(0.0, late) * 1e3)
         ctx.count("frames")
     return 0
+
+
+def frame_timing(due_s: float, now_s: float, max_lag_s: float) -> tuple[float, float]:
+    """(how long to wait before the frame due at `due_s`, how far its schedule slips) at
+    `now_s`: a frame more than `max_lag_s` late (when > 0) is moved on by the excess, so it
+    is that late, no later (module docstring)."""
+    late = now_s - due_s
+    if late <= 0:
+        return -late, 0.0
+    return 0.0, (late - max_lag_s if 0 < max_lag_s < late else 0.0)

@@ -8,6 +8,7 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
 from helpers import client_session, launch, wait_until, write_pipeline
 
 from beltgrip.dynamixel.bridge import MotorBridge
@@ -47,6 +48,8 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
     link = str(tmp_path / "motors.pty")
     hil = {"object": "circle", "size": "small", "seed": 3, "port_link": link, "sim": SIM,
            "exit_on_end": False,
+           # the schedule kept however late a frame is, so the stamps below are exact
+           "max_lag_frames": 0.0,
            # frame 0 waits until this test's subscribers are surely declared (loaded CI)
            "start_delay_s": 3.0}  # fmt: skip
     bridge = {"port": link, "port_wait_s": 30.0}  # the SDK's rx timeout: a loaded machine
@@ -115,3 +118,15 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
                  (states[-1].finger_pos_mm, ref_first.finger_pos_mm)):  # fmt: skip
         assert abs(a.left - b.left) <= pulse and abs(a.right - b.right) <= pulse
     assert states[-1].torque_enabled and states[-1].belt_vel_mm_s.left == 0.0
+
+
+def test_a_frame_late_beyond_the_lag_slips_the_schedule_by_the_excess() -> None:
+    """nodes/hil_sim.frame_timing: early -> wait; late within the lag -> catch up (no wait,
+    no slip); later -> the schedule moves on by the excess only; 0 never slips."""
+    from nodes.hil_sim import frame_timing
+
+    assert frame_timing(due_s=10.0, now_s=9.99, max_lag_s=0.046) == (pytest.approx(0.01), 0.0)
+    assert frame_timing(10.0, 10.03, 0.046) == (0.0, 0.0)
+    wait, slip = frame_timing(10.0, 10.5, 0.046)
+    assert wait == 0.0 and slip == pytest.approx(0.454)
+    assert frame_timing(10.0, 10.5, 0.0) == (0.0, 0.0)

@@ -11,7 +11,9 @@ one JSON object:
 - outcome, detail (the simulator's verdict; its "turned" angle counts from frame 0),
   final_deg / max_deg (ground-truth rotation since the first truth this script received,
   `first_seq`: frames published before its subscription was in place are not seen), sim_s;
-- frames, late_frames, frame_ms (hil_sim's compute per frame), from its NodeStatus;
+- frames, late_frames, frame_ms (hil_sim's compute per frame), slips and slipped_s (how
+  often, and for how long in all, the simulator could not keep real time and slowed its
+  world rather than fall further behind), from its NodeStatus;
 - bridge: cycles, cycle_hz, commands accepted (received) and rejected, cycles_holding;
 - command latency: control.command receipt here minus its stamp (the frame's exposure on
   CLOCK_REALTIME), median and 95th percentile, ms: camera -> perception -> controller;
@@ -153,6 +155,9 @@ def run(
             "wall_s": round(wall, 1),
             "frames": hil.counters.get("frames") if hil else None,
             "late_frames": hil.counters.get("late_frames", 0) if hil else None,
+            # the world ran slower than real time (nodes/hil_sim.py): how often, how long
+            "slips": hil.counters.get("slips", 0) if hil else None,
+            "slipped_s": round(hil.counters.get("slipped_ms", 0) / 1e3, 2) if hil else None,
             "frame_ms": round(hil.gauges.get("frame_ms", math.nan), 2) if hil else None,
             "bridge": {
                 "cycles": br.counters.get("cycles"),
@@ -200,7 +205,8 @@ def main(argv: list[str] | None = None) -> None:
         lat = res.get("command_latency_ms") or {}
         print(
             f"hil run {i + 1}/{args.runs}: {res.get('outcome')} at {res.get('max_deg')} deg, "
-            f"command latency p50 {lat.get('p50')} / p95 {lat.get('p95')} ms",
+            f"command latency p50 {lat.get('p50')} / p95 {lat.get('p95')} ms, "
+            f"world slowed {res.get('slipped_s')} s of {res.get('wall_s')} s wall",
             file=sys.stderr,
             flush=True,
         )
@@ -213,6 +219,8 @@ def main(argv: list[str] | None = None) -> None:
         "successes": sum(r.get("outcome") == "success" for r in runs),
         "outcomes": [r.get("outcome") for r in runs],
         "latency_p95_ms_range": [min(p95), max(p95)] if p95 else None,
+        # runs in which the simulator could not keep real time (its world slowed)
+        "runs_with_slips": sum(bool(r.get("slips")) for r in runs),
     }
     print(json.dumps({"summary": summary, "runs": runs}, indent=2))
 
