@@ -48,6 +48,7 @@ def test_bench_tiny_budget_prints_json_and_table(tmp_path) -> None:
     # targets not run are "not measured", never a pass
     assert doc["targets"]["perception_p50<=0.25x_opencv"]["met"] is None
     assert doc["targets"]["e2e_90fps_within_floor+1ms_p50_2x_p99_0_lost"]["met"] is None
+    assert doc["targets"]["e2e_90fps_within_paced_floor+1ms_p50_2x_p99_0_lost"]["met"] is None
     rec = doc["targets"]["recorder_0_lost_at_90fps_colour_depth_<=30%_core"]
     assert rec["met"] in (True, False) and len(rec["value"]["lost"]) == 2
     # the compression the recorder's default is chosen by, each measured
@@ -150,7 +151,11 @@ def test_e2e_bench_breaks_each_answered_frame_into_its_stages() -> None:
         timeout=180,
     )
     assert p.returncode == 0, p.stderr[-3000:]
-    ph = json.loads(p.stdout)["phases"]["30fps"]
+    doc = json.loads(p.stdout)
+    ph = doc["phases"]["30fps"]
+    # the in-process floor, hot and paced at the camera's rate, over the same frames
+    fl = doc["floor_in_process"]["30fps"]
+    assert fl["with_codec"]["n"] == fl["paced_with_codec"]["n"] == fl["frames"] == 30
     st = ph["stages"]
     assert st["frames"] > 0 and st["frames"] + st["incomplete"] == ph["published"]
     assert list(st["stages"]) == [name for name, _, _ in stages.STAGES]

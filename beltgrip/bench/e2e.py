@@ -119,8 +119,31 @@ def stall_episodes(lat_ms: list[float], threshold_ms: float) -> dict[str, int]:
 
 
 # -- the floor ------------------------------------------------------------------------------
+def _through_codec(
+    perception: Perception,
+    controller: Controller,
+    color: Image,
+    state: HandState,
+    info: CameraInfo,
+) -> HandCommand:
+    """The graph's logic with each message on the path crossing the bus once (encoded and
+    decoded), in-process."""
+    c2 = decode(Image, encode(color), "floor")
+    s2 = decode(HandState, encode(state), "floor")
+    obs2 = decode(ObjectObservation, encode(perception.step(c2, info)), "floor")
+    return decode(HandCommand, encode(controller.step(obs2, s2)[0]), "floor")
+
+
 def floor(pool: dict[str, Any], phase: dict[str, Any]) -> dict[str, Any]:
-    """The graph's logic in-process on the phase's frame sequence and stamp cadence."""
+    """The graph's logic in-process on the phase's frame sequence and stamp cadence.
+
+    `with_codec` (the issue's floor) runs the frames back to back, each right after the
+    same frame's `perception_plus_controller` pass: hot caches. `paced_with_codec` runs
+    the same chain once per frame at the phase's rate, waiting for each frame's due time
+    as a pipeline fed by a camera does (fresh nodes): on this project's 2-core VM the same
+    perception step in the same process took 2.4x as long with 11 ms of sleep before it
+    as back to back (0.86 -> 2.1 ms, 2026-12-24, nothing else running), so a paced
+    pipeline, in one process or several, cannot reach the hot floor there."""
     base = load_pipeline("sim.toml")
     hand = base.hand()
     perception = Perception(base.params["perception"], hand)
@@ -129,29 +152,42 @@ def floor(pool: dict[str, Any], phase: dict[str, Any]) -> dict[str, Any]:
     w, h, datas = pool["width"], pool["height"], pool["datas"]
     order = playback_order(len(datas), phase["count"])
     period_ns = int(1e9 / phase["rate_hz"])
+
+    def frame(k: int, idx: int) -> tuple[Image, HandState, Header]:
+        hdr = Header(seq=phase["first_seq"] + k, stamp_ns=10**18 + k * period_ns)
+        state = msgspec.structs.replace(pool["states"][idx], header=hdr)
+        return Image(hdr, w, h, "bgr8", w * 3, datas[idx]), state, hdr
+
     compute, with_codec, found = [], [], 0
     for k, idx in enumerate(order):
-        hdr = Header(seq=phase["first_seq"] + k, stamp_ns=10**18 + k * period_ns)
-        color = Image(hdr, w, h, "bgr8", w * 3, datas[idx])
-        state = msgspec.structs.replace(pool["states"][idx], header=hdr)
+        color, state, hdr = frame(k, idx)
         t0 = time.perf_counter()
         obs = perception.step(color, info)
         cmd, _ = controller.step(obs, state)
         t1 = time.perf_counter()
-        # the same work plus each message on the path crossing the bus once
-        c2 = decode(Image, encode(color), "floor")
-        s2 = decode(HandState, encode(state), "floor")
-        obs2 = decode(ObjectObservation, encode(perception.step(c2, info)), "floor")
-        cmd2 = decode(HandCommand, encode(controller.step(obs2, s2)[0]), "floor")
+        cmd2 = _through_codec(perception, controller, color, state, info)
         t2 = time.perf_counter()
         compute.append((t1 - t0) * 1e3)
         with_codec.append((t2 - t1) * 1e3)
         found += obs.found and cmd2.header.seq == hdr.seq
+    perception = Perception(base.params["perception"], hand)
+    controller = Controller(base.params["controller"], hand)
+    paced = []
+    due = time.perf_counter()
+    for k, idx in enumerate(order):
+        color, state, _ = frame(k, idx)
+        due += period_ns * 1e-9
+        if (wait := due - time.perf_counter()) > 0:
+            time.sleep(wait)
+        t1 = time.perf_counter()
+        _through_codec(perception, controller, color, state, info)
+        paced.append((time.perf_counter() - t1) * 1e3)
     return {
         "frames": len(order),
         "found": int(found),
         "perception_plus_controller": stats_ms(compute),
         "with_codec": stats_ms(with_codec),
+        "paced_with_codec": stats_ms(paced),
     }
 
 

@@ -56,6 +56,31 @@ def _get(d: Any, *path: str) -> Any:
     return d
 
 
+def _versus_floor(e2e: dict[str, Any] | None, key: str) -> dict[str, Any]:
+    """The 90 fps path against the in-process floor `key` of the same run."""
+    ph = _get(e2e, "phases", "90fps")
+    fl = _get(e2e, "floor_in_process", "90fps", key)
+    if e2e is None or ph is None or fl is None or not ph["frame_to_command"].get("n"):
+        return {"value": None, "met": None}
+    f = ph["frame_to_command"]
+    lost = ph["lost_at_perception"] + ph["lost_at_controller"]
+    rec_lost = e2e.get("lost_at_recorder")
+    return {
+        "value": {
+            "p50_ms": f["p50_ms"],
+            "floor_p50_ms": fl["p50_ms"],
+            "p99_ms": f["p99_ms"],
+            "floor_p99_ms": fl["p99_ms"],
+            "unanswered": lost,
+            "lost_at_recorder": rec_lost,
+        },
+        "met": f["p50_ms"] <= fl["p50_ms"] + TARGET_E2E_P50_ABOVE_FLOOR_MS
+        and f["p99_ms"] <= TARGET_E2E_P99_OVER_FLOOR * fl["p99_ms"]
+        and lost == 0
+        and rec_lost == 0,
+    }
+
+
 def targets(sections: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Each target of the issue: the measured value and whether it is met (None: not run)."""
     res = {k: v.get("result") for k, v in sections.items() if v.get("ok")}
@@ -69,28 +94,14 @@ def targets(sections: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
         }
     else:
         t["perception_p50<=0.25x_opencv"] = {"value": None, "met": None}
-    ph = _get(res.get("e2e"), "phases", "90fps")
-    fl = _get(res.get("e2e"), "floor_in_process", "90fps", "with_codec")
-    if ph is not None and fl is not None and ph["frame_to_command"].get("n"):
-        f = ph["frame_to_command"]
-        lost = ph["lost_at_perception"] + ph["lost_at_controller"]
-        rec_lost = res["e2e"].get("lost_at_recorder")
-        t["e2e_90fps_within_floor+1ms_p50_2x_p99_0_lost"] = {
-            "value": {
-                "p50_ms": f["p50_ms"],
-                "floor_p50_ms": fl["p50_ms"],
-                "p99_ms": f["p99_ms"],
-                "floor_p99_ms": fl["p99_ms"],
-                "unanswered": lost,
-                "lost_at_recorder": rec_lost,
-            },
-            "met": f["p50_ms"] <= fl["p50_ms"] + TARGET_E2E_P50_ABOVE_FLOOR_MS
-            and f["p99_ms"] <= TARGET_E2E_P99_OVER_FLOOR * fl["p99_ms"]
-            and lost == 0
-            and rec_lost == 0,
-        }
-    else:
-        t["e2e_90fps_within_floor+1ms_p50_2x_p99_0_lost"] = {"value": None, "met": None}
+    # The issue's floor (`with_codec`, hot caches), and beside it the same target against
+    # the floor paced at the camera's rate (`paced_with_codec`, beltgrip/bench/e2e.floor):
+    # what an in-process pipeline fed by the camera takes, which the bus can be held to.
+    for name, key in (
+        ("e2e_90fps_within_floor+1ms_p50_2x_p99_0_lost", "with_codec"),
+        ("e2e_90fps_within_paced_floor+1ms_p50_2x_p99_0_lost", "paced_with_codec"),
+    ):
+        t[name] = _versus_floor(res.get("e2e"), key)
     if skipped := sections.get("dora", {}).get("skipped"):
         t[DORA_TARGET] = {"value": {"skipped": skipped}, "met": None}
         t[DORA_TARGET_NO_RECORDER] = {"value": {"skipped": skipped}, "met": None}
@@ -138,12 +149,14 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
         for name, ph in e["phases"].items():
             f = ph["frame_to_command"]
             fl = _get(e, "floor_in_process", name, "with_codec") or {}
+            paced = _get(e, "floor_in_process", name, "paced_with_codec") or {}
             lost = ph["lost_at_perception"] + ph["lost_at_controller"]
             rows.append(
                 (
                     f"e2e {name} ms p50 / p99 / max, lost",
                     f"{f.get('p50_ms')} / {f.get('p99_ms')} / {f.get('max_ms')}, {lost}",
-                    f"in-process floor {fl.get('p50_ms')} / {fl.get('p99_ms')}; "
+                    f"in-process floor {fl.get('p50_ms')} / {fl.get('p99_ms')}, paced "
+                    f"{paced.get('p50_ms')} / {paced.get('p99_ms')}; "
                     f"{_get(ph, 'slow_runs', 'frames_over')} frames > 20 ms in "
                     f"{_get(ph, 'slow_runs', 'episodes')} runs",
                 )

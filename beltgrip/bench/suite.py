@@ -87,7 +87,7 @@ SECTIONS: dict[str, Section] = {
             "e2e",
             "frame publication -> command at the motor side over Zenoh, recorder on",
             lambda k: _py("beltgrip.bench.e2e", *_e2e_args(k)),
-            150,
+            210,  # the rates' seconds twice: over the bus, then the floor paced in-process
         ),
         Section(
             "recorder",
