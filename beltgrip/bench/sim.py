@@ -4,7 +4,9 @@
 
 Prints JSON: per object, milliseconds per control period for physics (Simulator.step),
 rendering (Simulator.render: colour image message, optional depth) and both, and the
-real-time factor (control period / both), the issue's "physics plus rendering". Also the
+real-time factor (control period / both), the issue's "physics plus rendering"; the
+physics with the hand holding still from the start pose (`held_physics_cpu_ms`, the
+slowest state: a face flat on a belt) and both states' contact counts. Also the
 hand state and ground truth the sim node builds every frame besides (`state_cpu_ms`, not
 in the factor) and the CPU's model: figures per core compare only on one CPU.
 
@@ -24,6 +26,7 @@ import json
 import time
 
 import cv2
+import numpy as np
 
 from beltgrip.bench import cpu_model, pin_to_one_core
 from beltgrip.hand import load_hand
@@ -35,6 +38,7 @@ from beltgrip.sim.simulator import SimParams, Simulator
 def bench_one(name: str, frames: int, params: SimParams) -> dict[str, float]:
     sim = Simulator(load_hand(), sample(name), params, seed=0)
     t_phys = c_phys = t_rend = c_rend = c_state = 0.0
+    contacts = []
     for _ in range(frames):
         if sim.status != "running":
             sim.reset()
@@ -44,6 +48,7 @@ def bench_one(name: str, frames: int, params: SimParams) -> dict[str, float]:
         w0, c0 = time.perf_counter(), time.thread_time()
         sim.step(cmd)
         w1, c1 = time.perf_counter(), time.thread_time()
+        contacts.append(sim.data.ncon)
         sim.render()
         w2, c2 = time.perf_counter(), time.thread_time()
         sim.hand_state()
@@ -65,6 +70,31 @@ def bench_one(name: str, frames: int, params: SimParams) -> dict[str, float]:
         "render_cpu_ms": round(c_rend / frames * 1e3, 4),
         "realtime_factor_cpu": round(period / both_c, 1),
         "state_cpu_ms": round(c_state / frames * 1e3, 4),
+        "contacts_median": float(np.median(contacts)),
+        **held(name, min(frames, 100), params),
+    }
+
+
+def held(name: str, frames: int, params: SimParams) -> dict[str, float]:
+    """Physics per frame with the hand holding still from the start pose (belts 0, fingers
+    0: the bridge's hold, and every trial's first frames), and the contacts' count beside
+    the turning figure's. A face flat on a belt touches it at many points (the square's
+    start pose: 28 a side); a corner at a few. The solver's cost follows the contacts, so
+    this is the simulator's slowest state: what a real-time run (the hardware-in-the-loop
+    pipeline, nodes/hil_sim.py) must keep up with."""
+    sim = Simulator(load_hand(), sample(name), params, seed=0)
+    cpu, contacts = 0.0, []
+    for _ in range(frames):
+        cmd = HandCommand(
+            Header(sim.seq, sim.stamp_ns), LR(0.0, 0.0), LR(0.0, 0.0), sim.stamp_ns + 10**9
+        )
+        c0 = time.thread_time()
+        sim.step(cmd)
+        cpu += time.thread_time() - c0
+        contacts.append(sim.data.ncon)
+    return {
+        "held_physics_cpu_ms": round(cpu / frames * 1e3, 4),
+        "held_contacts_median": float(np.median(contacts)),
     }
 
 
