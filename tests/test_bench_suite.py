@@ -139,6 +139,17 @@ def test_paced_frames_feed_both_bench_graphs_the_same_frames() -> None:
     assert [r["sent"] for r in stopped] == [0, 0]
 
 
+def test_a_rate_change_sends_the_next_phase_a_period_after_the_last_frame() -> None:
+    """Not two frames at once at a phase change: perception keeps only the newest frame,
+    so the last frame of every phase but the last went unanswered. The gap's lower bound
+    holds by construction (a sleep never ends early), so this asserts no timing."""
+    pool = {"states": [hand_state(100)], "datas": [bytes(6)], "width": 2, "height": 1}
+    phases = e2e_camera.plan([20.0, 1000.0], seconds=0.1, warmup_s=0.0)
+    stamps = [img.header.stamp_ns for _, _, img in e2e_camera.paced_frames(pool, phases, 0, [])]
+    last_slow = phases[0]["count"] - 1
+    assert stamps[last_slow + 1] - stamps[last_slow] >= 0.05e9 * 0.99  # 20 fps's period
+
+
 def test_e2e_bench_breaks_each_answered_frame_into_its_stages() -> None:
     """The real pipeline's nodes trace each frame (BELTGRIP_TRACE_DIR); the bench joins
     the traces of four processes by seq, and the stages of a frame add up to its whole

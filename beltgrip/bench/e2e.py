@@ -357,6 +357,8 @@ def phase_figures(
         "publisher_late": ph["late"],
         "lost_at_perception": sum(1 for s in seqs if s not in obs),
         "lost_at_controller": sum(1 for s in seqs if s not in cmd_ms),
+        # which: a frame lost at perception is also one the controller never answered
+        "unanswered_seqs": [s for s in seqs if s not in cmd_ms][:20],
         "frame_to_command": stats_ms(lat),
         "slow_runs": stall_episodes(lat, 20.0),
         "stages": stages.breakdown(instants, seqs, table),

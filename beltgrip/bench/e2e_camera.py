@@ -109,9 +109,14 @@ def paced_frames(
     datas: list[bytes] = pool["datas"]
     w, h = pool["width"], pool["height"]
     order = playback_order(len(datas), sum(ph["count"] for ph in phases))
+    # A phase's first frame is due one period of the last phase after its last frame, as
+    # a camera changing rate sends it: starting the phase "now" sent two frames at once
+    # at every change, and perception's newest-frame rule dropped the first (the last
+    # frame of every phase but the last was counted unanswered).
+    t_start: float | None = None
     for ph in phases:
         period = 1.0 / ph["rate_hz"]
-        t_start = time.monotonic()
+        t_start = time.monotonic() if t_start is None else t_start
         late = sent = 0
         for k in range(ph["count"]):
             if stopping is not None and stopping():
@@ -128,8 +133,9 @@ def paced_frames(
             info_due = bool(info_every and seq % info_every == 0)
             yield info_due, state, Image(hdr, w, h, "bgr8", w * 3, datas[idx])
             sent += 1
-        wall = time.monotonic() - t_start
+        wall = time.monotonic() - t_start  # from the phase's first frame
         report.append({**ph, "sent": sent, "late": late, "achieved_hz": round(sent / wall, 2)})
+        t_start += ph["count"] * period  # the next phase's first frame: a period after
 
 
 def publisher_run(ctx: NodeContext, p: PublisherParams) -> int:

@@ -63,7 +63,7 @@ def _versus_floor(e2e: dict[str, Any] | None, key: str) -> dict[str, Any]:
     if e2e is None or ph is None or fl is None or not ph["frame_to_command"].get("n"):
         return {"value": None, "met": None}
     f = ph["frame_to_command"]
-    lost = ph["lost_at_perception"] + ph["lost_at_controller"]
+    lost = ph["lost_at_controller"]  # every frame without a command, perception's too
     rec_lost = e2e.get("lost_at_recorder")
     return {
         "value": {
@@ -150,7 +150,7 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
             f = ph["frame_to_command"]
             fl = _get(e, "floor_in_process", name, "with_codec") or {}
             paced = _get(e, "floor_in_process", name, "paced_with_codec") or {}
-            lost = ph["lost_at_perception"] + ph["lost_at_controller"]
+            lost = ph["lost_at_controller"]  # every frame without a command, perception's too
             rows.append(
                 (
                     f"e2e {name} ms p50 / p99 / max, lost",
@@ -175,7 +175,7 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
         }
         for name, ph in d["phases"].items():
             f = ph["frame_to_command"]
-            lost = ph["lost_at_perception"] + ph["lost_at_controller"]
+            lost = ph["lost_at_controller"]  # every frame without a command, perception's too
             besides = []
             for label, phases in ours.items():
                 o = _get(phases, name, "frame_to_command") or {}
