@@ -12,7 +12,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from test_recording_data import hand_state, image, session
 
-from beltgrip.recording.mcap_writer import WriterError, WriterOptions
+from beltgrip.recording.mcap_writer import WRITE_SLICE_BYTES, WriterError, WriterOptions
 from beltgrip.recording.recorder import Recorder, RecorderOptions, split_path
 from beltgrip.schemas import topics
 
@@ -65,6 +65,24 @@ def test_independent_reader_gets_every_message_intact(tmp_path: Path, compressio
         assert [m.data for _, _, m in r.iter_messages(log_time_order=False)] == [
             d for _, d, _ in msgs
         ]
+
+
+@pytest.mark.parametrize("compression", ["zstd", "none"])
+def test_a_chunk_written_in_slices_reads_back_whole(tmp_path: Path, compression: str) -> None:
+    """A chunk larger than WRITE_SLICE_BYTES goes to the file in several writes; the
+    mcap package's readers (CRCs checked) get every byte back."""
+    w, h = 848, 480  # 1.2 MB a frame: a 4 MiB chunk holds three
+    msgs = [(topics.key("camera.color"), image(k, w, h), 10 + k) for k in range(7)]
+    path = tmp_path / "s.mcap"
+    opts = WriterOptions(compression=compression, chunk_size_bytes=4 * 1024 * 1024)
+    assert opts.chunk_size_bytes > 4 * WRITE_SLICE_BYTES
+    assert _record(path, msgs, writer=opts).error == ""
+    assert [m.data for m in _stream(path) if isinstance(m, Message)] == [d for _, d, _ in msgs]
+    with open(path, "rb") as f:
+        r = mcap.reader.make_reader(f)
+        assert r.get_summary().statistics.chunk_count >= 2
+        got = [m.data for _, _, m in r.iter_messages(log_time_order=False)]
+    assert got == [d for _, d, _ in msgs]
 
 
 def test_metadata_has_provenance_and_counts(tmp_path: Path) -> None:

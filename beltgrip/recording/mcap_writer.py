@@ -57,6 +57,15 @@ class WriterError(RuntimeError):
     """The file cannot be written (bad option, disk full, closed writer)."""
 
 
+# A chunk goes to the file in slices of this size, one write() each. On a kernel built
+# without preemption (CONFIG_PREEMPT_NONE, this project's VM) a task inside a system call
+# keeps its core until the call returns, whatever its priority: copying a 1.6-4 MiB chunk
+# into the page cache in one call held a core for milliseconds against the loop's woken
+# threads, though the recorder runs in the idle class (docs/benchmarks.md). 256 KiB is
+# ~0.1 ms of copying here, and the calls' overhead stays under 1 % of the copy's.
+WRITE_SLICE_BYTES = 256 * 1024
+
+
 @dataclass(frozen=True)
 class WriterOptions:
     """Chunking and compression of one file.
@@ -294,7 +303,9 @@ class McapWriter:
             + comp
             + struct.pack("<Q", len(compressed))
         )
-        self._f.write(compressed)
+        view = memoryview(compressed)
+        for i in range(0, len(view), WRITE_SLICE_BYTES):
+            self._f.write(view[i : i + WRITE_SLICE_BYTES])
         self._f.flush()
         if self.options.fsync:
             os.fsync(self._f.fileno())
