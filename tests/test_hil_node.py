@@ -17,7 +17,7 @@ from beltgrip.dynamixel.hil import HilSim
 from beltgrip.hand import load_hand
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode
-from beltgrip.schemas.messages import HandState, Image, SimTruth
+from beltgrip.schemas.messages import HandState, Image, NodeStatus, SimTruth
 from beltgrip.sim.objects import sample
 from beltgrip.sim.simulator import SimParams, Simulator
 
@@ -130,3 +130,63 @@ def test_a_frame_late_beyond_the_lag_slips_the_schedule_by_the_excess() -> None:
     wait, slip = frame_timing(10.0, 10.5, 0.046)
     assert wait == 0.0 and slip == pytest.approx(0.454)
     assert frame_timing(10.0, 10.5, 0.0) == (0.0, 0.0)
+
+
+def test_a_simulator_that_cannot_keep_real_time_slows_its_world(tmp_path: Path) -> None:
+    """Through the node, with the real bridge: a period no machine can simulate and
+    render a noisy 848x480 frame in (0.5 ms) makes every frame late. The node counts
+    slips, and the stamps of consecutive frames then run further apart than a period
+    (the world slowed), rather than falling ever further behind the wall clock."""
+    link = str(tmp_path / "motors.pty")
+    sim = {**SIM, "control_period_s": 0.0005}
+    hil = {"port_link": link, "sim": sim, "exit_on_end": False, "start_delay_s": 3.0}
+    bridge = {"port": link, "port_wait_s": 30.0}
+    pipeline, port = write_pipeline(
+        tmp_path,
+        {
+            "hil": {"type": "hil_sim", "params": hil},
+            "motors": {"type": "motor_bridge", "params": bridge},
+        },
+    )
+    proc = launch(pipeline)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+    truths: dict[int, int] = {}
+    status: list[NodeStatus] = []
+    lock = threading.Lock()
+
+    def on_truth(s) -> None:
+        m = decode(SimTruth, s.payload.to_bytes())
+        with lock:
+            truths[m.header.seq] = m.header.stamp_ns
+
+    def on_status(s) -> None:
+        m = decode(NodeStatus, s.payload.to_bytes())
+        if m.node == "hil":
+            with lock:
+                status.append(m)
+
+    session = client_session(port)
+    subs = [
+        session.declare_subscriber(topics.key("sim.truth"), on_truth),
+        session.declare_subscriber(topics.wildcard("node.status"), on_status),
+    ]
+    try:
+        assert wait_until(
+            lambda: bool(status) and status[-1].counters.get("slips", 0) >= 5 and len(truths) > 20,
+            60,
+        ), lines
+        for s in subs:
+            s.undeclare()
+    finally:
+        session.close()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    assert proc.returncode == 0, lines
+    last = status[-1]
+    assert last.counters["slipped_ms"] > 0 and last.counters["slips"] >= 5
+    period_ns = int(sim["control_period_s"] * 1e9)
+    with lock:
+        gaps = [truths[k + 1] - truths[k] for k in sorted(truths) if k + 1 in truths]
+    assert gaps and all(g >= period_ns for g in gaps)
+    assert any(g > period_ns for g in gaps)  # a slip moved the stamps on
