@@ -6,7 +6,9 @@ from __future__ import annotations
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 from helpers import client_session, launch, wait_until, write_pipeline
@@ -44,26 +46,50 @@ def in_process() -> tuple[dict[int, bytes], dict[int, SimTruth], HandState]:
     return images, truths, first
 
 
-def test_node_matches_in_process(tmp_path: Path) -> None:
+def _run_hil(
+    tmp_path: Path,
+    hil: dict,
+    on: dict[str, Callable[[Any], None]],
+    done: Callable[[], bool],
+) -> list[str]:
+    """The hil_sim node (`hil`, its port link made here) with the real motor_bridge node
+    on its pty, launched; `on`: key -> callback, subscribed from a client session until
+    `done` (asserted within 60 s); then stopped with SIGINT. The launcher's lines, after
+    its exit status 0 is asserted."""
     link = str(tmp_path / "motors.pty")
-    hil = {"object": "circle", "size": "small", "seed": 3, "port_link": link, "sim": SIM,
+    bridge = {"port": link, "port_wait_s": 30.0}  # the SDK's rx timeout: a loaded machine
+    pipeline, port = write_pipeline(
+        tmp_path,
+        {
+            "hil": {"type": "hil_sim", "params": {**hil, "port_link": link}},
+            "motors": {"type": "motor_bridge", "params": bridge},
+        },
+    )
+    proc = launch(pipeline)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
+    session = client_session(port)
+    subs = [session.declare_subscriber(key, cb) for key, cb in on.items()]
+    try:
+        assert wait_until(done, 60), lines
+        for sub in subs:
+            sub.undeclare()
+    finally:
+        session.close()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    assert proc.returncode == 0, lines
+    return lines
+
+
+def test_node_matches_in_process(tmp_path: Path) -> None:
+    hil = {"object": "circle", "size": "small", "seed": 3, "sim": SIM,
            "exit_on_end": False,
            # the schedule kept however late a frame is, so the stamps below are exact
            "max_lag_frames": 0.0,
            # frame 0 waits until this test's subscribers are surely declared (loaded CI)
            "start_delay_s": 3.0}  # fmt: skip
-    bridge = {"port": link, "port_wait_s": 30.0}  # the SDK's rx timeout: a loaded machine
-    pipeline, port = write_pipeline(
-        tmp_path,
-        {
-            "hil": {"type": "hil_sim", "params": hil},
-            "motors": {"type": "motor_bridge", "params": bridge},
-        },
-    )
     t_start_ns = time.time_ns()
-    proc = launch(pipeline)
-    lines: list[str] = []
-    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
     images: dict[int, Image] = {}
     truths: dict[int, SimTruth] = {}
     states: list[HandState] = []
@@ -77,24 +103,19 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
 
         return on
 
-    session = client_session(port)
-    subs = [
-        session.declare_subscriber(topics.key("camera.color"), keep(images, Image)),
-        session.declare_subscriber(topics.key("sim.truth"), keep(truths, SimTruth)),
-        session.declare_subscriber(
-            topics.key("hand.state"),
-            lambda s: states.append(decode(HandState, s.payload.to_bytes())),
-        ),
-    ]
-    try:
-        assert wait_until(lambda: len([k for k in truths if k > N]) > 0, 60), lines
-        for s in subs:
-            s.undeclare()
-    finally:
-        session.close()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=30)
-    assert proc.returncode == 0, lines
+    def on_state(s) -> None:
+        states.append(decode(HandState, s.payload.to_bytes()))
+
+    lines = _run_hil(
+        tmp_path,
+        hil,
+        {
+            topics.key("camera.color"): keep(images, Image),
+            topics.key("sim.truth"): keep(truths, SimTruth),
+            topics.key("hand.state"): on_state,
+        },
+        lambda: len([k for k in truths if k > N]) > 0,
+    )
     ref_images, ref_truths, ref_first = in_process()
     seqs = sorted(k for k in truths if k <= N)
     assert len(seqs) >= N // 2, (seqs, lines)  # the first few may precede the subscription
@@ -137,20 +158,7 @@ def test_a_simulator_that_cannot_keep_real_time_slows_its_world(tmp_path: Path) 
     render a noisy 848x480 frame in (0.5 ms) makes every frame late. The node counts
     slips, and the stamps of consecutive frames then run further apart than a period
     (the world slowed), rather than falling ever further behind the wall clock."""
-    link = str(tmp_path / "motors.pty")
     sim = {**SIM, "control_period_s": 0.0005}
-    hil = {"port_link": link, "sim": sim, "exit_on_end": False, "start_delay_s": 3.0}
-    bridge = {"port": link, "port_wait_s": 30.0}
-    pipeline, port = write_pipeline(
-        tmp_path,
-        {
-            "hil": {"type": "hil_sim", "params": hil},
-            "motors": {"type": "motor_bridge", "params": bridge},
-        },
-    )
-    proc = launch(pipeline)
-    lines: list[str] = []
-    threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
     truths: dict[int, int] = {}
     status: list[NodeStatus] = []
     lock = threading.Lock()
@@ -166,23 +174,12 @@ def test_a_simulator_that_cannot_keep_real_time_slows_its_world(tmp_path: Path) 
             with lock:
                 status.append(m)
 
-    session = client_session(port)
-    subs = [
-        session.declare_subscriber(topics.key("sim.truth"), on_truth),
-        session.declare_subscriber(topics.wildcard("node.status"), on_status),
-    ]
-    try:
-        assert wait_until(
-            lambda: bool(status) and status[-1].counters.get("slips", 0) >= 5 and len(truths) > 20,
-            60,
-        ), lines
-        for s in subs:
-            s.undeclare()
-    finally:
-        session.close()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=30)
-    assert proc.returncode == 0, lines
+    _run_hil(
+        tmp_path,
+        {"sim": sim, "exit_on_end": False, "start_delay_s": 3.0},
+        {topics.key("sim.truth"): on_truth, topics.wildcard("node.status"): on_status},
+        lambda: bool(status) and status[-1].counters.get("slips", 0) >= 5 and len(truths) > 20,
+    )
     last = status[-1]
     assert last.counters["slipped_ms"] > 0 and last.counters["slips"] >= 5
     period_ns = int(sim["control_period_s"] * 1e9)
