@@ -174,3 +174,14 @@ def test_e2e_bench_breaks_each_answered_frame_into_its_stages() -> None:
     assert abs(total - st["whole_path"]["mean_ms"]) < 0.001 * len(st["stages"])
     if st["incomplete"] == 0:
         assert abs(st["whole_path"]["mean_ms"] - ph["frame_to_command"]["mean_ms"]) < 0.002
+
+
+def test_hil_bench_names_an_unknown_object_before_launching_anything() -> None:
+    p = subprocess.run(
+        [sys.executable, "-m", "beltgrip.bench.hil", "--object", "warp_drive"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2 and "--object: unknown sample 'warp_drive'" in p.stderr
+    assert p.stdout == ""

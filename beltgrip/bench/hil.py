@@ -17,7 +17,10 @@ one JSON object:
 - bridge: cycles, cycle_hz, commands accepted (received) and rejected, cycles_holding;
 - command latency: control.command receipt here minus its stamp (the frame's exposure on
   CLOCK_REALTIME), median and 95th percentile, ms: camera -> perception -> controller;
-- controller phases (counters), launcher exit code.
+- controller phases (counters), launcher exit code;
+- machine_probe: the simulator's held physics measured just before (how fast the machine
+  is now); with --runs, a summary: successes, the p95 range and how many runs had p95
+  within one frame period (the issue's goals), runs with slips.
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ from beltgrip.pipeline import PIPELINES_DIR
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode
 from beltgrip.schemas.messages import HandCommand, NodeStatus, SimTruth
+from beltgrip.sim.objects import ObjectError
+from beltgrip.sim.rules import CONTROL_PERIOD_S
 
 
 def _free_port() -> int:
@@ -183,6 +188,17 @@ def run(
     return out
 
 
+def machine_probe(obj: str) -> dict[str, float]:
+    """How fast this machine is right now, measured before the runs: the simulator's
+    physics holding `obj` still from the start pose (bench/sim.held, 50 frames, one
+    thread). A shared machine's speed can swing 2x within minutes (docs/benchmarks.md),
+    and this run's share of the margin with it, so the figure travels with the runs."""
+    from beltgrip.bench.sim import held
+    from beltgrip.sim.simulator import SimParams
+
+    return held(obj, 50, SimParams())
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--object", default="square")
@@ -198,6 +214,10 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     if args.runs < 1:
         ap.error("--runs must be >= 1")
+    try:
+        probe = machine_probe(args.object)
+    except ObjectError as exc:
+        ap.error(f"--object: {exc}")
     runs = []
     for i in range(args.runs):
         res = run(args.object, args.size, args.timeout_s, not args.no_recorder, args.overlay_every)
@@ -211,14 +231,19 @@ def main(argv: list[str] | None = None) -> None:
             flush=True,
         )
     if args.runs == 1:
-        print(json.dumps(runs[0], indent=2))
+        print(json.dumps({**runs[0], "machine_probe": probe}, indent=2))
         return
     p95 = [r["command_latency_ms"]["p95"] for r in runs if r.get("command_latency_ms")]
+    period_ms = CONTROL_PERIOD_S * 1e3
     summary = {
         "runs": args.runs,
         "successes": sum(r.get("outcome") == "success" for r in runs),
         "outcomes": [r.get("outcome") for r in runs],
         "latency_p95_ms_range": [min(p95), max(p95)] if p95 else None,
+        # the issue's latency goal, run by run: p95 within one frame period
+        "runs_with_p95_within_a_period": sum(x is not None and x <= period_ms for x in p95),
+        "period_ms": round(period_ms, 1),
+        "machine_probe": probe,
         # runs in which the simulator could not keep real time (its world slowed)
         "runs_with_slips": sum(bool(r.get("slips")) for r in runs),
     }
