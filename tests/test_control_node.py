@@ -6,7 +6,7 @@ import signal
 import threading
 from pathlib import Path
 
-from helpers import client_session, launch, wait_matched, wait_until, write_pipeline
+from helpers import client_session, launch, stop_launch, wait_matched, wait_until, write_pipeline
 from test_control_controller import hand_state, observation, rect
 
 from beltgrip.control.controller import Controller, ControllerParams
@@ -107,10 +107,9 @@ def test_node_matches_in_process_and_holds_on_silence(tmp_path: Path) -> None:
             s.undeclare()
     finally:
         session.close()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=20)
+        code = stop_launch(proc, lines)
         reader.join(2)
-    assert proc.returncode == 0, lines
+    assert code == 0, lines
     assert any("rejected bad message" in x for x in lines), lines
 
 

@@ -3,7 +3,6 @@ frames and truth as HilSim with a MotorBridge in-process, and stamps on the bus 
 
 from __future__ import annotations
 
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -11,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from helpers import client_session, launch, wait_until, write_pipeline
+from helpers import client_session, launch, stop_launch, wait_until, write_pipeline
 
 from beltgrip.dynamixel.bridge import MotorBridge
 from beltgrip.dynamixel.bus import SdkBus
@@ -76,9 +75,8 @@ def _run_hil(
             sub.undeclare()
     finally:
         session.close()
-        proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=30)
-    assert proc.returncode == 0, lines
+        code = stop_launch(proc, lines)
+    assert code == 0, lines
     return lines
 
 

@@ -190,7 +190,8 @@ def run(
 
 def machine_probe(obj: str) -> dict[str, float]:
     """How fast this machine is right now, measured before the runs: the simulator's
-    physics holding `obj` still from the start pose (bench/sim.held, 50 frames, one
+    physics holding `obj` (its large sample, whatever the runs' size: a speed probe, not
+    the run's own cost) still from the start pose (bench/sim.held, 50 frames, one
     thread). A shared machine's speed can swing 2x within minutes (docs/benchmarks.md),
     and this run's share of the margin with it, so the figure travels with the runs."""
     from beltgrip.bench.sim import held
