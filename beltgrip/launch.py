@@ -178,7 +178,14 @@ class Launcher:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
-            start_new_session=True,
+            # Its own process group, so a Ctrl-C at the terminal reaches the launcher
+            # alone (it stops the nodes in rank order), but the launcher's session: Linux
+            # groups CPU time by session (autogroups, on by default), and a node in its
+            # own session competes as a whole group, whatever its own priority. The
+            # recorder's idle class then held a woken loop thread off the core for up to
+            # a 3 ms slice (hop p99 2.4-3.5 ms against 0.8-1.1 ms in one session; the e2e
+            # bench, docs/benchmarks.md).
+            process_group=0,
             preexec_fn=_child_setup,
             env=env,
         )

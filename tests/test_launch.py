@@ -89,14 +89,29 @@ def test_ctrl_c_stops_every_node_within_5_s(tmp_path: Path) -> None:
             "cam": {"type": "test_pattern", "params": {"count": 100000, "rate_hz": 30}},
         },
     )
-    proc = launch(pipeline)
+    # as a shell runs it: a job in its own process group, to which the terminal's Ctrl-C
+    # goes as a whole
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "beltgrip.cli", "launch", str(pipeline)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        process_group=0,
+    )
     lines, reader = _collect(proc)
     from helpers import wait_until
 
     assert wait_until(lambda: len(_pids(lines)) == 3, 20), lines
-    assert wait_until(lambda: any("probe |" in x for x in lines) or True, 1)
     pids = _pids(lines)
-    proc.send_signal(signal.SIGINT)
+    for name, pid in pids.items():
+        # out of the job's group (the launcher stops them in rank order, below), but in
+        # its session: Linux shares CPU time out per session first (autogroups), so a
+        # node in a session of its own would make a background node's idle class
+        # meaningless (beltgrip/launch.py)
+        assert os.getpgid(pid) == pid, name
+        assert os.getsid(pid) == os.getsid(proc.pid), name
+    os.killpg(proc.pid, signal.SIGINT)
     proc.wait(timeout=5)
     reader.join(2)
     assert not [n for n, p in pids.items() if _alive(p)], lines

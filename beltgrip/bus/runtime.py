@@ -527,10 +527,10 @@ def lower_priority() -> None:
     there is none; the threads it starts afterwards (Zenoh's, the node's) inherit it.
 
     Idle rather than nice 19: a normal thread that wakes preempts a SCHED_IDLE one at
-    once, where a nice-19 one may keep its slice; the e2e bench measured no difference
-    between the two on two cores (what the recorder still costs the loop there is its
-    share of the caches and memory, not CPU slices: docs/benchmarks.md), so this is for
-    busier machines. A failure is logged, not fatal: the node still runs."""
+    once, where a nice-19 one may keep its slice. Either holds only against threads of
+    the same session: Linux shares the CPU out between sessions first (autogroups), so
+    the launcher keeps its nodes in its own session (beltgrip/launch.py). A failure is
+    logged, not fatal: the node still runs."""
     try:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
         return
