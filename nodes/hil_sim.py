@@ -24,7 +24,7 @@ instead (a "slip"): the schedule, and the stamps with it, move on by the excess,
 frame is stamped further in the past than that. Falling further behind would stamp every
 frame, and so every command's deadline, ever further in the past, and the bridge would
 hold the hand for the simulator's slowness, which the real world never has. Slips are
-counted (`slips`, `slipped_ms`): a run with slips ran its world slower than real time.
+counted (`slips`, `slipped_us`): a run with slips ran its world slower than real time.
 
 Stamps (`bus_clock`): true (default) puts every header's stamp_ns on the bus time base,
 CLOCK_REALTIME (the capture node's, beltgrip.capture.timing): frame k's stamp is the wall
@@ -136,7 +136,7 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
             if params.bus_clock:
                 frames.offset_ns += slip_ns
             ctx.count("slips")
-            ctx.count("slipped_ms", round(slip * 1e3))
+            ctx.count("slipped_us", round(slip * 1e6))  # a slip is often under 1 ms
         late = time.monotonic() - due
         if late > period:
             ctx.count("late_frames")

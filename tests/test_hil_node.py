@@ -179,7 +179,7 @@ def test_a_simulator_that_cannot_keep_real_time_slows_its_world(tmp_path: Path) 
         lambda: bool(status) and status[-1].counters.get("slips", 0) >= 5 and len(truths) > 20,
     )
     last = status[-1]
-    assert last.counters["slipped_ms"] > 0 and last.counters["slips"] >= 5
+    assert last.counters["slipped_us"] > 0 and last.counters["slips"] >= 5
     period_ns = int(sim["control_period_s"] * 1e9)
     with lock:
         gaps = [truths[k + 1] - truths[k] for k in sorted(truths) if k + 1 in truths]

@@ -162,7 +162,7 @@ def run(
             "late_frames": hil.counters.get("late_frames", 0) if hil else None,
             # the world ran slower than real time (nodes/hil_sim.py): how often, how long
             "slips": hil.counters.get("slips", 0) if hil else None,
-            "slipped_s": round(hil.counters.get("slipped_ms", 0) / 1e3, 2) if hil else None,
+            "slipped_s": round(hil.counters.get("slipped_us", 0) / 1e6, 2) if hil else None,
             "frame_ms": round(hil.gauges.get("frame_ms", math.nan), 2) if hil else None,
             "bridge": {
                 "cycles": br.counters.get("cycles"),
