@@ -61,14 +61,16 @@ def write_pipeline(
     return path, port
 
 
-def launch(pipeline: Path, *args: str) -> subprocess.Popen[str]:
-    """`beltgrip launch` as a child process (stdout and stderr merged, text)."""
+def launch(pipeline: Path, *args: str, **popen: Any) -> subprocess.Popen[str]:
+    """`beltgrip launch` as a child process (stdout and stderr merged, text); `popen`
+    goes to Popen (process_group=0: as a shell starts a job)."""
     return subprocess.Popen(
         [sys.executable, "-m", "beltgrip.cli", "launch", str(pipeline), *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        **popen,
     )
 
 

@@ -185,3 +185,22 @@ def test_hil_bench_names_an_unknown_object_before_launching_anything() -> None:
     )
     assert p.returncode == 2 and "--object: unknown sample 'warp_drive'" in p.stderr
     assert p.stdout == ""
+
+
+def test_perception_bench_times_the_search_window_it_tracked() -> None:
+    """The segmentation of each frame's search window is timed beside the whole step: the
+    windows are the ones the step used (the workspace first, then the tracked box), so the
+    window is a part of the frame and every frame finds the object."""
+    cmd = [sys.executable, "-m", "beltgrip.bench.perception", "--frames", "12"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    doc = json.loads(p.stdout)
+    assert doc["found"] == 12
+    # the workspace alone is half the frame (the hand file's belts and finger span): a
+    # median well below that is the tracked box
+    assert 0 < doc["window_area_of_frame_p50"] < 0.4
+    assert doc["window_segmentation"]["p50_ms"] > 0
+    rows = report.table_rows(
+        {"sections": {"perception": {"ok": True, "result": doc}}, "targets": {}}
+    )
+    assert any(r[0] == "  of which segmenting the window, p50" for r in rows)

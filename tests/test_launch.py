@@ -91,14 +91,7 @@ def test_ctrl_c_stops_every_node_within_5_s(tmp_path: Path) -> None:
     )
     # as a shell runs it: a job in its own process group, to which the terminal's Ctrl-C
     # goes as a whole
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "beltgrip.cli", "launch", str(pipeline)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        process_group=0,
-    )
+    proc = launch(pipeline, process_group=0)
     lines, reader = _collect(proc)
     from helpers import wait_until
 

@@ -7,6 +7,9 @@ Frames: a sample turning through a revolution, rendered by the simulator's camer
 "baseline" runs the same steps without a region of interest or tracking window: HSV of
 the whole frame, object and marker masks, external contours, moments, Douglas-Peucker,
 convex hull, extreme vertices, marker centroid, conversion to mm.
+Beside them, `window_segmentation`: the masks and outer contour alone on each frame's
+search window (the one the step used), the share of a frame that scales with pixels; the
+rest of the step is the outline's analysis (contacts, sub-pixel edges, projection).
 Prints JSON: p50/p99/mean ms of each and the ratio of the medians.
 Usage: python -m beltgrip.bench.perception [--frames 300] [--sample square] [--mode color]
 """
@@ -25,7 +28,7 @@ from beltgrip.bench import cpu_model, pin_to_one_core
 from beltgrip.bench.perception_accuracy import camera_info
 from beltgrip.hand import load_hand
 from beltgrip.perception.pipeline import Perception, PerceptionParams, image_array
-from beltgrip.perception.segmentation import hsv_mask
+from beltgrip.perception.segmentation import hsv_mask, object_contour
 from beltgrip.schemas.messages import Header, Image
 from beltgrip.sim.camera import Camera
 from beltgrip.sim.objects import sample
@@ -48,6 +51,18 @@ def baseline(color: Image, params: PerceptionParams, mm_per_px: float) -> tuple:
     mk = (mm["m10"] / mm["m00"], mm["m01"] / mm["m00"])
     theta = math.atan2(-(mk[1] - cen[1]), mk[0] - cen[0])
     return cen, left, right, theta
+
+
+def _segment_window(
+    p: Perception, color: Image, win: tuple[int, int, int, int], params, mm_px: float
+) -> float:
+    """Seconds to segment `color` in `win` as Perception.step does (masks, outer contour)."""
+    x0, y0, x1, y1 = win
+    bgr = image_array(color, "bgr8")
+    t0 = time.perf_counter()
+    obj, _, _ = p.masks(bgr[y0:y1, x0:x1])
+    object_contour(obj, params.min_area_mm2 / mm_px**2, params.ambiguity_ratio)
+    return time.perf_counter() - t0
 
 
 def _stats(ts: list[float]) -> dict:
@@ -94,8 +109,9 @@ def main(argv: list[str] | None = None) -> int:
         p.step(f, info)
         baseline(f, params, mm_px)
     p.reset()
-    t_ours, t_base, found = [], [], 0
+    t_ours, t_base, found, windows = [], [], 0, []
     for f in frames:
+        windows.append(p.search_window)  # after the warm-up: the ROI, then tracked
         t0 = time.perf_counter()
         o = p.step(f, info)
         t1 = time.perf_counter()
@@ -105,6 +121,9 @@ def main(argv: list[str] | None = None) -> int:
         t_base.append(t2 - t1)
         found += o.found
     ours, base = _stats(t_ours), _stats(t_base)
+    pairs = list(zip(frames, windows, strict=True))
+    win = _stats([_segment_window(p, f, w, params, mm_px) for f, w in pairs])
+    area = [(w[2] - w[0]) * (w[3] - w[1]) / (f.width * f.height) for f, w in pairs]
     out = {
         "frames": a.frames,
         "found": found,
@@ -117,6 +136,11 @@ def main(argv: list[str] | None = None) -> int:
         "perception": ours,
         "baseline_full_frame": base,
         "speedup_p50": round(base["p50_ms"] / ours["p50_ms"], 2),
+        # the segmentation alone (HSV, masks, outer contour) of each frame's search window:
+        # what perception's pixels cost, whatever is done with the outline afterwards
+        "window_segmentation": win,
+        "window_area_of_frame_p50": round(float(np.median(area)), 3),
+        "window_segmentation_vs_baseline_p50": round(win["p50_ms"] / base["p50_ms"], 3),
     }
     print(json.dumps(out, indent=1))
     return 0

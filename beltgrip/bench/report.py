@@ -136,6 +136,15 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                 f"plain OpenCV {b['p50_ms']:.3f} / {b['p99_ms']:.3f} ({p['speedup_p50']}x)",
             )
         )
+        if w := p.get("window_segmentation"):
+            rows.append(
+                (
+                    "  of which segmenting the window, p50",
+                    f"{w['p50_ms']:.3f}",
+                    f"{p['window_segmentation_vs_baseline_p50']}x plain OpenCV; window "
+                    f"{p['window_area_of_frame_p50']:.0%} of the frame",
+                )
+            )
     if c := s.get("controller"):
         for m, v in c.get("contour_200", {}).items():
             rows.append(

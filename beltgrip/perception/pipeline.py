@@ -247,6 +247,7 @@ class Perception:
         self.hand = hand or load_hand()
         self._proj_key: CameraInfo | None = None
         self._proj: Projection | None = None
+        self._roi: Window | None = None  # the workspace in pixels, with the projection
         self.last_projection: Projection | None = None  # of the last step (the overlay's)
         p = self.params
         self._contacts = ct.ContactTracker(
@@ -287,7 +288,16 @@ class Perception:
             )
         return win
 
-    def _mask(
+    @property
+    def search_window(self) -> Window | None:
+        """Where the next frame is segmented: the tracking window, or the whole workspace
+        (None before the first frame's camera info). The perception bench times the
+        segmentation of this window alone, the part of a frame that scales with pixels."""
+        if self.params.track and self._window is not None:
+            return self._window
+        return self._roi
+
+    def masks(
         self, crop: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, AutoThresholds] | None]:
         """(object mask, marker mask, automatic mode's (chroma, thresholds) or None) of a
@@ -340,10 +350,10 @@ class Perception:
         px2 = proj.mm_per_px**2
         min_area_px = p.min_area_mm2 / px2
 
-        win = self._window if (p.track and self._window is not None) else self._roi
+        win = self.search_window
         while True:
             x0, y0, x1, y1 = win
-            obj_mask, marker_mask, auto = self._mask(bgr[y0:y1, x0:x1])
+            obj_mask, marker_mask, auto = self.masks(bgr[y0:y1, x0:x1])
             try:
                 blob = object_contour(obj_mask, min_area_px, p.ambiguity_ratio)
                 if blob.touches_border:
