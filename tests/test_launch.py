@@ -93,25 +93,29 @@ def test_ctrl_c_stops_every_node_within_5_s(tmp_path: Path) -> None:
     # goes as a whole
     proc = launch(pipeline, process_group=0)
     lines, reader = _collect(proc)
-    from helpers import wait_until
+    from helpers import stop_launch, wait_until
 
-    assert wait_until(lambda: len(_pids(lines)) == 3, 20), lines
-    pids = _pids(lines)
-    for name, pid in pids.items():
-        # out of the job's group (the launcher stops them in rank order, below), but in
-        # its session: Linux shares CPU time out per session first (autogroups), so a
-        # node in a session of its own would make a background node's idle class
-        # meaningless (beltgrip/launch.py)
-        assert os.getpgid(pid) == pid, name
-        assert os.getsid(pid) == os.getsid(proc.pid), name
-    os.killpg(proc.pid, signal.SIGINT)
-    proc.wait(timeout=5)
-    reader.join(2)
+    try:
+        assert wait_until(lambda: len(_pids(lines)) == 3, 20), lines
+        pids = _pids(lines)
+        where = {name: (os.getpgid(pid), os.getsid(pid)) for name, pid in pids.items()}
+        session = os.getsid(proc.pid)
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=5)
+    finally:
+        if proc.poll() is None:  # a failed step above must not leave the pipeline running
+            stop_launch(proc, lines, timeout_s=10)
+        reader.join(2)
     assert not [n for n, p in pids.items() if _alive(p)], lines
     assert proc.returncode == 0, lines
     # sources stop before the router
     order = [x for x in lines if "SIGINT: stopping" in x]
     assert order and "router" in order[-1], lines
+    # each node out of the job's group (the launcher stops them in rank order, above) but
+    # in its session: Linux shares CPU time out per session first (autogroups), so a node
+    # in a session of its own would make a background node's idle class meaningless
+    # (beltgrip/launch.py)
+    assert where == {name: (pid, session) for name, pid in pids.items()}, where
 
 
 def test_bad_pipeline_file_names_the_field(tmp_path: Path) -> None:
