@@ -94,6 +94,17 @@ def test_failed_section_is_reported_not_fatal(monkeypatch) -> None:
     assert any(r[0] == "io: FAILED" for r in report.table_rows(doc))
 
 
+def test_a_section_cut_by_the_budget_says_so(monkeypatch) -> None:
+    """Cut short by what is left of the run's budget, not its own limit: the error says
+    which, so the user raises --budget-s rather than suspecting the section."""
+    argv = [sys.executable, "-c", "import time; time.sleep(60)"]
+    slow = suite.Section("io", "a child that outlasts the budget", lambda k: argv, 100)
+    monkeypatch.setitem(suite.SECTIONS, "io", slow)
+    doc = suite.run_suite(["io"], scale=1.0, budget_s=6.0, progress=None)
+    sec = doc["sections"]["io"]
+    assert sec["ok"] is False and "raise --budget-s" in sec["error"], sec
+
+
 def test_parse_json_output_skips_leading_lines() -> None:
     assert suite.parse_json_output('log line\n{"a": [1, 2]}\n') == {"a": [1, 2]}
     assert suite.parse_json_output("[1]") == [1]

@@ -174,13 +174,15 @@ def run_section(sec: Section, scale: float, time_left_s: float) -> dict[str, Any
     A child that prints only {"skipped": why} could not run here (an optional section
     whose dependency is missing): ok, with `skipped` and no `result`."""
     argv = sec.argv(scale)
-    limit = max(5.0, min(sec.timeout_s * max(scale, 0.2) + 30.0, time_left_s))
+    own = sec.timeout_s * max(scale, 0.2) + 30.0
+    limit = max(5.0, min(own, time_left_s))
     t0 = time.monotonic()
     rec: dict[str, Any] = {"what": sec.what, "command": " ".join(["python"] + argv[1:])}
     try:
         p = subprocess.run(argv, capture_output=True, text=True, timeout=limit)
     except subprocess.TimeoutExpired:
-        rec.update(ok=False, error=f"did not finish within {limit:.0f} s")
+        why = "" if limit >= own else " (what was left of the run's budget: raise --budget-s)"
+        rec.update(ok=False, error=f"did not finish within {limit:.0f} s{why}")
         rec["wall_s"] = round(time.monotonic() - t0, 1)
         return rec
     rec["wall_s"] = round(time.monotonic() - t0, 1)
