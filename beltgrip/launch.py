@@ -183,7 +183,7 @@ class Launcher:
             # groups CPU time by session (autogroups, on by default), and a node in its
             # own session competes as a whole group, whatever its own priority. The
             # recorder's idle class then held a woken loop thread off the core for up to
-            # a 3 ms slice (hop p99 2.4-3.5 ms against 0.8-1.1 ms in one session; the e2e
+            # a 3 ms slice (hops p99 2.1-3.8 ms against 0.7-1.7 ms in one session; the e2e
             # bench, docs/benchmarks.md).
             process_group=0,
             preexec_fn=_child_setup,

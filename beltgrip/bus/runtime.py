@@ -529,7 +529,7 @@ def lower_priority() -> None:
     Idle rather than nice 19: a normal thread that wakes preempts a SCHED_IDLE one at
     once, where a nice-19 one may keep its slice. Either holds only against threads of
     the same session: Linux shares the CPU out between sessions first (autogroups), so
-    the launcher keeps its nodes in its own session (beltgrip/launch.py). A failure is
+    the launcher keeps every node in the launcher's session (beltgrip/launch.py). A failure is
     logged, not fatal: the node still runs."""
     try:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
