@@ -28,7 +28,7 @@ from beltgrip.bench import cpu_model, pin_to_one_core
 from beltgrip.bench.perception_accuracy import camera_info
 from beltgrip.hand import load_hand
 from beltgrip.perception.pipeline import Perception, PerceptionParams, image_array
-from beltgrip.perception.segmentation import hsv_mask, object_contour
+from beltgrip.perception.segmentation import hsv_mask
 from beltgrip.schemas.messages import Header, Image
 from beltgrip.sim.camera import Camera
 from beltgrip.sim.objects import sample
@@ -53,15 +53,12 @@ def baseline(color: Image, params: PerceptionParams, mm_per_px: float) -> tuple:
     return cen, left, right, theta
 
 
-def _segment_window(
-    p: Perception, color: Image, win: tuple[int, int, int, int], params, mm_px: float
-) -> float:
-    """Seconds to segment `color` in `win` as Perception.step does (masks, outer contour)."""
+def _segment_window(p: Perception, color: Image, win: tuple[int, int, int, int]) -> float:
+    """Seconds to segment `color` in `win` as Perception.step does (Perception.segment)."""
     x0, y0, x1, y1 = win
     bgr = image_array(color, "bgr8")
     t0 = time.perf_counter()
-    obj, _, _ = p.masks(bgr[y0:y1, x0:x1])
-    object_contour(obj, params.min_area_mm2 / mm_px**2, params.ambiguity_ratio)
+    p.segment(bgr[y0:y1, x0:x1])
     return time.perf_counter() - t0
 
 
@@ -122,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         found += o.found
     ours, base = _stats(t_ours), _stats(t_base)
     pairs = list(zip(frames, windows, strict=True))
-    win = _stats([_segment_window(p, f, w, params, mm_px) for f, w in pairs])
+    win = _stats([_segment_window(p, f, w) for f, w in pairs])
     area = [(w[2] - w[0]) * (w[3] - w[1]) / (f.width * f.height) for f, w in pairs]
     out = {
         "frames": a.frames,

@@ -56,6 +56,12 @@ def _get(d: Any, *path: str) -> Any:
     return d
 
 
+def _unanswered(phase: dict[str, Any]) -> int:
+    """A phase's frames without a command: `lost_at_controller` counts every one, those
+    lost at perception too (so the two are never added)."""
+    return phase["lost_at_controller"]
+
+
 def _versus_floor(e2e: dict[str, Any] | None, key: str) -> dict[str, Any]:
     """The 90 fps path against the in-process floor `key` of the same run."""
     ph = _get(e2e, "phases", "90fps")
@@ -63,7 +69,7 @@ def _versus_floor(e2e: dict[str, Any] | None, key: str) -> dict[str, Any]:
     if e2e is None or ph is None or fl is None or not ph["frame_to_command"].get("n"):
         return {"value": None, "met": None}
     f = ph["frame_to_command"]
-    lost = ph["lost_at_controller"]  # every frame without a command, perception's too
+    lost = _unanswered(ph)
     rec_lost = e2e.get("lost_at_recorder")
     return {
         "value": {
@@ -159,7 +165,7 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
             f = ph["frame_to_command"]
             fl = _get(e, "floor_in_process", name, "with_codec") or {}
             paced = _get(e, "floor_in_process", name, "paced_with_codec") or {}
-            lost = ph["lost_at_controller"]  # every frame without a command, perception's too
+            lost = _unanswered(ph)
             rows.append(
                 (
                     f"e2e {name} ms p50 / p99 / max, lost",
@@ -184,7 +190,7 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
         }
         for name, ph in d["phases"].items():
             f = ph["frame_to_command"]
-            lost = ph["lost_at_controller"]  # every frame without a command, perception's too
+            lost = _unanswered(ph)
             besides = []
             for label, phases in ours.items():
                 o = _get(phases, name, "frame_to_command") or {}

@@ -40,6 +40,7 @@ from beltgrip.perception.projection import (
 )
 from beltgrip.perception.segmentation import (
     AutoThresholds,
+    Blob,
     HsvRange,
     SegmentationError,
     auto_mask,
@@ -297,7 +298,20 @@ class Perception:
             return self._window
         return self._roi
 
-    def masks(
+    def segment(
+        self, crop: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, AutoThresholds] | None, Blob]:
+        """(object mask, marker mask, automatic mode's (chroma, thresholds) or None, the
+        object's outer contour) of a BGR crop: the part of a frame that scales with its
+        pixels, which the perception bench also times alone. Needs the projection of a
+        first step (the minimum area is in mm); raises SegmentationError."""
+        if self._proj is None:
+            raise RuntimeError("segment() needs a first step's camera info (the projection)")
+        obj, marker, auto = self._masks(crop)
+        min_area_px = self.params.min_area_mm2 / self._proj.mm_per_px**2
+        return obj, marker, auto, object_contour(obj, min_area_px, self.params.ambiguity_ratio)
+
+    def _masks(
         self, crop: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, AutoThresholds] | None]:
         """(object mask, marker mask, automatic mode's (chroma, thresholds) or None) of a
@@ -348,14 +362,12 @@ class Perception:
         bgr = image_array(color, "bgr8")
         proj = self._nominal_projection(info)
         px2 = proj.mm_per_px**2
-        min_area_px = p.min_area_mm2 / px2
 
         win = self.search_window
         while True:
             x0, y0, x1, y1 = win
-            obj_mask, marker_mask, auto = self.masks(bgr[y0:y1, x0:x1])
             try:
-                blob = object_contour(obj_mask, min_area_px, p.ambiguity_ratio)
+                obj_mask, marker_mask, auto, blob = self.segment(bgr[y0:y1, x0:x1])
                 if blob.touches_border:
                     raise SegmentationError("object touches the border of the region of interest")
                 break
