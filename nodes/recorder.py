@@ -24,7 +24,12 @@ from beltgrip.bus.runtime import NodeContext
 from beltgrip.recording.mcap_writer import WriterError, WriterOptions
 from beltgrip.recording.provenance import provenance
 from beltgrip.recording.reader import TopicFilter
-from beltgrip.recording.recorder import Recorder, RecorderOptions, TopicStats
+from beltgrip.recording.recorder import (
+    DEFAULT_CPU_SHARE,
+    Recorder,
+    RecorderOptions,
+    TopicStats,
+)
 from beltgrip.schemas import topics
 
 STOP_RANK = 8  # after every node it records, before the router (9)
@@ -45,6 +50,10 @@ class Params(msgspec.Struct, forbid_unknown_fields=True):
     compression_level: int = WriterOptions().compression_level
     zstd_hash_log: int = WriterOptions().zstd_hash_log  # 0: the level's own
     compression_threads: int = 0
+    # The most of one core the recorder may spend; over it, chunks are stored as they are
+    # (recording/cpu_share.py) and `beltgrip compress` makes the file smaller afterwards.
+    # The core count or more: every chunk compressed, whatever it costs.
+    cpu_share: float = DEFAULT_CPU_SHARE
     chunk_size_mb: float = 4.0
     chunk_duration_s: float = 0.5  # what a kill -9 can lose at most (plus the queue)
     split_size_mb: float = 0.0  # 0: one file
@@ -89,6 +98,7 @@ def recorder_options(params: Params) -> RecorderOptions:
         split_bytes=int(params.split_size_mb * mb) if params.split_size_mb > 0 else None,
         split_duration_s=params.split_duration_s if params.split_duration_s > 0 else None,
         queue_bytes=int(params.queue_mb * mb),
+        cpu_share=params.cpu_share,
         on_full="drop",  # a bus subscriber never waits (see Params.queue_mb)
     )
 

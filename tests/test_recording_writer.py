@@ -13,12 +13,20 @@ from mcap.stream_reader import StreamReader
 from test_recording_data import hand_state, image, session
 
 from beltgrip.recording.mcap_writer import WRITE_SLICE_BYTES, WriterError, WriterOptions
-from beltgrip.recording.recorder import Recorder, RecorderOptions, split_path
+from beltgrip.recording.recorder import (
+    STORED_BEHIND,
+    STORED_OVER_SHARE,
+    Recorder,
+    RecorderOptions,
+    split_path,
+)
 from beltgrip.schemas import topics
 
 
 def _record(path: Path, msgs, **opts) -> object:
-    rec = Recorder(path, options=RecorderOptions(**opts))
+    """Record `msgs`; with no CPU share unless one is given: in this process the share
+    would count the test's own CPU, which the recorder node's process does not have."""
+    rec = Recorder(path, options=RecorderOptions(**{"cpu_share": None, **opts}))
     for key, data, t in msgs:
         rec.receive(key, data, t)
     return rec.close()
@@ -203,7 +211,8 @@ def test_a_recorder_behind_stores_chunks_uncompressed_and_loses_nothing(tmp_path
     small = {"writer": WriterOptions(compression="zstd", chunk_size_bytes=2000)}
     summary = _record(behind, msgs, spill_bytes=1, **small)  # always "behind"
     assert summary.error == "" and summary.uncompressed_chunks > 0
-    assert any("stored uncompressed" in line for line in summary.lines())
+    assert summary.stored_chunks == {STORED_BEHIND: summary.uncompressed_chunks}
+    assert any("stored uncompressed to catch up" in line for line in summary.lines())
     with open(behind, "rb") as f:
         reader = mcap.reader.make_reader(f)
         chunks = [c.compression for c in reader.get_summary().chunk_indexes]
@@ -217,3 +226,33 @@ def test_a_recorder_behind_stores_chunks_uncompressed_and_loses_nothing(tmp_path
     with open(on_time, "rb") as f:
         reader = mcap.reader.make_reader(f)
         assert {c.compression for c in reader.get_summary().chunk_indexes} == {"zstd"}
+
+
+def _chunk_compressions(path: Path) -> list[str]:
+    with open(path, "rb") as f:
+        return [c.compression for c in mcap.reader.make_reader(f).get_summary().chunk_indexes]
+
+
+def test_a_recorder_over_its_cpu_share_stores_chunks_and_loses_nothing(tmp_path: Path) -> None:
+    """Over its share of a core, the recorder stores chunks as they are (counted apart
+    from the chunks stored to catch up, and named in the summary with the tool that
+    compresses afterwards); within it, it compresses. Every message is read back either
+    way."""
+    msgs = session(60)
+    small = {"writer": WriterOptions(compression="zstd", chunk_size_bytes=2000)}
+    over = tmp_path / "over.mcap"
+    summary = _record(over, msgs, cpu_share=1e-9, **small)  # spent at once
+    n = summary.uncompressed_chunks
+    assert summary.error == "" and n == len(_chunk_compressions(over)) > 1
+    assert summary.stored_chunks == {STORED_OVER_SHARE: n}
+    assert any("`beltgrip compress`" in line for line in summary.lines())
+    with open(over, "rb") as f:
+        got = [
+            (ch.topic, m.data, m.log_time)
+            for _, ch, m in mcap.reader.make_reader(f).iter_messages()
+        ]
+    assert got == msgs
+
+    within = tmp_path / "within.mcap"
+    summary = _record(within, msgs, cpu_share=1e6, **small)  # far more than any machine has
+    assert summary.stored_chunks == {} and set(_chunk_compressions(within)) == {"zstd"}

@@ -31,7 +31,7 @@ import numpy as np
 
 from beltgrip.hand import load_hand
 from beltgrip.recording.mcap_writer import WriterError, WriterOptions
-from beltgrip.recording.recorder import Recorder, RecorderOptions
+from beltgrip.recording.recorder import DEFAULT_CPU_SHARE, Recorder, RecorderOptions
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import encode
 from beltgrip.schemas.messages import Header, Image
@@ -53,8 +53,8 @@ COMPARED: tuple[tuple[str, int, int], ...] = (
     ("none", 0, 0),
 )
 # The recorder may use at most this much of one core at 90 fps colour + depth (issue 20:
-# two cores, and the loop's nodes need the rest).
-BUDGET_CORE_FRACTION = 0.30
+# two cores, and the loop's nodes need the rest): the recorder's own default share.
+BUDGET_CORE_FRACTION = DEFAULT_CPU_SHARE
 
 
 def frames(kind: str, w: int, h: int, n: int = 8) -> list[tuple[Image, Image]]:
@@ -85,6 +85,7 @@ def run(
     paced: bool,
     level: int = DEFAULT_LEVEL,
     hash_log: int = DEFAULT_HASH_LOG,
+    cpu_share: float | None = BUDGET_CORE_FRACTION,
 ) -> dict:
     cam = load_hand().camera
     pool = frames(kind, cam.width, cam.height)
@@ -96,7 +97,7 @@ def run(
             compression_level=level,
             zstd_hash_log=hash_log,
         )
-        rec = Recorder(path, options=RecorderOptions(writer=opts))
+        rec = Recorder(path, options=RecorderOptions(writer=opts, cpu_share=cpu_share))
         n = int(seconds * fps)
         late = 0
         producer_cpu_s = 0.0
@@ -137,7 +138,9 @@ def run(
         "compression": compression,
         "level": level,
         "zstd_hash_log": hash_log if compression == "zstd" else None,
+        "cpu_share": cpu_share,
         "uncompressed_chunks": summary.uncompressed_chunks,
+        "stored_chunks": summary.stored_chunks,
         "paced_fps": fps if paced else None,
         "frames": n,
         "seconds_to_produce": round(t_produced, 3),
@@ -188,7 +191,8 @@ def main(argv: list[str] | None = None) -> None:
     doc = {"cpu_count": os.cpu_count(), "runs": results}
     if not a.no_compare:
         compared = [
-            run("noisy", a.seconds, fps, c, paced=True, level=lv, hash_log=hl)
+            # each compression's own cost: no share, every chunk compressed
+            run("noisy", a.seconds, fps, c, paced=True, level=lv, hash_log=hl, cpu_share=None)
             for c, lv, hl in COMPARED
         ]
         keys = ("compression", "level", "zstd_hash_log", "compression_ratio", "file_MB_s", "lost")

@@ -214,10 +214,17 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
             rows.append(
                 (
                     f"recorder {run['images']} {'90 fps' if run['paced_fps'] else 'unpaced'}"
-                    " lost, MB/s, CPU",
+                    " lost, MB/s, ratio, CPU",
                     f"{run['lost']}, file {run['file_MB_s']} (in {run['input_MB_s']}), "
+                    f"{run['compression_ratio']}x, "
                     f"{run['cpu_s'] / run['seconds_incl_close'] * 100:.0f}% of a core",
-                    f"raw disk {raw} MB/s (write+fsync)" if raw else "",
+                    "; ".join(
+                        [f"raw disk {raw} MB/s (write+fsync)"] * bool(raw)
+                        + [
+                            f"{n} chunks stored {why}"
+                            for why, n in sorted(run.get("stored_chunks", {}).items())
+                        ]
+                    ),
                 )
             )
         budget = r.get("budget_core_fraction")

@@ -27,6 +27,7 @@ import sys
 from beltgrip.commands._args import process_node_name
 from beltgrip.hand import ConfigError
 from beltgrip.recording.cli_common import add_bus_arguments, bus_from_args
+from beltgrip.recording.recorder import DEFAULT_CPU_SHARE
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -56,6 +57,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=1,
         help="zstd/lz4 level (1: fast enough for 90 fps colour + depth)",
+    )
+    parser.add_argument(
+        "--cpu-share",
+        type=float,
+        default=DEFAULT_CPU_SHARE,
+        metavar="CORES",
+        help="the most of one core the recorder may spend (default %(default)s); over it, "
+        "chunks are stored uncompressed and `beltgrip compress` shrinks the file afterwards",
     )
     parser.add_argument("--chunk-size-mb", type=float, default=4.0)
     parser.add_argument(
@@ -102,6 +111,9 @@ def main(args: argparse.Namespace) -> int:
     from beltgrip.bus.runtime import run_node
     from beltgrip.nodes import recorder
 
+    if not args.cpu_share > 0:
+        print(f"beltgrip record: --cpu-share must be > 0, got {args.cpu_share}", file=sys.stderr)
+        return 2
     try:
         choice = bus_from_args(args)
         params = recorder.Params(
@@ -110,6 +122,7 @@ def main(args: argparse.Namespace) -> int:
             exclude=args.exclude,
             compression=args.compression,
             compression_level=args.compression_level,
+            cpu_share=args.cpu_share,
             chunk_size_mb=args.chunk_size_mb,
             chunk_duration_s=args.chunk_duration,
             split_size_mb=args.split_size_mb,

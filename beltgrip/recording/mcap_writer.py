@@ -79,9 +79,10 @@ class WriterOptions:
     # figures are in docs/benchmarks.md): zstd 1 has the best ratio of those compared
     # (2.5x on noisy 848x480 colour + depth) for no more CPU than the faster modes, whose
     # ratio is 1.4-1.5x (zstd's negative levels and lz4 store the literals as they are,
-    # and in a noisy image nearly every byte is a literal). Storing uncompressed takes
-    # less CPU but writes 2.5x the bytes, and cost the 90 fps loop more (e2e p99 ~11 ms
-    # against ~7.5 ms) than compressing did.
+    # and in a noisy image nearly every byte is a literal). The recorder compresses only
+    # within its share of a core (RecorderOptions.cpu_share) and stores the rest: with
+    # one session for the whole pipeline, storing and compressing gave the 90 fps loop
+    # the same latency (docs/benchmarks.md, the evening of 2026-12-24).
     compression: Compression = "zstd"
     compression_level: int = 1
     # zstd's match-finder table, for camera images (0: the level's own). Sensor noise
@@ -152,10 +153,11 @@ class McapWriter:
         self.options = options or WriterOptions()
         self._on_chunk_written = on_chunk_written
         self._comp_name, self._compress = _compressor(self.options)
-        # True while the recorder is behind: chunks are stored as they are (see
-        # Recorder._run), at the disk's speed instead of the compressor's
-        self.store_uncompressed = False
-        self.uncompressed_chunks = 0
+        # Why the next chunk is stored as it is, "" to compress it: set by the recorder
+        # (Recorder._choose_storage) while it is behind, at the disk's speed instead of
+        # the compressor's, or while its CPU share is spent. Counted per reason.
+        self.store_reason = ""
+        self.stored_chunks: collections.Counter[str] = collections.Counter()
         try:
             self._f: BinaryIO = open(self.path, "wb")  # noqa: SIM115 (closed in close())
         except OSError as exc:
@@ -287,9 +289,9 @@ class McapWriter:
         self._parts.clear()
         counts, self._chunk_counts = self._chunk_counts, {}
         crc = zlib.crc32(records)
-        if self.store_uncompressed and self._comp_name:
+        if self.store_reason and self._comp_name:
             comp_name, compressed = "", records
-            self.uncompressed_chunks += 1
+            self.stored_chunks[self.store_reason] += 1
         else:
             comp_name, compressed = self._comp_name, self._compress(records)
         comp = comp_name.encode()

@@ -40,6 +40,7 @@ from typing import Literal
 import msgspec
 
 from beltgrip.recording.accounting import SeqCount, saturating_add, seq_is_copied
+from beltgrip.recording.cpu_share import CpuShare
 from beltgrip.recording.mcap_writer import (
     MESSAGE_ENCODING,
     SCHEMA_ENCODING,
@@ -61,6 +62,15 @@ class _Headed(msgspec.Struct):
 
 
 _header_decoder = msgspec.msgpack.Decoder(_Headed)
+
+
+# CHOICE: issue 20's budget for the recorder on two cores, where the loop's nodes need
+# the rest (RecorderOptions.cpu_share).
+DEFAULT_CPU_SHARE = 0.30
+
+# Why a chunk was stored uncompressed (RecordingSummary.stored_chunks)
+STORED_BEHIND = "behind"
+STORED_OVER_SHARE = "over cpu share"
 
 
 def read_header(data: bytes | memoryview) -> Header:
@@ -130,10 +140,16 @@ class RecorderOptions:
     # catches up at the disk's speed, about 25x the compressor's on two cores, instead of
     # filling its memory queue and dropping. The file grows; nothing is lost.
     spill_bytes: int = 32 * 1024 * 1024
+    # The most of one core the recorder's process may spend (recording/cpu_share.py):
+    # over it, chunks are stored as they are until it is back within it. None compresses
+    # every chunk whatever it costs.
+    cpu_share: float | None = DEFAULT_CPU_SHARE
 
     def __post_init__(self) -> None:
         if self.spill_bytes <= 0:
             raise WriterError(f"spill_bytes must be > 0, got {self.spill_bytes}")
+        if self.cpu_share is not None and not self.cpu_share > 0:
+            raise WriterError(f"cpu_share must be > 0 or None, got {self.cpu_share}")
         if self.split_bytes is not None and self.split_bytes <= 0:
             raise WriterError(f"split_bytes must be > 0, got {self.split_bytes}")
         if self.split_duration_s is not None and not self.split_duration_s > 0:
@@ -154,7 +170,13 @@ class RecordingSummary:
     error: str = ""
     max_queue_bytes: int = 0
     blocked: int = 0
-    uncompressed_chunks: int = 0  # stored as they were, to catch up (spill_bytes)
+    # chunks stored as they were, per reason: STORED_BEHIND (to catch up, spill_bytes),
+    # STORED_OVER_SHARE (the CPU share was spent, cpu_share)
+    stored_chunks: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def uncompressed_chunks(self) -> int:
+        return sum(self.stored_chunks.values())
 
     def lines(self) -> list[str]:
         """The table printed when the recorder stops.
@@ -201,10 +223,16 @@ class RecordingSummary:
             )
         if self.blocked:
             out.append(f"queue full {self.blocked} times: the producer was held back")
-        if self.uncompressed_chunks:
+        if self.stored_chunks.get(STORED_BEHIND):
             out.append(
-                f"{self.uncompressed_chunks} chunks stored uncompressed to catch up (the "
-                "writer fell behind the compressor): a larger file, nothing lost"
+                f"{self.stored_chunks[STORED_BEHIND]} chunks stored uncompressed to catch "
+                "up (the writer fell behind the compressor): a larger file, nothing lost"
+            )
+        if self.stored_chunks.get(STORED_OVER_SHARE):
+            out.append(
+                f"{self.stored_chunks[STORED_OVER_SHARE]} chunks stored uncompressed to "
+                "stay within the recorder's CPU share: `beltgrip compress` makes the file "
+                "smaller afterwards"
             )
         if self.error:
             out.append(f"ERROR: {self.error}")
@@ -231,7 +259,10 @@ class Recorder:
         self._queued_bytes = 0
         self.max_queue_bytes = 0
         self.blocked = 0
-        self.uncompressed_chunks = 0  # of closed files (McapWriter counts the open one)
+        # of closed files (McapWriter counts the open one's)
+        self.stored_chunks: collections.Counter[str] = collections.Counter()
+        share = self.options.cpu_share
+        self._cpu_share = CpuShare(share) if share is not None else None
         self._closing = False
         self.error = ""
         self._stats: dict[str, TopicStats] = {}
@@ -336,7 +367,7 @@ class Recorder:
         }
         w.add_metadata(META_STOP, meta)
         w.close()
-        self.uncompressed_chunks += w.uncompressed_chunks
+        self.stored_chunks.update(w.stored_chunks)
         self._writer = None
 
     def _channel(self, key: str) -> int:
@@ -395,12 +426,16 @@ class Recorder:
             self._close_file(nxt)
             self._open_file()
 
-    def _spill_if_behind(self) -> None:
-        """Store chunks uncompressed while more than `spill_bytes` wait (RecorderOptions)."""
+    def _choose_storage(self) -> None:
+        """Store chunks uncompressed while more than `spill_bytes` wait, or while the
+        process is over its CPU share (RecorderOptions)."""
         with self._cv:
             behind = self._queued_bytes > self.options.spill_bytes
         if self._writer is not None:
-            self._writer.store_uncompressed = behind
+            over = self._cpu_share is not None and not self._cpu_share.allows()
+            self._writer.store_reason = (
+                STORED_BEHIND if behind else STORED_OVER_SHARE if over else ""
+            )
 
     def _run(self) -> None:
         period = min(0.1, self.options.writer.chunk_duration_s / 4)
@@ -413,7 +448,7 @@ class Recorder:
                 closing = self._closing
             handed = 0  # messages of the batch given to the writer
             try:
-                self._spill_if_behind()
+                self._choose_storage()
                 for i, (key, data, t) in enumerate(batch):
                     self._write_one(key, data, t)
                     handed = i + 1
@@ -422,11 +457,11 @@ class Recorder:
                         self._cv.notify_all()
                     if i % 8 == 7:
                         self._maybe_split()
-                        self._spill_if_behind()
+                        self._choose_storage()
                 assert self._writer is not None
                 self._writer.poll()
                 self._maybe_split()
-                self._spill_if_behind()
+                self._choose_storage()
             except Exception as exc:  # disk full, I/O error: stop writing, count the rest
                 with self._cv:
                     self.error = f"{type(exc).__name__}: {exc}"
@@ -460,5 +495,5 @@ class Recorder:
             error=self.error,
             max_queue_bytes=self.max_queue_bytes,
             blocked=self.blocked,
-            uncompressed_chunks=self.uncompressed_chunks,
+            stored_chunks=dict(self.stored_chunks),
         )
