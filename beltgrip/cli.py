@@ -28,6 +28,7 @@ ORDER = [
     "replay",
     "regress",
     "recover",
+    "compress",
     "export",
     "emulator",
     "setup-motors",

@@ -116,6 +116,8 @@ def test_demo_negative_seed_is_refused(tmp_path: Path) -> None:
         ["export", "{missing}", "{tmp}/out.mcap", "--format", "foxglove"],
         ["export", "{missing}", "{tmp}/out.mp4", "--format", "mp4"],
         ["recover", "{missing}", "{tmp}/out.mcap"],
+        ["compress", "{missing}"],
+        ["compress", str(RECORDING), "{missing}"],
     ],
 )
 def test_missing_input_is_a_bad_argument(args: list[str], tmp_path: Path) -> None:

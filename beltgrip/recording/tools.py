@@ -1,4 +1,4 @@
-"""The offline tools on recordings: info, recover, export (Foxglove, mp4).
+"""The offline tools on recordings: info, recover, compress, export (Foxglove, mp4).
 
 All take paths and return plain data (dicts, reports) so the CLI verbs and tests share
 them; errors are `RecordingError` naming the file and the cause.
@@ -372,6 +372,37 @@ class RecoverReport:
         return "\n".join(lines)
 
 
+def _copy_recording(f: McapFile, w: McapWriter) -> tuple[dict[str, int], int]:
+    """Every readable message of `f` into `w`, with its schemas, channels and metadata
+    (each metadata record where it was in time): the one copy that recover and compress
+    share. Returns the messages per topic and the last log time."""
+    schema_map: dict[int, int] = {}
+    chan_map: dict[int, int] = {}
+    counts: dict[str, int] = {}
+    last = 0
+    meta_done = 0
+    for m in f.messages():
+        while meta_done < len(f.metadata):
+            w.add_metadata(*f.metadata[meta_done])
+            meta_done += 1
+        ch = m.channel
+        cid = chan_map.get(ch.id)
+        if cid is None:
+            sid = 0
+            if ch.schema_id:
+                sid = schema_map.get(ch.schema_id, 0)
+                if not sid:
+                    sid = w.add_schema(ch.schema_name, ch.schema_encoding, ch.schema_data)
+                    schema_map[ch.schema_id] = sid
+            cid = chan_map[ch.id] = w.add_channel(ch.topic, sid, ch.message_encoding, ch.metadata)
+        w.add_message(cid, m.log_time, m.publish_time, m.sequence, m.data)
+        counts[ch.topic] = counts.get(ch.topic, 0) + 1
+        last = max(last, m.log_time)
+    for name, data in f.metadata[meta_done:]:
+        w.add_metadata(name, data)
+    return counts, last
+
+
 def recover(
     src: str | Path, dst: str | Path, options: WriterOptions | None = None
 ) -> RecoverReport:
@@ -383,34 +414,9 @@ def recover(
     f = open_recording(src)  # raises when nothing is readable
     try:
         w = McapWriter(dst, options or WriterOptions())
-        schema_map: dict[int, int] = {}
-        chan_map: dict[int, int] = {}
-        counts: dict[str, int] = {}
-        last = 0
-        meta_done = 0
         try:
-            for m in f.messages():
-                while meta_done < len(f.metadata):  # keep metadata where it was in time
-                    w.add_metadata(*f.metadata[meta_done])
-                    meta_done += 1
-                ch = m.channel
-                cid = chan_map.get(ch.id)
-                if cid is None:
-                    sid = 0
-                    if ch.schema_id:
-                        sid = schema_map.get(ch.schema_id, 0)
-                        if not sid:
-                            sid = w.add_schema(ch.schema_name, ch.schema_encoding, ch.schema_data)
-                            schema_map[ch.schema_id] = sid
-                    cid = chan_map[ch.id] = w.add_channel(
-                        ch.topic, sid, ch.message_encoding, ch.metadata
-                    )
-                w.add_message(cid, m.log_time, m.publish_time, m.sequence, m.data)
-                counts[ch.topic] = counts.get(ch.topic, 0) + 1
-                last = max(last, m.log_time)
+            counts, last = _copy_recording(f, w)
             rep = f.report
-            for name, data in f.metadata[meta_done:]:
-                w.add_metadata(name, data)
             report = RecoverReport(
                 source=str(src),
                 output=str(dst),
@@ -435,6 +441,88 @@ def recover(
     finally:
         f.close()
     return report
+
+
+# --------------------------------------------------------------------------------------------
+# compress
+# --------------------------------------------------------------------------------------------
+
+# What `beltgrip compress` writes: zstd at level 3 with the level's own match table.
+# CHOICE, by measurement (`beltgrip compress --level N` on 4 s of the recorder bench's
+# noisy 90 fps colour + depth, stored; docs/recording.md): level 1 2.49x in 5.0 s, 3
+# 2.57x in 7.8 s, 6 2.67x in 14.4 s, 9 2.69x in 22.5 s. Past 3 each step costs about
+# twice the time for 1-4 % of the size; a session takes about twice its length at 3.
+COMPRESS_LEVEL = 3
+
+
+@dataclass
+class CompressReport:
+    source: str
+    output: str
+    messages: int
+    bytes_in: int
+    bytes_out: int
+    seconds: float
+
+    def text(self) -> str:
+        ratio = self.bytes_in / self.bytes_out if self.bytes_out else 0.0
+        return (
+            f"{self.source} -> {self.output}: {self.messages} messages, "
+            f"{self.bytes_in / 1e6:.1f} MB -> {self.bytes_out / 1e6:.1f} MB "
+            f"({ratio:.2f}x) in {self.seconds:.1f} s"
+        )
+
+
+def compress(
+    src: str | Path, dst: str | Path | None = None, level: int = COMPRESS_LEVEL
+) -> CompressReport:
+    """Rewrite a complete recording with zstd at `level`: the same messages (bytes, log
+    and publish times, sequences), channels, schemas and metadata, plus a
+    `beltgrip.compress` record. `dst` None replaces `src`, and only after the copy has
+    been read back whole with the same message count, so a failure leaves `src` as it was.
+
+    Why a tool and not only the recorder: live, the recorder compresses only what its
+    share of a core allows (recording/cpu_share.py); at 90 fps colour + depth on two
+    cores that is a few chunks in three, so the session is compressed once the loop is
+    done. A damaged file is refused (RecordingError naming `beltgrip recover`, which
+    also compresses what it keeps)."""
+    import time
+
+    src = Path(src)
+    out = Path(dst) if dst is not None else src.with_name(src.name + ".compress-tmp")
+    if dst is not None and src.resolve() == out.resolve():
+        raise RecordingError(f"{out}: OUT is IN; give no OUT to compress in place")
+    t0 = time.perf_counter()
+    bytes_in = src.stat().st_size
+    f = open_recording(src, allow_damaged=False)
+    try:
+        options = WriterOptions(compression="zstd", compression_level=level, zstd_hash_log=0)
+        w = McapWriter(out, options)
+        try:
+            counts, _ = _copy_recording(f, w)
+            w.add_metadata(
+                "beltgrip.compress",
+                {"source": str(src), "compression": "zstd", "level": str(level)},
+            )
+            w.close()
+        except BaseException:
+            w.abort()
+            out.unlink(missing_ok=True)
+            raise
+    finally:
+        f.close()
+    n = sum(counts.values())
+    with open_recording(out, allow_damaged=False) as back:
+        got = sum(1 for _ in back.messages())
+    if got != n:
+        out.unlink(missing_ok=True)
+        raise RecordingError(f"{out}: read back {got} of {n} messages; {src} left as it was")
+    bytes_out = out.stat().st_size
+    if dst is None:
+        out.replace(src)
+    return CompressReport(
+        str(src), str(dst or src), n, bytes_in, bytes_out, time.perf_counter() - t0
+    )
 
 
 # --------------------------------------------------------------------------------------------

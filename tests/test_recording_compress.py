@@ -1,0 +1,116 @@
+"""`beltgrip compress`: a recording stored uncompressed (over the recorder's CPU share, or
+behind) rewritten smaller, with every message, time, sequence and metadata record kept, as
+the `mcap` package's own reader sees them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mcap.reader
+import pytest
+from test_recording_data import session
+
+from beltgrip.cli import main as cli
+from beltgrip.recording.mcap_writer import WriterOptions
+from beltgrip.recording.recorder import Recorder, RecorderOptions
+from beltgrip.recording.tools import info
+
+
+def _stored(path: Path, n: int = 60) -> Path:
+    opts = WriterOptions(compression="none", chunk_size_bytes=3000)  # several chunks
+    rec = Recorder(path, options=RecorderOptions(writer=opts))
+    for key, data, t in session(n):
+        rec.receive(key, data, t)
+    rec.close()
+    return path
+
+
+def _contents(path: Path) -> tuple[list[tuple], list[str], list[tuple[str, dict]]]:
+    """(messages, chunk compressions, metadata) as the mcap package reads them."""
+    with open(path, "rb") as f:
+        r = mcap.reader.make_reader(f)
+        msgs = [
+            (
+                ch.topic,
+                ch.message_encoding,
+                sc.name if sc else "",
+                m.data,
+                m.log_time,
+                m.publish_time,
+                m.sequence,
+            )
+            for sc, ch, m in r.iter_messages()
+        ]
+        chunks = [c.compression for c in r.get_summary().chunk_indexes]
+        meta = [(m.name, dict(m.metadata)) for m in r.iter_metadata()]
+    return msgs, chunks, meta
+
+
+def test_compress_to_a_new_file_keeps_every_message_and_record(tmp_path: Path, capsys) -> None:
+    src = _stored(tmp_path / "session.mcap")
+    before = src.read_bytes()
+    msgs, chunks, meta = _contents(src)
+    assert set(chunks) == {""}  # stored
+    out = tmp_path / "small.mcap"
+    assert cli(["compress", str(src), "-o", str(out), "--level", "3"]) == 0
+    assert "(" in capsys.readouterr().out  # the report line with the ratio
+    got_msgs, got_chunks, got_meta = _contents(out)
+    assert got_msgs == msgs
+    assert set(got_chunks) == {"zstd"}
+    assert got_meta[: len(meta)] == meta
+    assert got_meta[len(meta)][0] == "beltgrip.compress"
+    assert got_meta[len(meta)][1]["level"] == "3"
+    assert out.stat().st_size < src.stat().st_size
+    assert src.read_bytes() == before  # with -o, IN is kept
+    a, b = info(src), info(out)
+    assert (a.losses, a.clean_stop, a.damaged) == (b.losses, b.clean_stop, b.damaged)
+    assert {k: c.count for k, c in a.channels.items()} == {
+        k: c.count for k, c in b.channels.items()
+    }
+
+
+def test_compress_in_place_replaces_each_file(tmp_path: Path) -> None:
+    files = [_stored(tmp_path / f"s{i}.mcap", 20 + 10 * i) for i in range(2)]
+    msgs = [_contents(f)[0] for f in files]
+    sizes = [f.stat().st_size for f in files]
+    assert cli(["compress", *map(str, files)]) == 0
+    for f, m, size in zip(files, msgs, sizes, strict=True):
+        got, chunks, _ = _contents(f)
+        assert got == m and set(chunks) == {"zstd"} and f.stat().st_size < size
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s0.mcap", "s1.mcap"]  # no temp
+
+
+def test_a_damaged_file_is_refused_and_left_as_it_was(tmp_path: Path, capsys) -> None:
+    good = _stored(tmp_path / "good.mcap")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(good.read_bytes()[: good.stat().st_size * 2 // 3])
+    before = cut.read_bytes()
+    good_msgs = _contents(good)[0]
+    assert cli(["compress", str(cut), str(good)]) == 1
+    err = capsys.readouterr().err
+    assert "cut.mcap" in err and "beltgrip recover" in err
+    assert cut.read_bytes() == before
+    got, chunks, _ = _contents(good)  # the other file was still done
+    assert got == good_msgs and set(chunks) == {"zstd"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.mcap", "good.mcap"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["{a}", "{b}", "-o", "{tmp}/out.mcap"], "-o takes one IN"),
+        (["{a}", "--level", "0"], "--level must be 1-22"),
+        (["{a}", "--level", "23"], "--level must be 1-22"),
+        (["{a}", "-o", "{a}"], "OUT is IN"),
+    ],
+)
+def test_bad_arguments_exit_2_and_write_nothing(
+    args: list[str], message: str, tmp_path: Path, capsys
+) -> None:
+    a, b = _stored(tmp_path / "a.mcap", 5), _stored(tmp_path / "b.mcap", 5)
+    before = a.read_bytes()
+    argv = [x.format(a=a, b=b, tmp=tmp_path) for x in args]
+    assert cli(["compress", *argv]) == 2
+    assert message in capsys.readouterr().err
+    assert a.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mcap", "b.mcap"]
