@@ -64,6 +64,7 @@ def test_compress_to_a_new_file_keeps_every_message_and_record(tmp_path: Path, c
     assert src.read_bytes() == before  # with -o, IN is kept
     a, b = info(src), info(out)
     assert (a.losses, a.clean_stop, a.damaged) == (b.losses, b.clean_stop, b.damaged)
+    assert (a.chunks_stored, b.chunks_stored) == (len(chunks), 0)
     assert {k: c.count for k, c in a.channels.items()} == {
         k: c.count for k, c in b.channels.items()
     }
@@ -114,3 +115,13 @@ def test_bad_arguments_exit_2_and_write_nothing(
     assert message in capsys.readouterr().err
     assert a.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mcap", "b.mcap"]
+
+
+def test_info_points_a_stored_recording_to_compress(tmp_path: Path, capsys) -> None:
+    src = _stored(tmp_path / "session.mcap")
+    assert cli(["info", str(src)]) == 0
+    assert f"`beltgrip compress {src}`" in capsys.readouterr().out
+    assert cli(["compress", str(src)]) == 0
+    capsys.readouterr()
+    assert cli(["info", str(src)]) == 0
+    assert "beltgrip compress" not in capsys.readouterr().out

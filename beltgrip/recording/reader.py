@@ -92,6 +92,7 @@ class ReadReport:
     size: int = 0
     complete: bool = False  # data end, footer and closing magic present
     chunks_ok: int = 0
+    chunks_stored: int = 0  # of chunks_ok, stored uncompressed (`beltgrip compress`)
     chunks_bad: int = 0
     messages: int = 0
     bytes_unreadable: int = 0
@@ -169,6 +170,7 @@ class _Chunk:
     start: int
     end: int
     records: bytes
+    compression: str
 
 
 def _parse_chunk(buf: memoryview, body: int, end: int) -> _Chunk:
@@ -195,7 +197,7 @@ def _parse_chunk(buf: memoryview, body: int, end: int) -> _Chunk:
         raise ValueError(f"uncompressed size {len(records)} != {usize} in the chunk header")
     if crc and zlib.crc32(records) != crc:
         raise ValueError("CRC of the uncompressed data does not match")
-    return _Chunk(start, stop, records)
+    return _Chunk(start, stop, records, comp)
 
 
 class McapFile:
@@ -373,6 +375,7 @@ class McapFile:
             )
             return None
         rep.chunks_ok += 1
+        rep.chunks_stored += chunk.compression == ""
         return chunk
 
     # -- the tolerant pass -------------------------------------------------------------------

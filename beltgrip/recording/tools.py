@@ -136,6 +136,7 @@ class InfoReport:
     clean_stop: bool = False
     problems: list[str] = field(default_factory=list)
     chunks_ok: int = 0
+    chunks_stored: int = 0
     chunks_bad: int = 0
     bytes_unreadable: int = 0
     recorder_counts: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -183,6 +184,7 @@ class InfoReport:
             "seq_jumps": sum(c.jumps for c in per_key.values()),
             "superseded": self.superseded,
             "chunks_ok": self.chunks_ok,
+            "chunks_stored": self.chunks_stored,
             "chunks_bad": self.chunks_bad,
             "bytes_unreadable": self.bytes_unreadable,
             "problems": self.problems,
@@ -248,6 +250,11 @@ class InfoReport:
             f"chunks:    {self.chunks_ok} readable, {self.chunks_bad} unreadable, "
             f"{self.bytes_unreadable} bytes unreadable"
         )
+        if self.chunks_stored:
+            lines.append(
+                f"           {self.chunks_stored} of them stored uncompressed: "
+                f"`beltgrip compress {self.path}` makes the file smaller"
+            )
         if self.losses:
             lost = sum(c.lost for c in per_key.values())
             lost_s = sum(c.lost_s for c in per_key.values())
@@ -327,6 +334,7 @@ def info(path: str | Path) -> InfoReport:
             clean_stop=f.clean_stop,
             problems=list(rep.problems),
             chunks_ok=rep.chunks_ok,
+            chunks_stored=rep.chunks_stored,
             chunks_bad=rep.chunks_bad,
             bytes_unreadable=rep.bytes_unreadable,
             recorder_counts=f.recorded_counts(),
