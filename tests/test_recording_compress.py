@@ -8,6 +8,8 @@ from pathlib import Path
 
 import mcap.reader
 import pytest
+from mcap.records import Chunk, Metadata
+from mcap.stream_reader import StreamReader
 from test_recording_data import session
 
 from beltgrip.cli import main as cli
@@ -125,3 +127,66 @@ def test_info_points_a_stored_recording_to_compress(tmp_path: Path, capsys) -> N
     capsys.readouterr()
     assert cli(["info", str(src)]) == 0
     assert "beltgrip compress" not in capsys.readouterr().out
+
+
+def _layout(path: Path) -> list[str]:
+    """The file's top-level records in order: metadata by name, each run of chunks as one
+    "chunks"."""
+    out: list[str] = []
+    with open(path, "rb") as f:
+        for r in StreamReader(f, emit_chunks=True).records:
+            if isinstance(r, Metadata):
+                out.append(r.name)
+            elif isinstance(r, Chunk) and (not out or out[-1] != "chunks"):
+                out.append("chunks")
+    return out
+
+
+def test_the_stop_record_stays_after_the_data(tmp_path: Path) -> None:
+    """So a compressed copy cut short does not read as closed cleanly, as its source
+    would not."""
+    src = _stored(tmp_path / "session.mcap")
+    assert _layout(src) == ["beltgrip", "chunks", "beltgrip.stop"]
+    out = tmp_path / "small.mcap"
+    assert cli(["compress", str(src), "-o", str(out)]) == 0
+    assert _layout(out) == ["beltgrip", "chunks", "beltgrip.stop", "beltgrip.compress"]
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(out.read_bytes()[: out.stat().st_size // 2])
+    assert not info(cut).clean_stop
+
+
+def test_a_compressed_or_empty_file_is_left_as_it_is(tmp_path: Path, capsys) -> None:
+    src = _stored(tmp_path / "session.mcap")
+    msgs = _contents(src)[0]
+    assert cli(["compress", str(src)]) == 0
+    capsys.readouterr()
+    once = src.read_bytes()
+    assert cli(["compress", str(src)]) == 0  # nothing stored any more: nothing to do
+    assert "left as it is" in capsys.readouterr().out and src.read_bytes() == once
+    assert cli(["compress", str(src), "--force", "--level", "9"]) == 0
+    assert src.read_bytes() != once and _contents(src)[0] == msgs
+
+    empty = tmp_path / "empty.mcap"
+    Recorder(empty).close()  # a recorder that received nothing
+    before = empty.read_bytes()
+    assert cli(["compress", str(empty)]) == 0
+    assert "no messages" in capsys.readouterr().out and empty.read_bytes() == before
+
+
+def test_a_missing_input_among_others_reads_none(tmp_path: Path, capsys) -> None:
+    a = _stored(tmp_path / "a.mcap", 5)
+    before = a.read_bytes()
+    assert cli(["compress", str(a), str(tmp_path / "gone.mcap")]) == 2
+    assert "gone.mcap: no such file" in capsys.readouterr().err
+    assert a.read_bytes() == before
+
+
+def test_an_output_that_cannot_be_written_keeps_the_input(tmp_path: Path, capsys) -> None:
+    a = _stored(tmp_path / "a.mcap", 5)
+    before = a.read_bytes()
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert cli(["compress", str(a), "-o", str(blocker / "out.mcap")]) == 1
+    assert "out.mcap" in capsys.readouterr().err
+    assert a.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mcap", "file"]

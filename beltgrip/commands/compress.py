@@ -1,19 +1,22 @@
-"""Compress recordings made uncompressed (the live default): the same messages, smaller.
+"""Compress finished recordings: the same messages, in a smaller file.
 
-The recorder stores a session's chunks uncompressed, because on a small computer no live
-compression keeps it within its share of a core at 90 fps colour + depth; run this once
-the session is over. Each IN is rewritten with zstd (level --level, the level's own match
-table): the same messages (bytes, times, sequences), channels, schemas and metadata, plus
-a `beltgrip.compress` record. Without -o, each IN is replaced, and only after its copy has
-been read back whole; with -o (one IN), IN is kept. A damaged file is refused: `beltgrip
-recover IN OUT` keeps what is readable, compressed.
+Live, the recorder compresses only what its share of a core allows (`--cpu-share`, 30 %)
+and stores the other chunks as they are: at 90 fps colour + depth on two cores, most of
+them. Run this once the session is over. Each IN is rewritten with zstd (level --level,
+the level's own match table): the same messages (bytes, times, sequences), the channels
+and schemas they are on, and the metadata in its place, plus a `beltgrip.compress`
+record. Without -o, each IN is replaced, and only once its copy is on the disk and has
+been read back whole; with -o (one IN), IN is kept. A file with no chunk stored
+uncompressed is left as it is (--force recompresses it), as is one with no message. A
+damaged file is refused: `beltgrip recover IN OUT` keeps what is readable, compressed.
 
 Examples:
-  beltgrip compress recordings/session-*.mcap
+  beltgrip compress runs/session-*.mcap
   beltgrip compress run.mcap -o run-small.mcap --level 9
 
-Exit status: 0 all written, 1 an IN unreadable or damaged (the others are still done),
-2 for bad arguments (an IN that does not exist, -o with several INs, a bad --level).
+Exit status: 0 every IN written or left as it is, 1 an IN unreadable or damaged, or a
+copy that could not be written (the others are still done), 2 for bad arguments (an IN
+that does not exist, -o with several INs or OUT = IN, a bad --level).
 """
 
 from __future__ import annotations
@@ -32,6 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("inputs", metavar="IN", nargs="+", help="recordings to compress")
     parser.add_argument(
         "-o", "--output", metavar="OUT", help="write here and keep IN (one IN only)"
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="recompress a file that has no chunk stored uncompressed",
     )
     parser.add_argument(
         "--level",
@@ -56,7 +64,7 @@ def main(args: argparse.Namespace) -> int:
     failed = 0
     for path in args.inputs:
         try:
-            print(compress(path, args.output, args.level).text(), flush=True)
+            print(compress(path, args.output, args.level, args.force).text(), flush=True)
         except (RecordingError, WriterError, OSError) as exc:
             print(f"beltgrip compress: {exc}", file=sys.stderr)
             failed += 1

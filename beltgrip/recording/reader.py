@@ -234,7 +234,7 @@ class McapFile:
         self.metadata: list[tuple[str, dict[str, str]]] = []
         self.report = ReadReport(size=size)
         self._scanned = False
-        self._index_metadata: list[tuple[str, dict[str, str]]] = []
+        self._index_metadata: list[tuple[int, str, dict[str, str]]] = []  # offset first
         self._summary = self._read_index()
 
     @property
@@ -270,7 +270,7 @@ class McapFile:
         """The last metadata record called `name` (the recorder writes `beltgrip` and
         `beltgrip.stop`). An intact file's metadata index answers without a pass."""
         if self._summary is not None:
-            records = self._index_metadata
+            records = [(n, d) for _, n, d in self._index_metadata]
         else:
             self.scan()
             records = self.metadata
@@ -326,7 +326,12 @@ class McapFile:
                 if pos + 9 + length != end:
                     return None
             header = reader.get_header()
-            metadata = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
+            # with each record's offset, so a pass can give them where they are in the file
+            metadata = [
+                (mi.offset, m.name, dict(m.metadata))
+                for mi, m in zip(summary.metadata_indexes, reader.iter_metadata(), strict=True)
+            ]
+            metadata.sort(key=lambda r: r[0])
         except Exception:  # noqa: BLE001
             # whatever a damaged tail or index makes mcap raise (McapError, EOFError,
             # struct.error, KeyError, ...): the tolerant pass reads what is there
@@ -347,19 +352,32 @@ class McapFile:
     ) -> Iterator[RecordedMessage]:
         """The chunks in file order, skipping those whose message indexes name no wanted
         channel. `report` describes the chunks read: a filtered read neither counts the
-        messages nor judges the CRCs of the chunks it skips (an unfiltered one reads all)."""
+        messages nor judges the CRCs of the chunks it skips (an unfiltered one reads all).
+
+        `metadata` fills as the pass goes, each record before the first chunk after it in
+        the file, as in the tolerant pass: a copy made while reading (recover, compress)
+        keeps `beltgrip.stop` after the data, so a copy cut short does not read as closed
+        cleanly."""
         rep = ReadReport(size=self.size, complete=True)
         self.report = rep
-        self.metadata = list(self._index_metadata)
+        self.metadata = []
+        meta = iter(self._index_metadata)
+        pending = next(meta, None)
         wanted = None if keep is None else {c for c, ch in self.channels.items() if keep(ch)}
         for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            pos = ci.chunk_start_offset
+            while pending is not None and pending[0] < pos:
+                self.metadata.append(pending[1:])
+                pending = next(meta, None)
             if wanted is not None and ci.message_index_offsets:
                 if wanted.isdisjoint(ci.message_index_offsets):
                     continue
-            pos = ci.chunk_start_offset
             chunk = self._chunk(rep, pos, pos + ci.chunk_length)
             if chunk is not None:
                 yield from self._chunk_messages(chunk.records, keep)
+        while pending is not None:
+            self.metadata.append(pending[1:])
+            pending = next(meta, None)
         self._scanned = True
 
     def _chunk(self, rep: ReadReport, pos: int, end: int) -> _Chunk | None:
@@ -583,17 +601,20 @@ class McapFile:
             pos = end
 
 
-def open_recording(path: str | Path, allow_damaged: bool = True) -> McapFile:
-    """Open and scan a recording. Raises RecordingError when it has nothing readable, or
-    (with `allow_damaged=False`) when any part is damaged, naming what and suggesting
-    `beltgrip recover`."""
+def open_recording(
+    path: str | Path, allow_damaged: bool = True, allow_empty: bool = False
+) -> McapFile:
+    """Open and scan a recording. Raises RecordingError when it has nothing readable
+    (with `allow_empty`, a complete file without a message is readable: a recorder that
+    received nothing, the last part of a split session), or (with `allow_damaged=False`)
+    when any part is damaged, naming what and suggesting `beltgrip recover`."""
     f = McapFile(path)
     try:
         rep = f.scan()
     except Exception:
         f.close()
         raise
-    if rep.chunks_ok == 0 and rep.messages == 0:
+    if rep.chunks_ok == 0 and rep.messages == 0 and not (allow_empty and not rep.damaged):
         f.close()
         why = "; ".join(rep.problems[:3]) or "no chunks"
         raise RecordingError(f"{path}: no readable messages ({why})")

@@ -7,6 +7,7 @@ them; errors are `RecordingError` naming the file and the cause.
 from __future__ import annotations
 
 import json
+import shlex
 import statistics
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -251,9 +252,11 @@ class InfoReport:
             f"{self.bytes_unreadable} bytes unreadable"
         )
         if self.chunks_stored:
+            tool = "recover" if self.damaged else "compress"  # compress refuses damage
+            out = " OUT" if self.damaged else ""
             lines.append(
                 f"           {self.chunks_stored} of them stored uncompressed: "
-                f"`beltgrip compress {self.path}` makes the file smaller"
+                f"`beltgrip {tool} {shlex.quote(self.path)}{out}` makes the file smaller"
             )
         if self.losses:
             lost = sum(c.lost for c in per_key.values())
@@ -471,8 +474,11 @@ class CompressReport:
     bytes_in: int
     bytes_out: int
     seconds: float
+    skipped: str = ""  # why nothing was written ("" when it was)
 
     def text(self) -> str:
+        if self.skipped:
+            return f"{self.source}: {self.skipped}; left as it is"
         ratio = self.bytes_in / self.bytes_out if self.bytes_out else 0.0
         return (
             f"{self.source} -> {self.output}: {self.messages} messages, "
@@ -482,18 +488,26 @@ class CompressReport:
 
 
 def compress(
-    src: str | Path, dst: str | Path | None = None, level: int = COMPRESS_LEVEL
+    src: str | Path,
+    dst: str | Path | None = None,
+    level: int = COMPRESS_LEVEL,
+    force: bool = False,
 ) -> CompressReport:
     """Rewrite a complete recording with zstd at `level`: the same messages (bytes, log
-    and publish times, sequences), channels, schemas and metadata, plus a
-    `beltgrip.compress` record. `dst` None replaces `src`, and only after the copy has
-    been read back whole with the same message count, so a failure leaves `src` as it was.
+    and publish times, sequences), the channels and schemas they are on, and the metadata
+    in its place, plus a `beltgrip.compress` record. `dst` None replaces `src`, and only
+    after the copy is on the disk (fsynced) and has been read back whole with the same
+    message count, so a failure or a power cut leaves `src` as it was; the copy takes
+    `src`'s permissions. A file with no chunk stored uncompressed, or with no message at
+    all, is left as it is (`force` recompresses the former).
 
     Why a tool and not only the recorder: live, the recorder compresses only what its
     share of a core allows (recording/cpu_share.py); at 90 fps colour + depth on two
     cores that is a few chunks in three, so the session is compressed once the loop is
     done. A damaged file is refused (RecordingError naming `beltgrip recover`, which
     also compresses what it keeps)."""
+    import os
+    import shutil
     import time
 
     src = Path(src)
@@ -502,32 +516,51 @@ def compress(
         raise RecordingError(f"{out}: OUT is IN; give no OUT to compress in place")
     t0 = time.perf_counter()
     bytes_in = src.stat().st_size
-    f = open_recording(src, allow_damaged=False)
+    f = open_recording(src, allow_damaged=False, allow_empty=True)
     try:
-        options = WriterOptions(compression="zstd", compression_level=level, zstd_hash_log=0)
-        w = McapWriter(out, options)
+        why = ""
+        if f.report.messages == 0:
+            why = "no messages"
+        elif f.report.chunks_stored == 0 and not force:
+            why = "no chunk stored uncompressed (--force recompresses it)"
+        if why:
+            return CompressReport(str(src), str(src), f.report.messages, bytes_in, 0, 0.0, why)
+        options = WriterOptions(
+            compression="zstd", compression_level=level, zstd_hash_log=0, fsync=True
+        )
         try:
-            counts, _ = _copy_recording(f, w)
-            w.add_metadata(
-                "beltgrip.compress",
-                {"source": str(src), "compression": "zstd", "level": str(level)},
-            )
-            w.close()
-        except BaseException:
-            w.abort()
+            w = McapWriter(out, options)
+            try:
+                counts, _ = _copy_recording(f, w)
+                w.add_metadata(
+                    "beltgrip.compress",
+                    {"source": str(src), "compression": "zstd", "level": str(level)},
+                )
+                w.close()
+            except BaseException:
+                w.abort()
+                raise
+            n = sum(counts.values())
+            with open_recording(out, allow_damaged=False) as back:
+                if back.report.messages != n:
+                    raise RecordingError(
+                        f"{out}: read back {back.report.messages} of {n} messages; "
+                        f"{src} left as it was"
+                    )
+            bytes_out = out.stat().st_size
+            if dst is None:
+                shutil.copymode(src, out)
+                out.replace(src)
+                dir_fd = os.open(src.parent, os.O_RDONLY)
+                try:  # the rename itself on the disk
+                    os.fsync(dir_fd)
+                finally:
+                    os.close(dir_fd)
+        except BaseException:  # no copy left behind, whole or partial
             out.unlink(missing_ok=True)
             raise
     finally:
         f.close()
-    n = sum(counts.values())
-    with open_recording(out, allow_damaged=False) as back:
-        got = sum(1 for _ in back.messages())
-    if got != n:
-        out.unlink(missing_ok=True)
-        raise RecordingError(f"{out}: read back {got} of {n} messages; {src} left as it was")
-    bytes_out = out.stat().st_size
-    if dst is None:
-        out.replace(src)
     return CompressReport(
         str(src), str(dst or src), n, bytes_in, bytes_out, time.perf_counter() - t0
     )
