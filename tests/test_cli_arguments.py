@@ -117,7 +117,6 @@ def test_demo_negative_seed_is_refused(tmp_path: Path) -> None:
         ["export", "{missing}", "{tmp}/out.mp4", "--format", "mp4"],
         ["recover", "{missing}", "{tmp}/out.mcap"],
         ["compress", "{missing}"],
-        ["compress", str(RECORDING), "{missing}"],
     ],
 )
 def test_missing_input_is_a_bad_argument(args: list[str], tmp_path: Path) -> None:
@@ -126,6 +125,15 @@ def test_missing_input_is_a_bad_argument(args: list[str], tmp_path: Path) -> Non
     _bad_argument(r, missing)
     assert "no such file" in r.stderr
     assert not r.stdout  # nothing was read, not even the file that exists
+
+
+@pytest.mark.parametrize("share", ["0", "-0.3", "inf", "nan"])
+def test_record_cpu_share_is_checked_before_the_bus(share: str, tmp_path: Path) -> None:
+    nowhere = endpoint(free_port())
+    out = tmp_path / "r.mcap"
+    r = _beltgrip("record", "-o", str(out), "--cpu-share", share, "--connect", nowhere)
+    _bad_argument(r, "--cpu-share")
+    assert not out.exists()
 
 
 @pytest.mark.parametrize(

@@ -58,7 +58,7 @@ def test_the_share_never_averages_above_itself() -> None:
     assert c.cpu / c.wall == pytest.approx(0.3, abs=0.01)
 
 
-@pytest.mark.parametrize("share", [0.0, -0.1, float("nan")])
+@pytest.mark.parametrize("share", [0.0, -0.1, float("nan"), float("inf")])
 def test_a_share_that_is_not_positive_is_refused(share: float) -> None:
     with pytest.raises(ValueError, match="cpu share must be > 0"):
         CpuShare(share)

@@ -27,6 +27,7 @@ import sys
 from beltgrip.commands._args import process_node_name
 from beltgrip.hand import ConfigError
 from beltgrip.recording.cli_common import add_bus_arguments, bus_from_args
+from beltgrip.recording.cpu_share import check_share
 from beltgrip.recording.recorder import DEFAULT_CPU_SHARE
 
 
@@ -111,8 +112,10 @@ def main(args: argparse.Namespace) -> int:
     from beltgrip.bus.runtime import run_node
     from beltgrip.nodes import recorder
 
-    if not args.cpu_share > 0:
-        print(f"beltgrip record: --cpu-share must be > 0, got {args.cpu_share}", file=sys.stderr)
+    try:
+        check_share(args.cpu_share)
+    except ValueError as exc:
+        print(f"beltgrip record: --cpu-share: {exc}", file=sys.stderr)
         return 2
     try:
         choice = bus_from_args(args)

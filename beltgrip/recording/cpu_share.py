@@ -15,8 +15,16 @@ exceeded by what recording costs at all (the bench reports it).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
+
+
+def check_share(share: float) -> None:
+    """ValueError naming the value unless it is a finite fraction of a core above 0 (an
+    infinite share would make the bucket's arithmetic NaN, and compression stop)."""
+    if not (share > 0 and math.isfinite(share)):
+        raise ValueError(f"cpu share must be > 0 and finite (a fraction of one core), got {share}")
 
 
 class CpuShare:
@@ -37,8 +45,7 @@ class CpuShare:
         cpu: Callable[[], float] = time.process_time,
         wall: Callable[[], float] = time.monotonic,
     ) -> None:
-        if not share > 0:
-            raise ValueError(f"cpu share must be > 0 (a fraction of one core), got {share}")
+        check_share(share)
         if not burst_s > 0:
             raise ValueError(f"burst_s must be > 0, got {burst_s}")
         self.share = share

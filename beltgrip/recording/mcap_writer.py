@@ -82,7 +82,7 @@ class WriterOptions:
     # and in a noisy image nearly every byte is a literal). The recorder compresses only
     # within its share of a core (RecorderOptions.cpu_share) and stores the rest: with
     # one session for the whole pipeline, storing and compressing gave the 90 fps loop
-    # the same latency (docs/benchmarks.md, the evening of 2026-12-24).
+    # the same latency (docs/benchmarks.md, "Late evening of 2026-12-24").
     compression: Compression = "zstd"
     compression_level: int = 1
     # zstd's match-finder table, for camera images (0: the level's own). Sensor noise

@@ -40,7 +40,7 @@ from typing import Literal
 import msgspec
 
 from beltgrip.recording.accounting import SeqCount, saturating_add, seq_is_copied
-from beltgrip.recording.cpu_share import CpuShare
+from beltgrip.recording.cpu_share import CpuShare, check_share
 from beltgrip.recording.mcap_writer import (
     MESSAGE_ENCODING,
     SCHEMA_ENCODING,
@@ -148,8 +148,11 @@ class RecorderOptions:
     def __post_init__(self) -> None:
         if self.spill_bytes <= 0:
             raise WriterError(f"spill_bytes must be > 0, got {self.spill_bytes}")
-        if self.cpu_share is not None and not self.cpu_share > 0:
-            raise WriterError(f"cpu_share must be > 0 or None, got {self.cpu_share}")
+        if self.cpu_share is not None:
+            try:
+                check_share(self.cpu_share)
+            except ValueError as exc:
+                raise WriterError(str(exc)) from None
         if self.split_bytes is not None and self.split_bytes <= 0:
             raise WriterError(f"split_bytes must be > 0, got {self.split_bytes}")
         if self.split_duration_s is not None and not self.split_duration_s > 0:
