@@ -25,7 +25,9 @@ from beltgrip.recording.tools import info, recover
 def good(tmp_path: Path) -> tuple[Path, list[tuple[str, bytes, int]]]:
     msgs = session(60)
     path = tmp_path / "good.mcap"
-    rec = Recorder(path, options=RecorderOptions(writer=WriterOptions(chunk_size_bytes=3000)))
+    # no CPU share: in this process it would count the test's own CPU, and store chunks
+    opts = RecorderOptions(writer=WriterOptions(chunk_size_bytes=3000), cpu_share=None)
+    rec = Recorder(path, options=opts)
     for m in msgs:
         rec.receive(*m)
     rec.close()

@@ -25,7 +25,9 @@ from beltgrip.recording.tools import info
 @pytest.fixture
 def good(tmp_path: Path) -> Path:
     path = tmp_path / "good.mcap"
-    rec = Recorder(path, options=RecorderOptions(writer=WriterOptions(chunk_size_bytes=3000)))
+    # no CPU share: in this process it would count the test's own CPU, and store chunks
+    opts = RecorderOptions(writer=WriterOptions(chunk_size_bytes=3000), cpu_share=None)
+    rec = Recorder(path, options=opts)
     for m in session(60):
         rec.receive(*m)
     rec.close()
@@ -87,7 +89,9 @@ def test_messages_are_the_same_through_the_index(good, monkeypatch, topics) -> N
 def test_a_filtered_read_skips_chunks_without_the_topic(good, tmp_path: Path) -> None:
     # a recording where one topic lives in few chunks: only those chunks are decoded
     path = tmp_path / "rare.mcap"
-    rec = Recorder(path, options=RecorderOptions(writer=WriterOptions(chunk_size_bytes=3000)))
+    # no CPU share: in this process it would count the test's own CPU, and store chunks
+    opts = RecorderOptions(writer=WriterOptions(chunk_size_bytes=3000), cpu_share=None)
+    rec = Recorder(path, options=opts)
     for i, m in enumerate(session(60)):
         if i > 10 and m[0].endswith("/hand/state"):
             continue  # hand.state only at the start

@@ -91,7 +91,8 @@ def test_recorder_on_a_full_disk_errors_clearly_and_keeps_what_it_wrote(tmp_path
 def damaged(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("damaged")
     good = d / "good.mcap"
-    rec = Recorder(good, options=RecorderOptions(writer=WriterOptions(chunk_size_bytes=3000)))
+    opts = RecorderOptions(writer=WriterOptions(chunk_size_bytes=3000), cpu_share=None)
+    rec = Recorder(good, options=opts)  # no CPU share: it would count the test's own CPU
     for m in session(60):
         rec.receive(*m)
     rec.close()
