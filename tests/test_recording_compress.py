@@ -55,7 +55,9 @@ def test_compress_to_a_new_file_keeps_every_message_and_record(tmp_path: Path, c
     assert set(chunks) == {""}  # stored
     out = tmp_path / "small.mcap"
     assert cli(["compress", str(src), "-o", str(out), "--level", "3"]) == 0
-    assert "(" in capsys.readouterr().out  # the report line with the ratio
+    said = capsys.readouterr()
+    assert "(" in said.out  # the report line with the ratio
+    assert f"compress session.mcap [{'#' * 24}] {len(msgs)}/{len(msgs)}" in said.err
     got_msgs, got_chunks, got_meta = _contents(out)
     assert got_msgs == msgs
     assert set(got_chunks) == {"zstd"}

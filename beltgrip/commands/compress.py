@@ -64,7 +64,8 @@ def main(args: argparse.Namespace) -> int:
     failed = 0
     for path in args.inputs:
         try:
-            print(compress(path, args.output, args.level, args.force).text(), flush=True)
+            rep = compress(path, args.output, args.level, args.force, show_progress=True)
+            print(rep.text(), flush=True)
         except (RecordingError, WriterError, OSError) as exc:
             print(f"beltgrip compress: {exc}", file=sys.stderr)
             failed += 1

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import shlex
 import statistics
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import msgspec
 
 from beltgrip.hand import HandConfig, load_hand
+from beltgrip.progress import Progress
 from beltgrip.recording.accounting import SeqCount, saturating_add, seq_is_copied
 from beltgrip.recording.mcap_writer import McapWriter, WriterOptions
 from beltgrip.recording.provenance import META_START, META_STOP, wall_time_iso
@@ -383,15 +385,20 @@ class RecoverReport:
         return "\n".join(lines)
 
 
-def _copy_recording(f: McapFile, w: McapWriter) -> tuple[dict[str, int], int]:
+def _copy_recording(
+    f: McapFile, w: McapWriter, progress: Progress | None = None
+) -> tuple[dict[str, int], int]:
     """Every readable message of `f` into `w`, with its schemas, channels and metadata
     (each metadata record where it was in time): the one copy that recover and compress
-    share. Returns the messages per topic and the last log time."""
+    share. Returns the messages per topic and the last log time. `progress` advances by
+    messages, a batch at a time (a redraw per message would cost more than the copy of a
+    small one)."""
     schema_map: dict[int, int] = {}
     chan_map: dict[int, int] = {}
     counts: dict[str, int] = {}
     last = 0
     meta_done = 0
+    unshown = 0  # copied, not yet shown on `progress`
     for m in f.messages():
         while meta_done < len(f.metadata):
             w.add_metadata(*f.metadata[meta_done])
@@ -409,8 +416,14 @@ def _copy_recording(f: McapFile, w: McapWriter) -> tuple[dict[str, int], int]:
         w.add_message(cid, m.log_time, m.publish_time, m.sequence, m.data)
         counts[ch.topic] = counts.get(ch.topic, 0) + 1
         last = max(last, m.log_time)
+        unshown += 1
+        if progress is not None and unshown == 256:
+            progress.advance(unshown)
+            unshown = 0
     for name, data in f.metadata[meta_done:]:
         w.add_metadata(name, data)
+    if progress is not None and unshown:
+        progress.advance(unshown)
     return counts, last
 
 
@@ -492,6 +505,7 @@ def compress(
     dst: str | Path | None = None,
     level: int = COMPRESS_LEVEL,
     force: bool = False,
+    show_progress: bool = False,
 ) -> CompressReport:
     """Rewrite a complete recording with zstd at `level`: the same messages (bytes, log
     and publish times, sequences), the channels and schemas they are on, and the metadata
@@ -499,7 +513,8 @@ def compress(
     after the copy is on the disk (fsynced) and has been read back whole with the same
     message count, so a failure or a power cut leaves `src` as it was; the copy takes
     `src`'s permissions. A file with no chunk stored uncompressed, or with no message at
-    all, is left as it is (`force` recompresses the former).
+    all, is left as it is (`force` recompresses the former). `show_progress` draws a
+    progress line on stderr (a session takes about twice its length at level 3).
 
     Why a tool and not only the recorder: live, the recorder compresses only what its
     share of a core allows (recording/cpu_share.py); at 90 fps colour + depth on two
@@ -531,7 +546,10 @@ def compress(
         try:
             w = McapWriter(out, options)
             try:
-                counts, _ = _copy_recording(f, w)
+                bar = None
+                if show_progress:  # sys.stderr as it is now, not as it was at import
+                    bar = Progress(f.report.messages, f"compress {src.name}", sys.stderr)
+                counts, _ = _copy_recording(f, w, bar)
                 w.add_metadata(
                     "beltgrip.compress",
                     {"source": str(src), "compression": "zstd", "level": str(level)},
