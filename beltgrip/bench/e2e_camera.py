@@ -5,10 +5,15 @@
 A node of the bench's pipeline (beltgrip/bench/e2e.py starts it as its own process): it
 publishes the pool's frames (848x480 bgr8) phase by phase at each rate, each restamped
 with the wall clock (CLOCK_REALTIME, shared by all processes on this host) just before it
-is encoded and put, so the stamp is its publication time. Before each frame it publishes
-the hand state recorded with that frame, stamped the same: the controller pairs an
-observation with a hand state at least as new, as the robot's 100 Hz motor state
-normally is. It writes what it sent (per phase: sent, late, achieved rate) to a report.
+is encoded and put, so the stamp is its publication time. Right after each frame it
+publishes the hand state recorded with that frame, stamped the same: the controller
+pairs an observation with a hand state at least as new, as the robot's 100 Hz motor
+state normally is, and the state is there long before perception's observation. After
+the frame, not before it: on the robot the states come from the motor bridge, not from
+the camera's process, and a state put first delayed every frame's publication (0.22-
+0.27 ms p50, the `state_first` stage) and its whole path (0.7-1.0 ms p50 at 90 fps,
+docs/benchmarks.md). It writes what it sent (per phase: sent, late, achieved rate) to a
+report.
 """
 
 from __future__ import annotations
@@ -156,8 +161,8 @@ def publisher_run(ctx: NodeContext, p: PublisherParams) -> int:
         if info_due:
             pub_info.put(info)
         ctx.trace("camera.color", image.header.seq, "stamp", image.header.stamp_ns)
-        pub_state.put(state)
         pub_color.put(image)
+        pub_state.put(state)  # after the frame: see paced_frames
     if p.report:
         Path(p.report).write_text(json.dumps(report))
     return 0

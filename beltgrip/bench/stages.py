@@ -10,7 +10,9 @@ stage's p50 / p99 / mean over the frames; e2e.measure calls it per phase.
 
 The stages, in path order:
 
-- `state_first`: the bench camera puts the frame's hand state before the frame;
+- `state_first`: from the frame's stamp to its put (the name is from when the bench
+  camera put the frame's hand state in between; now the state follows the frame, and
+  the key stays so that earlier figures compare);
 - `camera_put`: encoding the frame and handing it to Zenoh;
 - `to_perception`: from the put's return to perception's Zenoh thread (the router's hop);
 - `perception_decode`: copying the payload out of Zenoh and decoding it;

@@ -3,7 +3,8 @@
 The same frames as beltgrip/bench/e2e_camera.py's `publisher_run`, from the same
 `paced_frames`: the pool's frames (848x480 bgr8) phase by phase at each rate, each
 restamped with the wall clock just before it is encoded and sent, its hand state sent
-first with the same stamp, camera info at start and every `info_every` frames. It
+right after it with the same stamp (as the bench camera does, and for its reason),
+camera info at start and every `info_every` frames. It
 writes the same report (per phase: sent, late, achieved rate). The outputs carry each
 message as our bus would (MessagePack).
 """
@@ -39,10 +40,10 @@ def main() -> int:
         if info_due:
             node.send_output("info", to_arrow(encode(info)))
         trace("camera.color", seq, "stamp", image.header.stamp_ns)
-        node.send_output("state", to_arrow(encode(state)))
         trace("camera.color", seq, "put_start")
         node.send_output("color", to_arrow(encode(image)))
         trace("camera.color", seq, "put_end")
+        node.send_output("state", to_arrow(encode(state)))  # after the frame: paced_frames
     Path(p.folder, "publisher.json").write_text(json.dumps(report))
     trace.write()
     # Leaving at once would close the inputs downstream while the last frames are still on
