@@ -189,6 +189,10 @@ def test_an_output_that_cannot_be_written_keeps_the_input(tmp_path: Path, capsys
     blocker = tmp_path / "file"
     blocker.write_text("")
     assert cli(["compress", str(a), "-o", str(blocker / "out.mcap")]) == 1
-    assert "out.mcap" in capsys.readouterr().err
+    assert "out.mcap: cannot create" in capsys.readouterr().err
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    assert cli(["compress", str(a), "-o", str(folder)]) == 1  # the writer's error, not unlink's
+    assert "folder: cannot create" in capsys.readouterr().err
     assert a.read_bytes() == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mcap", "file"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mcap", "file", "folder"]

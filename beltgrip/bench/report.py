@@ -211,6 +211,11 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
     if r := s.get("recorder"):
         raw = _get(s.get("io"), "write_fsync_MB_s_median")
         for run in r["runs"]:
+            notes = [f"raw disk {raw} MB/s (write+fsync)"] if raw else []
+            notes += [
+                f"{n} chunks stored {why}"
+                for why, n in sorted(run.get("stored_chunks", {}).items())
+            ]
             rows.append(
                 (
                     f"recorder {run['images']} {'90 fps' if run['paced_fps'] else 'unpaced'}"
@@ -218,13 +223,7 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                     f"{run['lost']}, file {run['file_MB_s']} (in {run['input_MB_s']}), "
                     f"{run['compression_ratio']}x, "
                     f"{run['cpu_s'] / run['seconds_incl_close'] * 100:.0f}% of a core",
-                    "; ".join(
-                        [f"raw disk {raw} MB/s (write+fsync)"] * bool(raw)
-                        + [
-                            f"{n} chunks stored {why}"
-                            for why, n in sorted(run.get("stored_chunks", {}).items())
-                        ]
-                    ),
+                    "; ".join(notes),
                 )
             )
         budget = r.get("budget_core_fraction")

@@ -270,10 +270,10 @@ class McapFile:
         """The last metadata record called `name` (the recorder writes `beltgrip` and
         `beltgrip.stop`). An intact file's metadata index answers without a pass."""
         if self._summary is not None:
-            records = [(n, d) for _, n, d in self._index_metadata]
+            records = (r[1:] for r in self._index_metadata)
         else:
             self.scan()
-            records = self.metadata
+            records = iter(self.metadata)
         found = None
         for n, d in records:
             if n == name:
@@ -361,23 +361,20 @@ class McapFile:
         rep = ReadReport(size=self.size, complete=True)
         self.report = rep
         self.metadata = []
-        meta = iter(self._index_metadata)
-        pending = next(meta, None)
+        index_meta, k = self._index_metadata, 0  # by offset; k: the next one to give
         wanted = None if keep is None else {c for c, ch in self.channels.items() if keep(ch)}
         for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
             pos = ci.chunk_start_offset
-            while pending is not None and pending[0] < pos:
-                self.metadata.append(pending[1:])
-                pending = next(meta, None)
+            while k < len(index_meta) and index_meta[k][0] < pos:
+                self.metadata.append(index_meta[k][1:])
+                k += 1
             if wanted is not None and ci.message_index_offsets:
                 if wanted.isdisjoint(ci.message_index_offsets):
                     continue
             chunk = self._chunk(rep, pos, pos + ci.chunk_length)
             if chunk is not None:
                 yield from self._chunk_messages(chunk.records, keep)
-        while pending is not None:
-            self.metadata.append(pending[1:])
-            pending = next(meta, None)
+        self.metadata.extend(r[1:] for r in index_meta[k:])
         self._scanned = True
 
     def _chunk(self, rep: ReadReport, pos: int, end: int) -> _Chunk | None:

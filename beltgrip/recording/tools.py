@@ -7,9 +7,12 @@ them; errors are `RecordingError` naming the file and the cause.
 from __future__ import annotations
 
 import json
+import os
 import shlex
+import shutil
 import statistics
 import sys
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -521,10 +524,6 @@ def compress(
     cores that is a few chunks in three, so the session is compressed once the loop is
     done. A damaged file is refused (RecordingError naming `beltgrip recover`, which
     also compresses what it keeps)."""
-    import os
-    import shutil
-    import time
-
     src = Path(src)
     out = Path(dst) if dst is not None else src.with_name(src.name + ".compress-tmp")
     if dst is not None and src.resolve() == out.resolve():
@@ -543,21 +542,17 @@ def compress(
         options = WriterOptions(
             compression="zstd", compression_level=level, zstd_hash_log=0, fsync=True
         )
+        w = McapWriter(out, options)  # WriterError if it cannot create OUT: nothing to remove
         try:
-            w = McapWriter(out, options)
-            try:
-                bar = None
-                if show_progress:  # sys.stderr as it is now, not as it was at import
-                    bar = Progress(f.report.messages, f"compress {src.name}", sys.stderr)
-                counts, _ = _copy_recording(f, w, bar)
-                w.add_metadata(
-                    "beltgrip.compress",
-                    {"source": str(src), "compression": "zstd", "level": str(level)},
-                )
-                w.close()
-            except BaseException:
-                w.abort()
-                raise
+            bar = None
+            if show_progress:  # sys.stderr as it is now, not as it was at import
+                bar = Progress(f.report.messages, f"compress {src.name}", sys.stderr)
+            counts, _ = _copy_recording(f, w, bar)
+            w.add_metadata(
+                "beltgrip.compress",
+                {"source": str(src), "compression": "zstd", "level": str(level)},
+            )
+            w.close()
             n = sum(counts.values())
             with open_recording(out, allow_damaged=False) as back:
                 if back.report.messages != n:
@@ -575,6 +570,7 @@ def compress(
                 finally:
                     os.close(dir_fd)
         except BaseException:  # no copy left behind, whole or partial
+            w.abort()  # closes the file if the copy did not (harmless after close)
             out.unlink(missing_ok=True)
             raise
     finally:
