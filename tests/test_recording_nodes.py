@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -116,7 +117,7 @@ def test_beltgrip_record_beside_a_pipeline_recorder_has_its_own_status_key(
         sub = session.declare_subscriber(topics.wildcard("node.status"), on)
         record = subprocess.Popen(
             [sys.executable, "-m", "beltgrip.cli", "record", "-o", str(tmp_path / "cli.mcap")]
-            + ["--connect", endpoint(port)],
+            + ["--connect", endpoint(port), "--cpu-share", "0.5"],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
@@ -138,6 +139,9 @@ def test_beltgrip_record_beside_a_pipeline_recorder_has_its_own_status_key(
         assert {s.node for s in statuses} == {key.split("/")[-2]}, key
         seqs = [s.header.seq for s in statuses]
         assert seqs == sorted(set(seqs)), (key, seqs)
+    # --cpu-share reached the recorder (its options are in the file's start record)
+    with open_recording(tmp_path / "cli.mcap") as f:
+        assert json.loads(f.start_info()["options"])["cpu_share"] == 0.5
 
 
 def test_beltgrip_replay_beside_a_pipeline_replayer_has_its_own_status_key(
