@@ -61,17 +61,54 @@ def _ftc(p50: float, p99: float) -> dict[str, object]:
 
 def test_versus_dora_needs_both_faster_at_every_rate() -> None:
     ours = {"recorder": True, "phases": {"30fps": _ftc(2.0, 5.0), "90fps": _ftc(2.0, 5.0)}}
-    faster = {"phases": {"30fps": _ftc(2.5, 9.0), "90fps": _ftc(2.1, 19.0)}}
+    theirs = {"30fps": _ftc(2.5, 9.0), "90fps": _ftc(2.1, 19.0)}
+    faster = {"recorder": True, "phases": theirs}
     t = report.versus_dora(ours, faster)
-    assert t["met"] is True and t["value"]["ours_with_recorder"] is True
+    assert t["met"] is True and t["value"]["with_recorder"] is True
     assert t["value"]["90fps"]["dora_p99_ms"] == 19.0
     # lower p50 but not p99 at one rate: missed
-    mixed = {"phases": {"30fps": _ftc(2.5, 9.0), "90fps": _ftc(2.1, 4.0)}}
+    mixed = {"recorder": True, "phases": {"30fps": _ftc(2.5, 9.0), "90fps": _ftc(2.1, 4.0)}}
     t = report.versus_dora(ours, mixed)
     assert t["met"] is False and t["value"]["90fps"]["ours_faster_at_both"] is False
+    # not the same graph (a recorder on one side only): no verdict, whichever is faster
+    for bare in ({"recorder": False, "phases": theirs}, {"phases": theirs}):
+        assert report.versus_dora(ours, bare) == {"value": None, "met": None}
     # nothing to compare: not measured, never a pass
     assert report.versus_dora(ours, None) == {"value": None, "met": None}
     assert report.versus_dora(None, faster) == {"value": None, "met": None}
+
+
+def test_targets_and_rows_pair_each_dora_run_with_ours_on_the_same_graph() -> None:
+    """With the recorder: the e2e section against dora's graph with its recorder; without:
+    the dora section's own pair. Each row and target compares like with like."""
+
+    def ph(p50: float, p99: float) -> dict[str, object]:
+        return {**_ftc(p50, p99), "lost_at_perception": 0, "lost_at_controller": 0}
+
+    e2e = {"recorder": True, "phases": {"90fps": ph(4.0, 8.0)}}
+    d = {
+        "recorder": True,
+        "phases": {"90fps": ph(4.5, 7.0)},  # ours slower at p99
+        "without_recorder": {"recorder": False, "phases": {"90fps": ph(4.4, 9.0)}},
+        "ours_without_recorder": {"recorder": False, "phases": {"90fps": ph(3.9, 6.0)}},
+    }
+    doc = {"sections": {"e2e": {"ok": True, "result": e2e}, "dora": {"ok": True, "result": d}}}
+    t = doc["targets"] = report.targets(doc["sections"])
+    assert t[report.DORA_TARGET]["met"] is False
+    assert t[report.DORA_TARGET]["value"]["90fps"]["dora_p99_ms"] == 7.0
+    assert t[report.DORA_TARGET_NO_RECORDER]["met"] is True
+    assert t[report.DORA_TARGET_NO_RECORDER]["value"]["90fps"]["dora_p99_ms"] == 9.0
+    rows = {r[0]: r[1:] for r in report.table_rows(doc) if r[0].startswith("dora-rs ")}
+    assert rows == {
+        "dora-rs 90fps recorder on ms p50 / p99 / max, lost": (
+            "4.5 / 7.0 / 7.0, 0",
+            "ours 4.0 / 8.0 (not faster at both)",
+        ),
+        "dora-rs 90fps without recorder ms p50 / p99 / max, lost": (
+            "4.4 / 9.0 / 9.0, 0",
+            "ours 3.9 / 6.0 (ours faster at both)",
+        ),
+    }
 
 
 @pytest.mark.skipif(dora.unavailable() is not None, reason="dora-rs not installed")
@@ -86,6 +123,10 @@ def test_short_run_on_dora_answers_every_frame() -> None:
     assert p.returncode == 0, p.stderr[-3000:]
     out = json.loads(p.stdout)
     assert out["framework"]["dora-rs"] is not None and "ours_without_recorder" not in out
+    assert out["recorder"] is True and "without_recorder" not in out
+    # the graph's recorder took every frame the camera sent (the warm-up's included)
+    rec = out["recorder_file"]
+    assert rec["received"] == rec["written"] >= 30 and rec["dropped"] == rec["seq_gaps"] == 0
     ph = out["phases"]["30fps"]
     f = ph["frame_to_command"]
     assert ph["published"] == 30 and f["n"] == ph["published"]  # every frame answered

@@ -14,28 +14,31 @@ The graph (beltgrip/bench/dora_nodes/, one process per node, started by `dora ru
 - camera: the e2e bench camera's pool of pre-rendered simulator frames (848x480 bgr8,
   the same `render_pool`, the same seed and noise), the same phases (a warm-up at the
   first rate, then each rate) and pacing, each frame restamped just before it is sent
-  and preceded by its hand state;
+  and followed by its hand state;
 - perception: `Perception.step` with sim.toml's parameters, newest frame only (the
   colour input's queue is one, as our node's keep="latest");
 - controller: `ControlStep` with sim.toml's parameters and our node's answering rule
   (wait up to state_wait_s for a hand state as new as the observation);
-- motor_side: takes each command's arrival first thing; latency = arrival - stamp.
+- motor_side: takes each command's arrival first thing; latency = arrival - stamp;
+- recorder: our Recorder with sim.toml's recorder parameters, in the idle scheduling
+  class, taking every output (as the e2e section's recorder takes every topic), so the
+  figures in `phases` are the e2e section's graph on dora, recorder included.
 
-Before it, by default, our own graph over Zenoh without the recorder (`e2e.measure` with
-`recorder=False`; `--no-baseline` leaves it out): that is the graph dora runs here, node
-for node, where the e2e section's figures have the recorder recording beside the loop.
+Before it, by default, the same pair without a recorder (`--no-baseline` leaves it out):
+our graph over Zenoh (`e2e.measure` with `recorder=False`, in `ours_without_recorder`),
+then dora's (`without_recorder`).
 
 Every message crosses as the MessagePack bytes our bus carries (a pyarrow uint8 array
 whose bytes msgspec decodes in place). The figures have the e2e section's key names
 (`phases.<rate>fps.frame_to_command`, `lost_at_perception`, `lost_at_controller`,
 `slow_runs`, `stages`).
 
-What is not the same, and in whose favour (see docs/benchmarks.md): the e2e section runs
-our recorder beside the loop, recording every topic, and this graph has none (dora's
-favour, hence the baseline); our nodes send heartbeats and count every message through
-the runtime (a little, dora's favour); our subscriber copies each payload out of Zenoh
-before decoding, the dora nodes decode from dora's shared memory in place (a copy of
-the 1.2 MB frame less, dora's favour); no watchdog holds (answer no frame in either).
+What is not the same, and in whose favour (see docs/benchmarks.md): our nodes send
+heartbeats and count every message through the runtime, and our recorder records the
+heartbeats too (a little, dora's favour); our subscriber copies each payload out of
+Zenoh before decoding, the dora nodes decode from dora's shared memory in place (a copy
+of the 1.2 MB frame less, dora's favour; the recorders both copy it); no watchdog holds
+(answer no frame in either).
 """
 
 from __future__ import annotations
@@ -59,9 +62,10 @@ from typing import Any
 import msgspec
 
 from beltgrip.bench import cpu_model, e2e, stages
-from beltgrip.bench.dora_nodes import RunParams
+from beltgrip.bench.dora_nodes import RECORDED, RECORDING, RunParams, input_id
 from beltgrip.bench.e2e_camera import plan, render_pool
 from beltgrip.eval.trial import IMAGE_NOISE_SIGMA
+from beltgrip.schemas import topics
 
 INSTALL = "pip install dora-rs==1.1.0 dora-rs-cli==1.1.0"
 NOT_INSTALLED = f"dora-rs not installed: {INSTALL}"
@@ -113,9 +117,10 @@ def source(node_id: str, output: str) -> str:
     return f"{node_id}/{output}"
 
 
-def dataflow(params_file: Path) -> dict[str, Any]:
+def dataflow(params_file: Path, recorder: bool = True) -> dict[str, Any]:
     """The graph as dora's descriptor: each node this Python running one module of
-    beltgrip/bench/dora_nodes/ with the run's parameter file."""
+    beltgrip/bench/dora_nodes/ with the run's parameter file; `recorder`: with the
+    recorder node taking every output, as the e2e graph's recorder takes every topic."""
 
     def node(name: str, inputs: dict[str, Any], outputs: list[str]) -> dict[str, Any]:
         return {
@@ -127,7 +132,7 @@ def dataflow(params_file: Path) -> dict[str, Any]:
         }
 
     every = 10_000  # a queue that never fills: the input keeps every message, in order
-    return {
+    graph: dict[str, Any] = {
         "nodes": [
             node("camera", {}, ["info", "state", "color"]),
             node(
@@ -157,6 +162,12 @@ def dataflow(params_file: Path) -> dict[str, Any]:
             ),
         ]
     }
+    if recorder:
+        inputs = {
+            input_id(n, o): {"source": source(n, o), "queue_size": every} for n, o in RECORDED
+        }
+        graph["nodes"].append(node("recorder", inputs, []))
+    return graph
 
 
 def _alive(pid: int) -> bool:
@@ -197,14 +208,14 @@ def _end(proc: subprocess.Popen[bytes], folder: Path) -> None:
                 pass
 
 
-def run_graph(folder: Path, params_file: Path, timeout_s: float) -> str:
-    """`dora run` the graph in `folder` (its logs go there too) within `timeout_s`; the
-    end of dora's log. The graph ends by itself when the camera is done."""
+def run_graph(folder: Path, params_file: Path, timeout_s: float, recorder: bool = True) -> str:
+    """`dora run` the graph (`dataflow`) in `folder` (its logs go there too) within
+    `timeout_s`; the end of dora's log. The graph ends by itself when the camera is done."""
     cli = dora_cli()
     if cli is None:
         raise RuntimeError(NO_CLI)
     yml = folder / "dataflow.yml"
-    yml.write_text(json.dumps(dataflow(params_file), indent=2))  # JSON is YAML
+    yml.write_text(json.dumps(dataflow(params_file, recorder), indent=2))  # JSON is YAML
     log_path = folder / "dora.log"
     # RUST_BACKTRACE (set in some shells) would make each timed wait of the controller
     # capture a backtrace inside dora: a cost of the environment, not of dora.
@@ -226,6 +237,47 @@ def run_graph(folder: Path, params_file: Path, timeout_s: float) -> str:
     return text[-3000:]
 
 
+def _run_dora(
+    folder: Path, pool_file: Path, phases: list[dict[str, Any]], recorder: bool, timeout_s: float
+) -> dict[str, Any]:
+    """One `dora run` of the graph in `folder` (a fresh one per run): the figures of each
+    phase, as e2e.phase_figures gives ours, and, with the recorder, its counts."""
+    folder.mkdir()
+    params = RunParams(folder=str(folder), pool_file=str(pool_file), phases=phases)
+    params_file = folder / "params.json"
+    params_file.write_bytes(msgspec.json.encode(params))
+    frames_s = sum(ph["count"] / ph["rate_hz"] for ph in phases)
+    run_graph(folder, params_file, frames_s + params.linger_s + timeout_s, recorder)
+    try:
+        sent = json.loads((folder / "publisher.json").read_text())
+        raw = json.loads((folder / "motor_side.json").read_text())
+    except OSError as exc:
+        log = (folder / "dora.log").read_text(errors="replace")[-3000:]
+        raise RuntimeError(f"the graph left no figures ({exc}):\n{log}") from None
+    cmd_ms = {int(k): v for k, v in raw["cmd_ms"].items()}
+    instants = stages.read_traces(
+        folder / "trace",
+        {"camera": "bench_camera", "perception": "perception", "controller": "controller"},
+    )
+    for seq, t in raw["cmd_arrived"].items():
+        instants[("motor_side", "control.command", int(seq), "arrived")] = int(t)
+    out: dict[str, Any] = {
+        "recorder": recorder,
+        "phases": {
+            ph["name"]: e2e.phase_figures(ph, cmd_ms, set(raw["obs"]), instants, STAGES)
+            for ph in sent
+            if ph["name"] != "warmup"
+        },
+        "observations_found": raw["obs_found"],
+        "observations": len(raw["obs"]),
+        "perception_processing_ms": e2e.stats_ms(raw["proc_ms"]),
+        "bad_messages": raw["bad"],
+    }
+    if recorder:
+        out["recorder_file"] = e2e.recorded_colour(folder / RECORDING, topics.DEFAULT_NAMESPACE)
+    return out
+
+
 def measure(
     rates_hz: list[float] | tuple[float, ...] = (30.0, 60.0, 90.0),
     seconds: float = 8.0,
@@ -236,10 +288,10 @@ def measure(
     module: str = "dora",
     baseline: bool = True,
 ) -> dict[str, Any]:
-    """Run the graph on dora at each rate; the figures, or {"skipped": why} where dora
-    is not installed (`module` is the import that says so). With `baseline`, first our
-    own graph over Zenoh without the recorder (e2e.measure), which is the graph dora
-    runs here exactly: the e2e section's figures have the recorder beside the loop."""
+    """Run the graph on dora at each rate, with the recorder as the e2e section runs
+    ours; the figures, or {"skipped": why} where dora is not installed (`module` is the
+    import that says so). With `baseline`, first the pair without a recorder: our graph
+    over Zenoh (e2e.measure, `ours_without_recorder`) and dora's (`without_recorder`)."""
     why = unavailable(module)
     if why is not None:
         return {"skipped": why}
@@ -262,46 +314,19 @@ def measure(
         "source": f"simulator frames square/large, {pool_frames}-frame pool played back and "
         f"forth, noise sigma {noise}, 848x480 bgr8, restamped at publication",
         "graph": "camera -> perception -> controller -> motor_side, one process each, "
-        "dora run (one daemon, shared memory); no recorder",
-        "phases": {},
+        "and the recorder taking every output; dora run (one daemon, shared memory)",
     }
     with tempfile.TemporaryDirectory(prefix="beltgrip-dora-") as d:
-        folder = Path(d)
-        pool_file = folder / "pool.pkl"
+        pool_file = Path(d) / "pool.pkl"
         with pool_file.open("wb") as f:
             pickle.dump(pool, f, protocol=pickle.HIGHEST_PROTOCOL)
-        params = RunParams(folder=str(folder), pool_file=str(pool_file), phases=phases)
-        params_file = folder / "params.json"
-        params_file.write_bytes(msgspec.json.encode(params))
-        frames_s = sum(ph["count"] / ph["rate_hz"] for ph in phases)
-        run_graph(folder, params_file, frames_s + params.linger_s + start_timeout_s)
-        try:
-            sent = json.loads((folder / "publisher.json").read_text())
-            raw = json.loads((folder / "motor_side.json").read_text())
-        except OSError as exc:
-            log = (folder / "dora.log").read_text(errors="replace")[-3000:]
-            raise RuntimeError(f"the graph left no figures ({exc}):\n{log}") from None
-        side = {
-            "cmd_ms": {int(k): v for k, v in raw["cmd_ms"].items()},
-            "obs": set(raw["obs"]),
-        }
-        instants = stages.read_traces(
-            folder / "trace",
-            {"camera": "bench_camera", "perception": "perception", "controller": "controller"},
-        )
-        for seq, t in raw["cmd_arrived"].items():
-            instants[("motor_side", "control.command", int(seq), "arrived")] = int(t)
-    for ph in sent:
-        if ph["name"] != "warmup":
-            out["phases"][ph["name"]] = e2e.phase_figures(
-                ph, side["cmd_ms"], side["obs"], instants, STAGES
+        if baseline:
+            out["without_recorder"] = _run_dora(
+                Path(d) / "bare", pool_file, phases, False, start_timeout_s
             )
+        out |= _run_dora(Path(d) / "recorded", pool_file, phases, True, start_timeout_s)
     if ours is not None:
         out["ours_without_recorder"] = ours
-    out["observations_found"] = raw["obs_found"]
-    out["observations"] = len(raw["obs"])
-    out["perception_processing_ms"] = e2e.stats_ms(raw["proc_ms"])
-    out["bad_messages"] = raw["bad"]
     out["cpu"] = cpu_model()
     out["wall_s"] = round(time.monotonic() - t_begin, 1)
     return out
@@ -313,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--no-baseline",
         action="store_true",
-        help="dora only: leave out our own graph without the recorder (run first)",
+        help="dora with the recorder only: leave out the pair without one (ours, dora's)",
     )
     ap.add_argument(
         "--dora-module",

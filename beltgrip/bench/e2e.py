@@ -303,7 +303,7 @@ class _MotorSide:
             s.undeclare()
 
 
-def _recorded_colour(path: Path, ns: str) -> dict[str, Any]:
+def recorded_colour(path: Path, ns: str) -> dict[str, Any]:
     """The recorder's own counts for the colour topic, from the file it closed."""
     try:
         with McapFile(path) as f:
@@ -437,7 +437,7 @@ def measure(
                 pub.kill()
         rec_path = folder / "e2e.mcap"
         if recorder:
-            out["recorder_file"] = _recorded_colour(rec_path, ns)
+            out["recorder_file"] = recorded_colour(rec_path, ns)
             out["recorder_file"]["file_MB"] = (
                 round(rec_path.stat().st_size / 1e6, 1) if rec_path.exists() else None
             )

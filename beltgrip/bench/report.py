@@ -17,8 +17,8 @@ TARGET_PERCEPTION_OVER_OPENCV = 0.25
 TARGET_RECORDER_CORE_FRACTION = 0.30
 # ... and, where dora-rs is installed (the dora section, beltgrip/bench/dora.py), our bus
 # faster than dora-rs on the same graph at p50 and at p99, at every rate both measured:
-# ours as the e2e section measures it (the recorder beside the loop, as on the robot), and
-# ours without the recorder (the dora section's own baseline), node for node dora's graph.
+# with the recorder beside the loop (as on the robot: the e2e section against the dora
+# graph with its recorder), and both without one (the dora section's own pair).
 DORA_TARGET = "e2e_faster_than_dora_p50_and_p99_every_rate"
 DORA_TARGET_NO_RECORDER = "e2e_no_recorder_faster_than_dora_p50_and_p99_every_rate"
 
@@ -26,7 +26,11 @@ DORA_TARGET_NO_RECORDER = "e2e_no_recorder_faster_than_dora_p50_and_p99_every_ra
 def versus_dora(e2e: dict[str, Any] | None, dora: dict[str, Any] | None) -> dict[str, Any]:
     """Ours (the e2e section) against dora-rs (the dora section) on the same frames, rate
     by rate: each p50 / p99 and whether ours is lower at both; `met` only where both
-    measured every rate they share (None: not measured)."""
+    measured every rate they share and both ran the same graph, each with a recorder or
+    each without (None: not measured)."""
+    with_recorder = ((e2e or {}).get("recorder"), (dora or {}).get("recorder"))
+    if with_recorder[0] is not with_recorder[1]:
+        return {"value": None, "met": None}
     ours, theirs = (e2e or {}).get("phases") or {}, (dora or {}).get("phases") or {}
     value: dict[str, Any] = {}
     met: bool | None = None
@@ -44,7 +48,7 @@ def versus_dora(e2e: dict[str, Any] | None, dora: dict[str, Any] | None) -> dict
         }
         met = faster if met is None else met and faster
     if value:
-        value["ours_with_recorder"] = (e2e or {}).get("recorder")
+        value["with_recorder"] = with_recorder[0]
     return {"value": value or None, "met": met}
 
 
@@ -114,7 +118,9 @@ def targets(sections: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     else:
         d = res.get("dora")
         t[DORA_TARGET] = versus_dora(res.get("e2e"), d)
-        t[DORA_TARGET_NO_RECORDER] = versus_dora(_get(d, "ours_without_recorder"), d)
+        t[DORA_TARGET_NO_RECORDER] = versus_dora(
+            _get(d, "ours_without_recorder"), _get(d, "without_recorder")
+        )
     runs = _get(res.get("recorder"), "runs") or []
     paced = [r for r in runs if r.get("paced_fps")]
     if paced:
@@ -184,30 +190,29 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                 (f"  {last} stage {stage} ms p50 / p99", f"{v['p50_ms']} / {v['p99_ms']}", "")
             )
     if d := s.get("dora"):
-        ours = {
-            "ours (e2e, recorder on)": (s.get("e2e") or {}).get("phases") or {},
-            "without recorder": _get(d, "ours_without_recorder", "phases") or {},
-        }
-        for name, ph in d["phases"].items():
-            f = ph["frame_to_command"]
-            lost = _unanswered(ph)
-            besides = []
-            for label, phases in ours.items():
-                o = _get(phases, name, "frame_to_command") or {}
+        pairs = (  # (dora's run, ours on the same graph, the row's words)
+            (d, s.get("e2e"), "recorder on"),
+            (d.get("without_recorder"), d.get("ours_without_recorder"), "without recorder"),
+        )
+        for theirs, ours, label in pairs:
+            for name, ph in ((theirs or {}).get("phases") or {}).items():
+                f = ph["frame_to_command"]
+                o = _get(ours, "phases", name, "frame_to_command") or {}
+                beside = "ours not run"
                 if o.get("n") and f.get("n"):
                     faster = o["p50_ms"] < f["p50_ms"] and o["p99_ms"] < f["p99_ms"]
-                    besides.append(
-                        f"{label} {o['p50_ms']} / {o['p99_ms']}"
+                    beside = (
+                        f"ours {o['p50_ms']} / {o['p99_ms']}"
                         f" ({'ours faster at both' if faster else 'not faster at both'})"
                     )
-            beside = "; ".join(besides) or "ours not run"
-            rows.append(
-                (
-                    f"dora-rs {name} ms p50 / p99 / max, lost",
-                    f"{f.get('p50_ms')} / {f.get('p99_ms')} / {f.get('max_ms')}, {lost}",
-                    beside,
+                rows.append(
+                    (
+                        f"dora-rs {name} {label} ms p50 / p99 / max, lost",
+                        f"{f.get('p50_ms')} / {f.get('p99_ms')} / {f.get('max_ms')}, "
+                        f"{_unanswered(ph)}",
+                        beside,
+                    )
                 )
-            )
     if r := s.get("recorder"):
         raw = _get(s.get("io"), "write_fsync_MB_s_median")
         for run in r["runs"]:

@@ -9,8 +9,9 @@ OpenCV to one thread) without changing the others'. `--scale` multiplies the rep
 counts (frames, cycles, seconds); 1.0 is sized so the whole run stays under 5 minutes on a
 2-core machine. A section that fails or overruns its time limit is reported with its error
 and the rest still run. The optional `dora` section (the e2e graph on dora-rs, issue 20)
-runs when named (`--only e2e,dora`: it takes as long as e2e, past the default run's 5
-minutes), and is reported as skipped, with the reason, where dora-rs is not installed.
+runs when named (`--only e2e,dora --budget-s 600`: three graphs as long as e2e's each,
+past the default run's 5 minutes), and is reported as skipped, with the reason, where
+dora-rs is not installed.
 
 Shared machines are noisy: the scripts report medians and p99 over many repetitions, every
 ratio is against a baseline measured in the same run (plain OpenCV beside perception, the
@@ -43,7 +44,7 @@ class Section:
     argv: Callable[[float], list[str]]  # the child's arguments at a scale
     timeout_s: float  # at scale 1
     # in a run without --only; False for an optional section that would not fit the
-    # default run's 5 minutes (dora: as long as e2e), run it with --only e2e,dora
+    # default run's 5 minutes (dora: three times e2e), run it with --only e2e,dora
     default: bool = True
 
 
@@ -146,13 +147,14 @@ SECTIONS: dict[str, Section] = {
             ),
             60,
         ),
-        # not in the default run (it takes as long as e2e): --only e2e,dora
+        # not in the default run (three graphs as long as e2e's: ours without the
+        # recorder, dora's without and with it): --only e2e,dora --budget-s 600
         Section(
             "dora",
-            "the e2e graph on dora-rs 1.1, beside e2e's bus figures (optional: skipped "
-            "without dora-rs; run with --only e2e,dora)",
+            "the e2e graph on dora-rs 1.1, with its recorder and without, beside ours "
+            "(optional: skipped without dora-rs; run with --only e2e,dora --budget-s 600)",
             lambda k: _py("beltgrip.bench.dora", *_e2e_args(k)),
-            150,
+            330,
             default=False,
         ),
     )

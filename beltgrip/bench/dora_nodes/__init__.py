@@ -5,6 +5,7 @@
     perception/object          -> controller, motor_side   (perception.object)
     controller/command         -> motor_side   (control.command)
     controller/state           -> perception   (control.state, for our node's overlay)
+    every one of them          -> recorder     (with the recorder: the e2e graph's)
 
 Each node is its own Python process that dora's daemon starts (`dora run`), as each of
 our nodes is its own process that the Launcher starts; each calls the same code our node
@@ -32,6 +33,24 @@ import msgspec
 
 if TYPE_CHECKING:  # pyarrow comes with dora-rs: the bench imports this module without it
     import pyarrow as pa
+
+
+# What the recorder node records, (node, output) -> our topic: every output of the graph,
+# as our recorder records every topic of the e2e graph's namespace.
+RECORDED: dict[tuple[str, str], str] = {
+    ("camera", "info"): "camera.info",
+    ("camera", "state"): "hand.state",
+    ("camera", "color"): "camera.color",
+    ("perception", "object"): "perception.object",
+    ("controller", "command"): "control.command",
+    ("controller", "state"): "control.state",
+}
+RECORDING = "recording.mcap"  # the recorder's file, in the run's folder
+
+
+def input_id(node: str, output: str) -> str:
+    """The recorder's input id for `node`'s `output` (an id has no "/")."""
+    return f"{node}_{output}"
 
 
 class RunParams(msgspec.Struct, forbid_unknown_fields=True):
