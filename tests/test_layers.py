@@ -28,10 +28,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# The CLI verbs that run a node in-process (see the module docstring): (importer, node).
+# The CLI verbs that run a node in-process (see the module docstring), and the dora
+# bench's recorder, a node shell on dora's events that takes our recorder node's
+# parameters as that node maps them: (importer, node).
 NODE_IMPORTS_ALLOWED = {
     ("beltgrip.commands.record", "beltgrip.nodes.recorder"),
     ("beltgrip.commands.replay", "beltgrip.nodes.replayer"),
+    ("beltgrip.bench.dora_nodes.recorder", "beltgrip.nodes.recorder"),
 }
 
 
