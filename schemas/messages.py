@@ -64,14 +64,21 @@ _BYTES_PER_PIXEL = {"bgr8": 3, "mono8": 1, "z16": 2}
 
 
 class Image(Message):
-    """A raw camera image; `z16` depth is little-endian uint16 times CameraInfo.depth_scale_m."""
+    """A raw camera image; `z16` depth is little-endian uint16 times CameraInfo.depth_scale_m.
+
+    `data` is decoded as a read-only view into the received buffer rather than copied
+    out of it: a 1.2 MB frame's copy, and its fresh pages, cost perception 0.1 ms p50
+    and over 1 ms at p99 on every frame (docs/benchmarks.md). It is a plain bytes-like
+    field on the wire (MessagePack bin, JSON Schema base64), and whoever builds an Image
+    passes any bytes-like object (a camera's `bytes`). A view cannot be pickled: copy it
+    with `bytes(img.data)` first."""
 
     header: Header
     width: int
     height: int
     encoding: Literal["bgr8", "mono8", "z16"]
     step: int
-    data: bytes
+    data: memoryview
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
