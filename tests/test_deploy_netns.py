@@ -48,6 +48,10 @@ HAND = load_hand()
 VALIDITY_NS = int(HAND.motors.command_timeout_ms * 1e6)  # the bridge's arrival timeout
 CYCLE_NS = 10_000_000  # the bridge's cycle (rate_hz 100, the pipeline's default)
 SAG_MM_PER_MA = FINGER_SERVO_ERROR_AT_LIMIT_MM / finger_current_limit_ma(HAND)
+# Motors moving when the hold begins stop from full speed in max_vel / max_acc (inertia:
+# hand.toml's accelerations, 40 ms for fingers and belts alike), a finger STOP_MM further on.
+STOP_NS = int(max(m.max_vel_mm_s / m.max_acc_mm_s2 for m in (HAND.finger, HAND.belt)) * 1e9)
+STOP_MM = HAND.finger.max_vel_mm_s**2 / (2 * HAND.finger.max_acc_mm_s2)
 SHORT_CUT_S = 2.0
 LEASE_S = 10.0  # Zenoh's default link lease: no pipeline file sets another
 LONG_CUT_S = LEASE_S + 2.0
@@ -136,27 +140,19 @@ def run() -> Run:
     return result
 
 
-def _during(run: Run, cut: Cut) -> list[dict[str, Any]]:
-    """Hand states read by the bridge while the link was down, from the validity on."""
-    start = cut.down_ns + VALIDITY_NS + 2 * CYCLE_NS
+def _during(run: Run, cut: Cut, stopped: bool = True) -> list[dict[str, Any]]:
+    """Hand states read by the bridge while the link was down, from the hold on (the last
+    command's validity and two bridge cycles after the cut) and, with `stopped`, from
+    when the motors have stopped (STOP_NS later)."""
+    start = cut.down_ns + VALIDITY_NS + 2 * CYCLE_NS + (STOP_NS if stopped else 0)
     return [s for s in run.states if start <= s["stamp"] <= cut.up_ns]
 
 
-# A KNOWN DEFECT, not a pass: through a cut past the lease the held width sometimes grows
-# by ~0.15 mm, twice the sag bound below (4 of 17 runs of 2026-12-24, and the same figure
-# in full-suite runs of 2026-12-18); the 2 s cut always holds. Not seen in 6 runs of the
-# code before that day's changes, which is too few to tell. Cause not found. Non-strict,
-# so the runs that pass show.
-_HOLD_BEYOND_LEASE = pytest.param(
-    1,
-    id="beyond-lease",
-    marks=pytest.mark.xfail(
-        strict=False, reason="known: the held width sometimes relaxes 0.15 mm past the lease"
-    ),
-)
+def _width(s: dict[str, Any]) -> float:
+    return s["finger"][1] - s["finger"][0]
 
 
-@pytest.mark.parametrize("k", [pytest.param(0, id="2s"), _HOLD_BEYOND_LEASE])
+@pytest.mark.parametrize("k", [pytest.param(0, id="2s"), pytest.param(1, id="beyond-lease")])
 def test_the_hand_holds_while_the_link_is_down(run: Run, k: int) -> None:
     cut = run.cuts[k]
     before = [s for s in run.states if s["stamp"] <= cut.down_ns]
@@ -165,13 +161,19 @@ def test_the_hand_holds_while_the_link_is_down(run: Run, k: int) -> None:
     assert len(held) > cut.seconds * 50, (len(held), run.tail())
     assert not any(_moving(s) for s in held), [s for s in held if _moving(s)][:3]
     assert all(s["torque"] for s in held)
-    # Fingers do not open once the hold has begun: the last commands may move them for
-    # their validity; from then on the width grows at most by the finger servo's sag at the
-    # grip force, plus an encoder pulse (as in tests/test_deploy_two_machines.py).
-    width0 = held[0]["finger"][1] - held[0]["finger"][0]
+    # Fingers do not open once the hold has begun. The last command may move them for its
+    # validity, and a finger still moving then (opening at up to full speed, if that
+    # command opened the grip) stops at most STOP_MM further on: so while the motors stop
+    # the width grows by at most both fingers' stopping distance, and once they have
+    # stopped at most by the finger servo's sag at the grip force, plus an encoder pulse
+    # (as in tests/test_deploy_two_machines.py). Judged from the hold's first cycle, a cut
+    # during an opening read as the fingers opening by 0.15 mm, or as belts still turning
+    # (once in ten runs of the 2 s cut, 2026-12-24, and the long cut's "known defect").
     grip_ma = [max(abs(s["current"][j]) for s in before[-10:]) for j in (0, 1)]
     relax = sum(grip_ma) * SAG_MM_PER_MA + 0.002
-    assert max(s["finger"][1] - s["finger"][0] for s in held) <= width0 + relax, held[0]
+    stopping = _during(run, cut, stopped=False)
+    assert max(_width(s) for s in stopping) <= _width(stopping[0]) + 2 * STOP_MM + relax
+    assert max(_width(s) for s in held) <= _width(held[0]) + relax, held[0]
 
 
 # A KNOWN DEFECT, not a pass: after a cut longer than Zenoh's 10 s lease the loop resumed
