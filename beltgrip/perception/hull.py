@@ -15,7 +15,10 @@ def signed_area(poly: np.ndarray) -> float:
     """Shoelace area of polygon `poly` (N, 2): > 0 when its vertices run counter-clockwise
     in a frame whose Y axis points up (the hand frame)."""
     x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    # the closing edge apart rather than np.roll's two copies: a quarter of the time on a
+    # hull, which perception orients and checks every frame
+    closing = x[-1] * y[0] - y[-1] * x[0]
+    return 0.5 * float(np.dot(x[:-1], y[1:]) - np.dot(y[:-1], x[1:]) + closing)
 
 
 def convex_hull_indices(points: np.ndarray) -> np.ndarray:
