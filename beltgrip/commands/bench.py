@@ -1,7 +1,9 @@
 """Measure how fast the pipeline is (JSON on stdout, a readable table on stderr).
 
 Sections: perception, controller, end to end over Zenoh with the recorder on, recorder,
-raw disk, simulator, evaluation trials per minute, motor bridge, capture, closed loop.
+raw disk, simulator, evaluation trials per minute, motor bridge, capture, closed loop;
+and, named with --only, the same graph on dora-rs (where dora-rs is installed; with the
+recorder and without, beside ours).
 
 Runs each area's benchmark (beltgrip/bench/<area>.py) in turn as a child process, in the
 same run as its baseline: plain full-frame OpenCV beside perception, the nodes' logic
@@ -13,6 +15,7 @@ Examples:
   beltgrip bench > figures.json             # everything; the table on the terminal
   beltgrip bench --only perception,e2e      # some sections
   beltgrip bench --scale 0.05 --no-table    # a quick smoke run
+  beltgrip bench --only e2e,dora --budget-s 600   # our bus beside dora-rs (~5 min)
 
 Exit status: 0 when every section ran, 1 if one failed (its error is in the JSON),
 2 for bad arguments.
