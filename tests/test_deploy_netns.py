@@ -176,22 +176,13 @@ def test_the_hand_holds_while_the_link_is_down(run: Run, k: int) -> None:
     assert max(_width(s) for s in held) <= _width(held[0]) + relax, held[0]
 
 
-# A KNOWN DEFECT, not a pass: after a cut longer than Zenoh's 10 s lease the loop resumed
-# in about half of the full-suite runs of 2026-12-18 and stayed down for the rest of the run
-# in the others (the recorder lost 2863 messages over 117 s); alone it mostly passes. The
-# cause (the client's reconnection after the lease expired, with its retry back-off) is not
-# found yet. Marked so that CI is not a coin toss; non-strict, so the runs that pass show.
-_BEYOND_LEASE = pytest.param(
-    1,
-    id="beyond-lease",
-    marks=pytest.mark.xfail(
-        strict=False, reason="known: the loop does not always resume after a cut past the lease"
-    ),
-)
-
-
-@pytest.mark.parametrize("k", [pytest.param(0, id="2s"), _BEYOND_LEASE])
+@pytest.mark.parametrize("k", [0, 1], ids=["2s", "beyond-lease"])
 def test_the_loop_resumes_after_restore_without_a_restart(run: Run, k: int) -> None:
+    """Belts turning again on a fresh command after each cut, the lease's too. (Until
+    2026-12-24 the long cut was marked a known defect, "the loop does not always resume":
+    the controller then had a one-revolution goal, and a cut late in the revolution came
+    back to goal_reached with the belts still, in 4 of 10 runs; the bus had resumed in
+    every one. The workstation's controller now turns until stopped, bench/netns.py.)"""
     cut = run.cuts[k]
     assert cut.resumed, run.tail()
     # the same processes: every node started once, none exited before the stop

@@ -182,11 +182,16 @@ def robot_pipeline(folder: Path, port: int = PORT, listen_host: str = "0.0.0.0")
 
 def workstation_pipeline(folder: Path, recording: Path, port: int = PORT) -> Path:
     """pipelines/secure_workstation.toml as deployed; the robot's address comes from
-    BELTGRIP_ROBOT_HOST, the recording goes to `recording`."""
+    BELTGRIP_ROBOT_HOST, the recording goes to `recording`; and the controller turning
+    until stopped (paper VII-A, `continuous`) rather than one revolution, so the loop
+    keeps going for as long as a deployment test needs: with the one-revolution goal, a
+    link cut late in the revolution came back to "goal_reached", belts still, which read
+    as a loop that had not resumed."""
     doc = tomllib.loads((PIPELINES_DIR / "secure_workstation.toml").read_text())
     doc["hand"] = str(DEFAULT_HAND_FILE)
     doc["bus"]["connect"] = [f"tls/${{BELTGRIP_ROBOT_HOST}}:{port}"]
     doc["nodes"]["recorder"]["params"]["output"] = str(recording)
+    doc["nodes"]["controller"].setdefault("params", {})["continuous"] = True
     path = folder / "workstation.json"
     path.write_text(json.dumps(doc, indent=2))
     return path
@@ -251,6 +256,7 @@ def observe(connect: str, certs: Path) -> int:
                 "k": "cmd", "t": t, "seq": m.header.seq, "stamp": m.header.stamp_ns,
                 "deadline": m.deadline_ns,
                 "belt": [m.belt_vel_mm_s.left, m.belt_vel_mm_s.right],
+                "phase": m.phase,
             }
         )  # fmt: skip
 
