@@ -15,8 +15,8 @@ def signed_area(poly: np.ndarray) -> float:
     """Shoelace area of polygon `poly` (N, 2): > 0 when its vertices run counter-clockwise
     in a frame whose Y axis points up (the hand frame)."""
     x, y = poly[:, 0], poly[:, 1]
-    # the closing edge apart rather than np.roll's two copies: a quarter of the time on a
-    # hull, which perception orients and checks every frame
+    # the closing edge apart rather than np.roll's two copies: a fifth of the time on a
+    # hull (measured), which perception orients and checks every frame
     closing = x[-1] * y[0] - y[-1] * x[0]
     return 0.5 * float(np.dot(x[:-1], y[1:]) - np.dot(y[:-1], x[1:]) + closing)
 

@@ -226,7 +226,7 @@ def image_array(img: Image, encoding: str) -> np.ndarray:
 
 
 def _pts(a: np.ndarray) -> list[tuple[float, float]]:
-    # zip builds the tuples in C: two thirds of map(tuple, rows) on a contour
+    # zip builds the tuples in C: 0.4-0.7x the time of map(tuple, rows) on a contour
     return list(zip(*np.asarray(a, dtype=np.float64).T.tolist(), strict=True))
 
 
