@@ -117,18 +117,25 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
     ref_images, ref_truths, ref_first = in_process()
     seqs = sorted(k for k in truths if k <= N)
     assert len(seqs) >= N // 2, (seqs, lines)  # the first few may precede the subscription
+    # camera.color is a DROP topic (schemas/topics.py): Zenoh may drop a 1.2 MB frame for
+    # a subscriber that falls behind, as designed (a fresh-clone suite once lacked the
+    # image of a truth it had, 2026-12-24). Every frame that arrived must match.
+    framed = [k for k in seqs if k in images]
+    assert len(framed) >= N // 2, (framed, seqs, lines)
     for k in seqs:
         got, ref = truths[k], ref_truths[k]
         assert (got.x_mm, got.y_mm, got.theta_rad, got.status, got.contact_left) == (
             ref.x_mm, ref.y_mm, ref.theta_rad, ref.status, ref.contact_left
         ), k  # fmt: skip
+    for k in framed:
         assert images[k].data == ref_images[k], f"frame {k} differs"
     # stamps: on CLOCK_REALTIME (bus_clock), frame k exactly k periods after frame 0
     k0, k1 = seqs[0], seqs[-1]
     t0 = truths[k0].header.stamp_ns - ref_truths[k0].header.stamp_ns
     assert t_start_ns < t0 < time.time_ns()
     assert truths[k1].header.stamp_ns - t0 == ref_truths[k1].header.stamp_ns
-    assert (images[k1].header.seq, images[k1].header.stamp_ns) == (k1, truths[k1].header.stamp_ns)
+    kf = framed[-1]
+    assert (images[kf].header.seq, images[kf].header.stamp_ns) == (kf, truths[kf].header.stamp_ns)
     # the bridge node read the simulator's grasp over the protocol, as in-process (the
     # held fingers stay within a pulse of it)
     pulse = HAND.finger.lead_mm / HAND.motor.pulses_per_rev
