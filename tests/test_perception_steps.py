@@ -22,7 +22,13 @@ from beltgrip.perception.orientation import marker_angle, unwrap_angle, wrap_pi
 from beltgrip.perception.pipeline import Perception, PerceptionParams
 from beltgrip.perception.polygon import douglas_peucker
 from beltgrip.perception.projection import projection_from_info
-from beltgrip.perception.segmentation import HsvRange, auto_mask, hsv_mask, object_contour
+from beltgrip.perception.segmentation import (
+    HsvRange,
+    auto_mask,
+    hsv_mask,
+    object_contour,
+    quantile_linear,
+)
 from beltgrip.perception.subpixel import edge_line_px
 
 HAND = load_hand()
@@ -77,6 +83,37 @@ def test_hsv_mask_and_auto_mask_find_the_object_and_not_the_backdrop() -> None:
         assert blob.n_blobs == 1 and not blob.touches_border
         assert blob.area_px == pytest.approx(side_px**2, rel=0.04)
     assert th.chroma > 10
+
+
+def test_hsv_mask_is_the_union_of_its_boxes_wrapping_hue_included() -> None:
+    hsv = np.random.default_rng(3).integers(0, 256, (40, 50, 3)).astype(np.uint8)
+    hsv[..., 0] %= 180
+    h, s, v = (hsv[..., k].astype(int) for k in range(3))
+
+    def box(lo, hi):
+        return (
+            (h >= lo[0]) & (h <= hi[0]) & (s >= lo[1]) & (s <= hi[1]) & (v >= lo[2]) & (v <= hi[2])
+        )
+
+    blue, red = HsvRange((100, 120, 60), (130, 255, 255)), HsvRange((170, 90, 60), (10, 255, 255))
+    want_blue = box(blue.lo, blue.hi)
+    want_red = box(red.lo, (179, 255, 255)) | box((0, 90, 60), red.hi)
+    assert want_blue.any() and want_red.any()
+    assert np.array_equal(hsv_mask(hsv, [blue]) > 0, want_blue)
+    assert np.array_equal(hsv_mask(hsv, [red]) > 0, want_red)
+    assert np.array_equal(hsv_mask(hsv, [blue, red]) > 0, want_blue | want_red)
+    assert not hsv_mask(hsv, []).any() and hsv_mask(hsv, []).shape == (40, 50)
+
+
+def test_quantile_linear_is_numpys_quantile_to_the_bit() -> None:
+    rng = np.random.default_rng(4)
+    for k in range(2000):
+        n = int(rng.integers(1, 3000))
+        a = rng.integers(0, 256, n).astype(np.uint8) if k % 2 else rng.normal(size=n)
+        q = float(rng.choice([0.0, 0.5, 0.99, 1.0, rng.random()]))
+        assert quantile_linear(a, q) == float(np.quantile(a, q)), (n, q)
+    with pytest.raises(ValueError, match="empty"):
+        quantile_linear(np.array([], np.uint8), 0.5)
 
 
 def test_two_similar_blobs_are_refused_and_specks_ignored() -> None:

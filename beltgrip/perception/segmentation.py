@@ -21,6 +21,7 @@ similar size).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -42,14 +43,21 @@ class HsvRange(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
 def hsv_mask(hsv: np.ndarray, ranges: list[HsvRange]) -> np.ndarray:
     """uint8 mask (255 = inside) of HSV pixels inside any of `ranges`; a range with
-    lo.h > hi.h wraps around hue 180 (red)."""
-    mask = np.zeros(hsv.shape[:2], np.uint8)
+    lo.h > hi.h wraps around hue 180 (red).
+
+    The first box's inRange is the mask itself, not OR-ed into a zeroed one: one pass over
+    the pixels fewer for the usual single range (perception runs this twice a frame)."""
+    boxes: list[tuple[tuple[int, int, int], tuple[int, int, int]]] = []
     for r in ranges:
         if r.lo[0] <= r.hi[0]:
-            mask |= cv2.inRange(hsv, r.lo, r.hi)
+            boxes.append((r.lo, r.hi))
         else:
-            mask |= cv2.inRange(hsv, r.lo, (179, r.hi[1], r.hi[2]))
-            mask |= cv2.inRange(hsv, (0, r.lo[1], r.lo[2]), r.hi)
+            boxes += [(r.lo, (179, r.hi[1], r.hi[2])), ((0, r.lo[1], r.lo[2]), r.hi)]
+    if not boxes:
+        return np.zeros(hsv.shape[:2], np.uint8)
+    mask = cv2.inRange(hsv, *boxes[0])
+    for lo, hi in boxes[1:]:
+        cv2.bitwise_or(mask, cv2.inRange(hsv, lo, hi), dst=mask)
     return mask
 
 
@@ -80,11 +88,28 @@ def auto_thresholds(
     the frame is refused or re-done on the whole workspace, never answered with a cut
     outline (the pipeline's border test).
     """
-    out = []
-    for a in (chroma, value):
-        ring = _ring(a, ring_px)
-        out.append(float(np.quantile(ring, quantile)) + margin)
-    return AutoThresholds(*out)
+    return AutoThresholds(
+        *(quantile_linear(_ring(a, ring_px), quantile) + margin for a in (chroma, value))
+    )
+
+
+def quantile_linear(a: np.ndarray, q: float) -> float:
+    """`np.quantile(a, q)` (its default "linear" method, Hyndman and Fan's 7th) of a 1-D
+    array, to the bit: the two order statistics around the virtual index (n - 1) q by one
+    partition, and numpy's own interpolation between them (its `_lerp`: from the upper
+    one for a weight of a half or more). np.quantile itself costs ~30 us a call on a
+    ring of ~2000 pixels, mostly the generality around it; this ~3 us."""
+    n = a.size
+    if n == 0:
+        raise ValueError("quantile of an empty array")
+    vi = (n - 1) * q
+    lo = math.floor(vi)
+    g = vi - lo
+    hi = min(lo + 1, n - 1)
+    part = np.partition(a, (lo, hi))
+    below, above = float(part[lo]), float(part[hi])
+    d = above - below
+    return above - d * (1 - g) if g >= 0.5 else below + d * g
 
 
 def auto_mask(
