@@ -135,3 +135,46 @@ def test_thinning_takes_the_first_at_once_and_the_newest_when_its_interval_is_up
     assert th.offer("d", 1150) == (None, False)
     assert th.offer("e", 1200) == ("e", True)  # due anyway: the new one, d thinned
     assert th.offer("f", 1250) == (None, False) and th.drop_held() and not th.drop_held()
+
+
+_FAULTS_PER_FRAME = """
+import resource, sys
+from beltgrip.bus.runtime import keep_freed_memory
+if sys.argv[1] == "kept" and not keep_freed_memory():
+    print("unsupported"); raise SystemExit
+n = 1_200_000  # a colour frame's bytes
+def frame():
+    bufs = [b"x" * n for _ in range(3)]  # the copy out of Zenoh, the overlay, its encoding
+    del bufs
+for _ in range(5):
+    frame()
+f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(20):
+    frame()
+print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / 20)
+"""
+
+
+def test_a_node_keeps_freed_frame_buffers_instead_of_faulting_them_in_again() -> None:
+    """run_node's keep_freed_memory: three frame-sized buffers freed together, frame after
+    frame, are served again from glibc's heap; by default each frame faults their pages in
+    again (the hardware-in-the-loop run's perception: ~800 page faults a frame)."""
+    import subprocess
+    import sys
+
+    def faults(mode: str) -> str:
+        out = subprocess.run(
+            [sys.executable, "-c", _FAULTS_PER_FRAME, mode],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+        )
+        return out.stdout.strip()
+
+    kept = faults("kept")
+    if kept == "unsupported":
+        pytest.skip("the C library is not glibc: nothing to tune")
+    default = float(faults("default"))
+    assert default > 200, f"the default heap faults only {default} pages a frame"
+    assert float(kept) < 20, f"kept: {kept} page faults a frame"

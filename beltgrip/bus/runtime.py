@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import ctypes
 import json
 import os
 import re
@@ -542,6 +543,36 @@ def lower_priority() -> None:
         print(f"cpu priority not lowered: {exc}", file=sys.stderr, flush=True)
 
 
+# glibc's mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+KEEP_FREED_BYTES = 64 << 20
+
+
+def keep_freed_memory() -> bool:
+    """Have glibc keep freed frame-sized buffers for the next frame instead of handing
+    them back to the kernel; False where the C library is not glibc (nothing changes).
+
+    Every frame a node allocates megabytes and frees them again: the copy out of Zenoh
+    (1.2 MB of colour, 0.8 MB of depth), the overlay and its encoding. By default glibc
+    maps a large block on its own and unmaps it when freed, or trims the heap once more
+    than twice the largest such block lies free at its top, and several buffers freed
+    together pass that. Each next frame then faults every 4 KiB page in again, zeroed
+    by the kernel: in the hardware-in-the-loop run perception took 23-27 thousand page
+    faults a second and 9-10 % of a core in the kernel (docs/benchmarks.md). Serving
+    blocks up to half KEEP_FREED_BYTES from the heap (glibc's most), and trimming it only
+    beyond KEEP_FREED_BYTES free, costs a node at most that much resident memory kept
+    for reuse."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(
+        mallopt(_M_MMAP_THRESHOLD, KEEP_FREED_BYTES // 2)
+        and mallopt(_M_TRIM_THRESHOLD, KEEP_FREED_BYTES)
+    )
+
+
 def run_node(
     name: str,
     node_type: str,
@@ -567,6 +598,7 @@ def run_node(
 
     A bus that cannot be opened (router unreachable, a TLS key file missing or refused)
     is reported in one line naming the node and exits 2, not with a traceback."""
+    keep_freed_memory()
     if background:
         lower_priority()
     try:
