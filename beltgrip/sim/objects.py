@@ -198,10 +198,12 @@ def distance_to_boundary(p: Pt, pts: tuple[Pt, ...] | list[Pt]) -> float:
 
 def diameter_mm(pts: tuple[Pt, ...] | list[Pt]) -> float:
     """Largest distance between two vertices: the widest the object gets between the belts
-    over a full revolution (the caliper width at its worst orientation)."""
+    over a full revolution (the caliper width at its worst orientation). Coordinates near
+    the float range overflow to inf or nan here, quietly: the caller refuses those."""
     a = np.asarray(pts)
-    d = a[:, None, :] - a[None, :, :]
-    return float(np.sqrt((d**2).sum(-1)).max())
+    with np.errstate(over="ignore", invalid="ignore"):
+        d = a[:, None, :] - a[None, :, :]
+        return float(np.sqrt((d**2).sum(-1)).max())
 
 
 def _is_convex_ccw(poly: list[Pt]) -> bool:
