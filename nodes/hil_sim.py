@@ -13,8 +13,17 @@ writes the bridge makes, as on the robot.
 Clock: real time. The motors answer the bus from the start (so the bridge can start up),
 but the simulated clock starts only when the bridge has switched torque on for all four
 motors, plus `start_delay_s`: until then the hand is "unpowered" and no frame is
-published, so a trial never starts without the bridge. Frame k is then computed at wall
-time t0 + k T and stepped with the goal registers as they are at that instant.
+published, so a trial never starts without the bridge. The world then advances in parts
+of about `part_ms` of physics, each computed as soon as its end is past on the wall
+clock, with the goal registers as they are at that instant; frame k is published when
+its period's last part is done, just after t0 + k T.
+
+In parts, not a period at a time (as before 2026-12-25): computed in one go at t0 + k T,
+a frame reached the bus the whole period's physics later (12-17 ms of the 22.9 on a
+2-core VM), a camera latency that no D405 has and that grew with the machine's load; and
+a command the bridge wrote mid-period was applied from the period's start, before it
+was sent. In parts a frame is late by one part's physics, a command acts from the part
+after it arrived, and the present registers follow the shafts within a part.
 
 When the simulator cannot keep real time (its physics costs more than a period: a
 face flat on a belt makes ~28 contacts a side, about three times the cost of a corner's),
@@ -67,6 +76,11 @@ class Params(SourceParams, forbid_unknown_fields=True):
     # D405 on a busy USB bus delivers a frame about a period late; two periods is past
     # what a camera does and well inside the command validity (100 ms).
     max_lag_frames: float = 2.0
+    # The physics computed in one go (module docstring). CHOICE: about half the motor
+    # bridge's 10 ms cycle, so every Bulk Write acts within 5 ms of arriving, and a frame
+    # is late by ~1/5 of its period's physics; each part costs the Python around one
+    # MuJoCo call (goal and present registers, the slew), ~0.1-0.2 ms.
+    part_ms: float = 5.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -76,6 +90,8 @@ class Params(SourceParams, forbid_unknown_fields=True):
             raise ValueError("torque_timeout_s > 0 and start_delay_s >= 0")
         if not self.max_lag_frames >= 0:  # also refuses NaN
             raise ValueError(f"max_lag_frames must be >= 0, got {self.max_lag_frames}")
+        if not self.part_ms > 0:
+            raise ValueError(f"part_ms must be > 0, got {self.part_ms}")
 
 
 def run(ctx: NodeContext, params: Params) -> int:
@@ -115,17 +131,21 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
     # real time: the table's DROP, as a camera; the hand state is the motor bridge's
     frames = Frames(ctx, sim, params.info_every, paced_by_consumers=False, with_state=False)
     period = sim.params.control_period_s
+    h = period / sim.n_sub  # one physics step
+    part = hil.part_steps(params.part_ms)
     max_lag = params.max_lag_frames * period
     t0 = time.monotonic()
     if params.bus_clock:
         frames.offset_ns = time.time_ns()  # frame 0's exposure is now
     frames.publish()
+    frame_s = 0.0  # this frame's physics so far
     while not ctx.stopping.is_set():
         if sim.status != "running" and params.exit_on_end:
             tr = sim.truth()
             ctx.log(f"trial ended: {tr.status} at {tr.sim_time_s:.2f} s ({tr.detail})")
             return 0
-        due = t0 + (sim.seq + 1) * period
+        n = min(part, sim.n_sub - sim.sub_step)
+        due = t0 + sim.seq * period + (sim.sub_step + n) * h  # when this part's end is past
         wait, slip = frame_timing(due, time.monotonic(), max_lag)
         if wait > 0 and ctx.stopping.wait(wait):
             break
@@ -138,14 +158,20 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
             ctx.count("slips")
             ctx.count("slipped_us", round(slip * 1e6))  # a slip is often under 1 ms
         late = time.monotonic() - due
+        t_step = time.perf_counter()
+        done = hil.step_part(n)
+        frame_s += time.perf_counter() - t_step
+        if not done:
+            continue
         if late > period:
             ctx.count("late_frames")
-        t_step = time.perf_counter()
-        hil.step()
+        t_pub = time.perf_counter()
         frames.publish()
-        ctx.gauge("frame_ms", (time.perf_counter() - t_step) * 1e3)
+        frame_s += time.perf_counter() - t_pub
+        ctx.gauge("frame_ms", frame_s * 1e3)  # the frame's physics in parts, and its publishing
         ctx.gauge("late_ms", max(0.0, late) * 1e3)
         ctx.count("frames")
+        frame_s = 0.0
     return 0
 
 

@@ -109,6 +109,31 @@ def test_present_registers_read_back_through_the_bridge_conversions() -> None:
     assert regs["belt_left"].current_units == 0.0
 
 
+def test_a_period_in_parts_keeps_the_registers_current_and_takes_a_goal_from_its_part() -> None:
+    """HilSim.step_part (the real-time node's stepping): the present registers follow the
+    belt within the period, the frame is due only after its last part, and a Goal
+    Velocity written between two parts is the command of the next part."""
+    sim = Simulator(HAND, sample("square"), SimParams(), seed=0)
+    hil = HilSim(HAND, sim)
+    belt = hil.motor("belt_left")
+    with hil.emulator.lock:
+        belt.set("operating_mode", ct.MODE_VELOCITY)  # as the bridge's start-up leaves it
+        belt.set("torque_enable", 1)
+    pos0 = belt.get("present_position")
+    assert not hil.step_part(10)
+    assert hil.last_command.belt_vel_mm_s.left == 0.0
+    assert belt.get("present_position") == pos0 and sim.seq == 0
+    with hil.emulator.lock:
+        belt.set("goal_velocity", 100)  # as a Bulk Write between two parts
+    assert not hil.step_part(10)
+    want = J["belt_left"].vel_units_to_mm_s(100)
+    assert hil.last_command.belt_vel_mm_s.left == pytest.approx(want)
+    assert belt.get("present_position") != pos0 and sim.seq == 0  # within the period
+    while not hil.step_part(10):
+        pass
+    assert sim.seq == 1 and sim.sub_step == 0
+
+
 def _cmd(seq: int, belt: float, finger: float, now: int) -> HandCommand:
     return HandCommand(Header(seq, now), LR(finger, -finger), LR(-belt, belt), now + 10**9)
 

@@ -16,6 +16,7 @@ from beltgrip.dynamixel.bridge import MotorBridge
 from beltgrip.dynamixel.bus import SdkBus
 from beltgrip.dynamixel.hil import HilSim
 from beltgrip.hand import load_hand
+from beltgrip.nodes.hil_sim import Params
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode
 from beltgrip.schemas.messages import HandState, Image, NodeStatus, SimTruth
@@ -28,7 +29,8 @@ SIM = {"noise_sigma": 2.0}
 
 
 def in_process() -> tuple[dict[int, bytes], dict[int, SimTruth], HandState]:
-    """Same start, motors held by the bridge (no command): frames 0..N."""
+    """Same start, motors held by the bridge (no command): frames 0..N, each period in
+    the node's parts."""
     sim = Simulator(HAND, sample("circle", "small"), SimParams(**SIM), seed=3)
     images, truths = {}, {}
     with HilSim(HAND, sim) as hil:
@@ -36,9 +38,10 @@ def in_process() -> tuple[dict[int, bytes], dict[int, SimTruth], HandState]:
         bridge = MotorBridge(bus, HAND)
         first = bridge.start()
         bridge.cycle()
+        part = hil.part_steps(Params().part_ms)
         for k in range(N + 1):
-            if k:
-                hil.step()
+            while k and not hil.step_part(part):
+                pass
             images[k] = sim.render()[0].data
             truths[k] = sim.truth()
         bus.close()
@@ -149,7 +152,7 @@ def test_node_matches_in_process(tmp_path: Path) -> None:
 def test_a_frame_late_beyond_the_lag_slips_the_schedule_by_the_excess() -> None:
     """nodes/hil_sim.frame_timing: early -> wait; late within the lag -> catch up (no wait,
     no slip); later -> the schedule moves on by the excess only; 0 never slips."""
-    from nodes.hil_sim import frame_timing
+    from beltgrip.nodes.hil_sim import frame_timing
 
     assert frame_timing(due_s=10.0, now_s=9.99, max_lag_s=0.046) == (pytest.approx(0.01), 0.0)
     assert frame_timing(10.0, 10.03, 0.046) == (0.0, 0.0)

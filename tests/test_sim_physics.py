@@ -314,3 +314,39 @@ def test_belt_segments_lie_along_the_dent() -> None:
             # string model itself), so the axis' slope is tan(chord): 0.43 for 0.40 here
             assert axis[0] / axis[1] == pytest.approx(math.tan(chord), abs=1e-3), (side, k)
         assert max(abs(np.diff(xs))) > 1e-3  # the dent is there, 3 mm deep
+
+
+def test_a_period_in_parts_moves_as_the_period_and_a_late_command_acts_from_its_part() -> None:
+    """Simulator.advance, the real-time simulator's stepping (nodes/hil_sim.py): under a
+    steady command the parts of a period end where the period does; the frame (seq, stamp,
+    the trial's status) moves on only when its last part is done; a command that arrives
+    mid-period moves the belts from that part on, not from the period's start."""
+    whole = Simulator(HAND, sample("square"), SimParams(), seed=0)
+    parts = Simulator(HAND, sample("square"), SimParams(), seed=0)
+    belts = (-8.0, 8.0)
+    for sim in (whole, parts):
+        run(sim, 3 * sim.params.control_period_s, belt=belts)  # the belts up to speed
+    for _ in range(4):
+        whole.step(cmd(whole, (0.0, 0.0), belts))
+        seq, stamp, ends = parts.seq, parts.stamp_ns, []
+        while not ends or not ends[-1]:
+            ends.append(parts.advance(cmd(parts, (0.0, 0.0), belts), 10))
+            assert (parts.seq, parts.stamp_ns) == (
+                (seq + 1, whole.stamp_ns) if ends[-1] else (seq, stamp)
+            )
+        assert ends == [False] * (len(ends) - 1) + [True] and len(ends) == -(-parts.n_sub // 10)
+    np.testing.assert_allclose(parts.data.qpos, whole.data.qpos, rtol=0, atol=1e-12)
+    assert parts.truth().theta_rad == pytest.approx(whole.truth().theta_rad, abs=1e-12)
+    parts.advance(cmd(parts, (0.0, 0.0), belts), 1)
+    with pytest.raises(RuntimeError, match="middle of a period"):
+        parts.step(cmd(parts, (0.0, 0.0), belts))
+
+    at_start = Simulator(HAND, sample("square"), SimParams(), seed=0)
+    late = Simulator(HAND, sample("square"), SimParams(), seed=0)
+    half = late.n_sub // 2
+    at_start.step(cmd(at_start, (0.0, 0.0), belts))
+    late.advance(cmd(late, (0.0, 0.0), (0.0, 0.0)), half)
+    assert late.hand_state().belt_pos_mm == LR(0.0, 0.0)
+    assert late.advance(cmd(late, (0.0, 0.0), belts), late.n_sub)  # to the period's end only
+    moved, moved_late = at_start.hand_state().belt_pos_mm.right, late.hand_state().belt_pos_mm.right
+    assert 0.0 < moved_late < 0.6 * moved, (moved_late, moved)

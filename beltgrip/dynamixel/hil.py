@@ -10,15 +10,16 @@ simulated hand across the real serial protocol:
                                                  v                       |
                                        command_from_goals  ->  Simulator.step  ->  present_registers
 
-Per control period (`HilSim.step`): read every motor's goal registers (under the
-emulator's lock, so a half-applied Bulk Write is never seen), turn them into the
-velocities the motor's own controller would produce (`joint_velocity`), step the
-simulator one period, and write its new state into the present registers. The present
-registers therefore hold the state of the last period (a zero-order hold at the camera
-rate, 23 ms at 43.6 Hz): the bridge reads a state up to one period old, where the real
-motors' registers follow the shaft within a millisecond. The bridge's finger goals lead
-the present position by the 100 ms command horizon, so the lag shortens the lead by at
-most a quarter; it does not change what the fingers do.
+Per control period (`HilSim.step`), or per part of one (`HilSim.step_part`, a few ms:
+what the real-time node does): read every motor's goal registers (under the emulator's
+lock, so a half-applied Bulk Write is never seen), turn them into the velocities the
+motor's own controller would produce (`joint_velocity`), step the simulator that long,
+and write its new state into the present registers. The present registers therefore
+hold the state at the end of the last step (a zero-order hold: 23 ms a period at
+43.6 Hz, 5 ms a part), where the real motors' registers follow the shaft within a
+millisecond. The bridge's finger goals lead the present position by the 100 ms command
+horizon, so even a period's lag shortens the lead by at most a quarter; it does not
+change what the fingers do.
 
 What the coupling applies from the control table, and what it does not:
 - Torque Enable 0: the joint does not move (as Motor's own motion model).
@@ -165,10 +166,11 @@ def command_from_goals(
     period_ns: int,
     profiles: dict[str, Profile | None],
 ) -> tuple[HandCommand, dict[str, Profile | None]]:
-    """The simulator command for one period from every motor's goal registers, by role
+    """The simulator command for the next `period_ns` (a control period, or the part of
+    one that HilSim.step_part advances) from every motor's goal registers, by role
     (finger_left, finger_right, belt_left, belt_right), and the position profiles' new
-    states. The deadline is one period after the header's stamp: the command is built for
-    exactly this step."""
+    states. The deadline is `period_ns` after the header's stamp: the command is built
+    for exactly this step."""
     v, new = {}, {}
     for r in units.ROLES:
         v[r], new[r] = joint_velocity(
@@ -308,17 +310,39 @@ class HilSim:
         """One control period: goal registers -> simulator step -> present registers.
         The simulator steps outside the bus lock, so the bridge's packets are answered
         while it runs. Returns the command that was applied."""
+        cmd = self._command(self.period_ns)
+        self.sim.step(cmd)
+        self._sync_present()
+        return cmd
+
+    def part_steps(self, part_ms: float) -> int:
+        """The whole physics steps nearest `part_ms` (at least one): a part's length."""
+        return max(1, round(part_ms * 1e-3 / self.sim.model.opt.timestep))
+
+    def step_part(self, n_steps: int) -> bool:
+        """`n_steps` physics steps of the current period (Simulator.advance), from the goal
+        registers as they are now, and the present registers after them; True when the
+        period is complete (its frame is due). In parts of a few milliseconds the
+        registers follow the motors as closely as the real ones' do, and a command the
+        bridge writes mid-period acts from the next part."""
+        n = min(n_steps, self.sim.n_sub - self.sim.sub_step)
+        part_ns = (
+            self.period_ns if n == self.sim.n_sub else round(n * self.sim.model.opt.timestep * 1e9)
+        )
+        done = self.sim.advance(self._command(part_ns), n)
+        self._sync_present()
+        return done
+
+    def _command(self, dt_ns: int) -> HandCommand:
         cmd, self.profiles = command_from_goals(
             self.goals(),
             self._present_mm(),
             self.joints,
             self.hand,
             self.sim.header("hil"),
-            self.period_ns,
+            dt_ns,
             self.profiles,
         )
-        self.sim.step(cmd)
-        self._sync_present()
         self.last_command = cmd
         return cmd
 

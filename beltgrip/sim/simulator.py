@@ -236,6 +236,7 @@ class Simulator:
         mujoco.mj_forward(m, d)
         d.time = 0.0
         self.seq = 0
+        self.sub_step = 0  # physics steps done of the current period (advance)
         self._v_f = [0.0, 0.0]  # profiled finger velocities (mm/s)
         self._v_b = [0.0, 0.0]  # profiled belt velocities (mm/s)
         self._belt_pos = [0.0, 0.0]
@@ -266,12 +267,36 @@ class Simulator:
     def step(self, cmd: HandCommand | None) -> None:
         """Apply `cmd` (None, or one past its deadline: belts stop, fingers hold, as the
         motor bridge does) and advance one control period."""
-        p, m, d = self.params, self.model, self.data
+        if self.sub_step:
+            raise RuntimeError(f"step() in the middle of a period (at sub-step {self.sub_step})")
+        self._advance(cmd, self.n_sub, self.params.control_period_s)
+
+    def advance(self, cmd: HandCommand | None, n_steps: int) -> bool:
+        """Apply `cmd` (as step) for `n_steps` physics steps of the current control period,
+        at most to its end; True when that completes the period (the frame is due).
+
+        For a simulator that keeps real time with commands that arrive mid-period (the
+        hardware-in-the-loop node): the motors' velocity slew and the belts' surface
+        velocity follow the command from where the last part left them, so a period in
+        parts moves as one period would under the same command, and a command that changes
+        mid-period acts from the part after it arrived, not from the period's start."""
+        if n_steps < 1:
+            raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+        n = min(n_steps, self.n_sub - self.sub_step)
+        if n == self.n_sub:
+            self._advance(cmd, n, self.params.control_period_s)
+        else:
+            self._advance(cmd, n, n * self.model.opt.timestep)
+        return self.sub_step == 0
+
+    def _advance(self, cmd: HandCommand | None, n: int, T: float) -> None:
+        """`n` physics steps lasting `T` s under `cmd`; the period's end (seq, contacts,
+        the trial's status) when they complete it."""
+        m, d = self.model, self.data
         if cmd is not None and cmd.deadline_ns <= self.stamp_ns:
             cmd = None
         vf = (0.0, 0.0) if cmd is None else (cmd.finger_vel_mm_s.left, cmd.finger_vel_mm_s.right)
         vb = (0.0, 0.0) if cmd is None else (cmd.belt_vel_mm_s.left, cmd.belt_vel_mm_s.right)
-        T = p.control_period_s
         fh, bh = self.hand.finger, self.hand.belt
         mean_f = [0.0, 0.0]
         for i in range(2):
@@ -286,12 +311,15 @@ class Simulator:
             m.geom_surfacevel[geoms, :3] = self._surf_dir * (mean_b * MM)
         d.ctrl[0] = mean_f[0] * MM
         d.ctrl[1] = mean_f[1] * MM
-        mujoco.mj_step(m, d, self.n_sub)
+        mujoco.mj_step(m, d, n)
         # anti-windup: at the current limit the velocity loop's reference cannot run away
         # from the carriage (it would snap the finger when the load goes)
         lim = self.hand.finger.force_limit_n / self._kp
         for a, q in ((0, self._q_fl), (1, self._q_fr)):
             d.act[a] = min(d.qpos[q] + lim, max(d.qpos[q] - lim, d.act[a]))
+        self.sub_step = (self.sub_step + n) % self.n_sub
+        if self.sub_step:
+            return
         self.seq += 1
         self._contacts = self._contact_sides()
         self._update_status()
