@@ -33,7 +33,8 @@ instead (a "slip"): the schedule, and the stamps with it, move on by the excess,
 frame is stamped further in the past than that. Falling further behind would stamp every
 frame, and so every command's deadline, ever further in the past, and the bridge would
 hold the hand for the simulator's slowness, which the real world never has. Slips are
-counted (`slips`, `slipped_us`): a run with slips ran its world slower than real time.
+counted (`slips`, one for each part that slipped; `slipped_us`): a run with slips ran its
+world slower than real time.
 
 Stamps (`bus_clock`): true (default) puts every header's stamp_ns on the bus time base,
 CLOCK_REALTIME (the capture node's, beltgrip.capture.timing): frame k's stamp is the wall

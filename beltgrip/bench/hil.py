@@ -13,7 +13,8 @@ one JSON object:
   `first_seq`: frames published before its subscription was in place are not seen), sim_s;
 - frames, late_frames, frame_ms (hil_sim's compute per frame), slips and slipped_s (how
   often, and for how long in all, the simulator could not keep real time and slowed its
-  world rather than fall further behind), from its NodeStatus;
+  world rather than fall further behind; since 2026-12-25 a slip is counted per 5 ms
+  part, not per frame: compare slipped_s across that date), from its NodeStatus;
 - bridge: cycles, cycle_hz, commands accepted (received) and rejected, cycles_holding;
 - command latency: control.command receipt here minus its stamp (the frame's exposure on
   CLOCK_REALTIME), median and 95th percentile, ms: camera -> perception -> controller;
