@@ -161,6 +161,13 @@ def test_a_frame_late_beyond_the_lag_slips_the_schedule_by_the_excess() -> None:
     assert frame_timing(10.0, 10.5, 0.0) == (0.0, 0.0)
 
 
+def test_a_part_of_no_length_is_refused_by_name() -> None:
+    for bad in (0.0, -5.0, float("nan")):
+        with pytest.raises(ValueError, match="part_ms must be > 0"):
+            Params(part_ms=bad)
+    assert Params(part_ms=100.0).part_ms == 100.0  # longer than a period: one part a period
+
+
 def test_a_simulator_that_cannot_keep_real_time_slows_its_world(tmp_path: Path) -> None:
     """Through the node, with the real bridge: a period no machine can simulate and
     render a noisy 848x480 frame in (0.5 ms) makes every frame late. The node counts
