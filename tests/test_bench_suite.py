@@ -215,3 +215,22 @@ def test_perception_bench_times_the_search_window_it_tracked() -> None:
         {"sections": {"perception": {"ok": True, "result": doc}}, "targets": {}}
     )
     assert any(r[0] == "  of which segmenting the window, p50" for r in rows)
+
+
+def test_faults_bench_runs_the_latency_alone_and_names_a_bad_value() -> None:
+    """python -m beltgrip.bench.faults --latency-only: the faulty trial has the command
+    latency and nothing else (no dropped frames, the file's noise); a negative latency is
+    refused by name."""
+
+    def faults(*args: str) -> subprocess.CompletedProcess[str]:
+        cmd = [sys.executable, "-m", "beltgrip.bench.faults", *args]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+
+    out = faults("--objects", "circle", "--sizes", "small", "--goal-deg", "15", "--workers", "1",
+                 "--latency-only", "--latency-ms", "20", "--jitter-ms", "0")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    assert (d["drop_prob"], d["noise_factor"], d["latency_ms"]) == (0.0, 1.0, "20 +- 0")
+    assert d["clean"]["trials"] == d["faults"]["trials"] == 1
+    bad = faults("--latency-ms", "-1")
+    assert bad.returncode == 2 and "--latency-ms" in bad.stderr

@@ -2,12 +2,15 @@
 
     python -m beltgrip.bench.faults [--goal-deg 360] [--timeout-s 120] [--objects a,b]
                                     [--sizes large,small] [--workers 2] [--out runs/faults]
+                                    [--latency-ms 20] [--jitter-ms 20] [--latency-only]
 
 Each sample runs twice with the same seed (beltgrip.eval.trial: the pipelines/sim.toml
 parameters, the trial's seeded placement and friction perturbation):
 - clean: sim.toml as it is (lock-step, no latency, the file's image noise);
 - faults: 10 % of frames dropped (`drop_prob` 0.1), the command of each frame applied after
-  a latency of 20 +- 20 ms (uniform, seeded), and three times the file's image noise.
+  a latency of 20 +- 20 ms (uniform, seeded; `--latency-ms`, `--jitter-ms`), and three
+  times the file's image noise; with `--latency-only`, the latency alone (what the robot's
+  loop always has: the camera's transfer, perception, the controller, the bridge's cycle).
 
 Latency model (why not the in-process lock-step loop as it is): lock-step applies frame k's
 command at step k, zero latency. Here frame k's command arrives at k T + d_k and is applied
@@ -95,8 +98,10 @@ def run_trial(
     }
 
 
-def _job(args: tuple[str, str, str, bool, float | None, float | None]) -> dict[str, Any]:
-    pipeline_file, obj, size, faulty, goal_deg, timeout_s = args
+def _job(
+    args: tuple[str, str, str, bool, float | None, float | None, tuple[float, float], bool],
+) -> dict[str, Any]:
+    pipeline_file, obj, size, faulty, goal_deg, timeout_s, latency, latency_only = args
     base = load_pipeline(pipeline_file)
     seed = trial_seed(0, obj, size, 0)
     p = trial_pipeline(base, TrialSpec("proposed", obj, size, 0, seed), goal_deg=goal_deg)
@@ -104,12 +109,10 @@ def _job(args: tuple[str, str, str, bool, float | None, float | None]) -> dict[s
     over: dict[str, Any] = {}
     if timeout_s is not None:
         over["timeout_s"] = timeout_s
-    if faulty:
+    if faulty and not latency_only:
         over.update(drop_prob=DROP_PROB, noise_sigma=NOISE_FACTOR * sim.noise_sigma)
     t0 = time.perf_counter()
-    res = run_trial(
-        p, msgspec.structs.replace(sim, **over), (LATENCY_S, JITTER_S) if faulty else None, seed
-    )
+    res = run_trial(p, msgspec.structs.replace(sim, **over), latency if faulty else None, seed)
     res.update(sample=f"{obj}/{size}", condition="faults" if faulty else "clean")
     res["wall_s"] = round(time.perf_counter() - t0, 1)
     return res
@@ -124,9 +127,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--timeout-s", type=float, default=None, help="simulated; default: file's")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="", help="also append each trial to OUT/trials.jsonl")
+    ap.add_argument("--latency-ms", type=float, default=LATENCY_S * 1e3, help="command latency")
+    ap.add_argument("--jitter-ms", type=float, default=JITTER_S * 1e3, help="+- uniform")
+    ap.add_argument(
+        "--latency-only", action="store_true", help="the faulty run: latency, no drops or noise"
+    )
     args = ap.parse_args(argv)
+    if not (args.latency_ms >= 0 and args.jitter_ms >= 0):
+        ap.error("--latency-ms and --jitter-ms must be >= 0")
+    latency = (args.latency_ms * 1e-3, args.jitter_ms * 1e-3)
     jobs = [
-        (args.pipeline, o, s, faulty, args.goal_deg, args.timeout_s)
+        (args.pipeline, o, s, faulty, args.goal_deg, args.timeout_s, latency, args.latency_only)
         for o in args.objects.split(",")
         for s in args.sizes.split(",")
         for faulty in (False, True)
@@ -147,9 +158,9 @@ def main(argv: list[str] | None = None) -> None:
         by[r["sample"]][r["condition"]] = r
     summary: dict[str, Any] = {
         "goal_deg": args.goal_deg,
-        "drop_prob": DROP_PROB,
-        "latency_ms": f"{LATENCY_S * 1e3:.0f} +- {JITTER_S * 1e3:.0f}",
-        "noise_factor": NOISE_FACTOR,
+        "drop_prob": 0.0 if args.latency_only else DROP_PROB,
+        "latency_ms": f"{args.latency_ms:g} +- {args.jitter_ms:g}",
+        "noise_factor": 1.0 if args.latency_only else NOISE_FACTOR,
         "wall_s": round(time.perf_counter() - t0, 1),
     }
     for cond in ("clean", "faults"):
