@@ -145,7 +145,7 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
             tr = sim.truth()
             ctx.log(f"trial ended: {tr.status} at {tr.sim_time_s:.2f} s ({tr.detail})")
             return 0
-        n = min(part, sim.n_sub - sim.sub_step)
+        n, _ = sim.part(part)
         due = t0 + sim.seq * period + (sim.sub_step + n) * h  # when this part's end is past
         wait, slip = frame_timing(due, time.monotonic(), max_lag)
         if wait > 0 and ctx.stopping.wait(wait):

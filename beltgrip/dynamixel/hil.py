@@ -325,11 +325,8 @@ class HilSim:
         period is complete (its frame is due). In parts of a few milliseconds the
         registers follow the motors as closely as the real ones' do, and a command the
         bridge writes mid-period acts from the next part."""
-        n = min(n_steps, self.sim.n_sub - self.sim.sub_step)
-        part_ns = (
-            self.period_ns if n == self.sim.n_sub else round(n * self.sim.model.opt.timestep * 1e9)
-        )
-        done = self.sim.advance(self._command(part_ns), n)
+        n, part_s = self.sim.part(n_steps)
+        done = self.sim.advance(self._command(round(part_s * 1e9)), n)
         self._sync_present()
         return done
 

@@ -280,14 +280,18 @@ class Simulator:
         velocity follow the command from where the last part left them, so a period in
         parts moves as one period would under the same command, and a command that changes
         mid-period acts from the part after it arrived, not from the period's start."""
+        self._advance(cmd, *self.part(n_steps))
+        return self.sub_step == 0
+
+    def part(self, n_steps: int) -> tuple[int, float]:
+        """(physics steps, seconds) that `advance(cmd, n_steps)` would take: `n_steps` cut
+        at the period's end; a whole period lasts the control period exactly, as in step."""
         if n_steps < 1:
             raise ValueError(f"n_steps must be >= 1, got {n_steps}")
         n = min(n_steps, self.n_sub - self.sub_step)
         if n == self.n_sub:
-            self._advance(cmd, n, self.params.control_period_s)
-        else:
-            self._advance(cmd, n, n * self.model.opt.timestep)
-        return self.sub_step == 0
+            return n, self.params.control_period_s
+        return n, n * self.model.opt.timestep
 
     def _advance(self, cmd: HandCommand | None, n: int, T: float) -> None:
         """`n` physics steps lasting `T` s under `cmd`; the period's end (seq, contacts,
