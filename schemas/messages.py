@@ -252,6 +252,10 @@ class ControllerState(Message):
     dtheta_max_rad: float = 0.0
     dtheta_goal_rad: float = 0.0
     dtheta_hat_rad: float = 0.0
+    # The rotation the belts give the object between the frame and its command acting
+    # (controller param actuation_delay_s; 0 without a delay). Eq. (3)'s prediction
+    # turns the contour by this plus dtheta_hat.
+    dtheta_delay_rad: float = 0.0
     phi_rad: float = 0.0
     delta_deflect_mm: float = 0.0
     dtheta_obs_rad: float = 0.0

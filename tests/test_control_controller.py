@@ -379,6 +379,51 @@ def test_the_frames_own_state_makes_eq9_exact_while_the_belts_accelerate() -> No
         assert cs.dtheta_hat_b_left_rad == pytest.approx(cs.dtheta_hat_rad)
 
 
+def test_a_delay_plans_from_where_the_belts_leave_the_object() -> None:
+    """actuation_delay_s: eq. (3) turns the contour by what the belts do until the command
+    acts (eq. (9) over the delay) plus dtheta_hat, and the fingers are commanded from
+    where their velocity has carried them by then."""
+    T, v, fv = PERIOD_NS * 1e-9, 40.0, (5.0, -5.0)
+    poly = rect(0.3)
+    moving = hand_state(0, fv=fv, bv=(-v, v))  # CCW: left belt -Y, right belt +Y
+    plain = Controller(ControllerParams(), HAND)
+    late = Controller(ControllerParams(actuation_delay_s=T), HAND)
+    _, cs0 = plain.step(observation(0, poly, 0.0), moving)
+    cmd1, cs1 = late.step(observation(0, poly, 0.0), moving)
+    assert cs0.dtheta_delay_rad == 0.0
+    assert cs1.dtheta_delay_rad == pytest.approx(v * T / cs1.R_mm)  # (dX_r - dX_l) / 2R
+    turned = eq.eq3_rotate_points(
+        np.asarray(poly), cs1.rot_center_mm, cs1.dtheta_delay_rad + cs1.dtheta_hat_rad
+    )
+    np.testing.assert_allclose(cs1.predicted_contour_mm, turned, atol=1e-9)
+    # With the belts still, the delayed plan is the plain plan of the fingers where their
+    # velocity takes them over the delay.
+    still = hand_state(0, fv=fv)
+    ahead = hand_state(0, f=(-15.0 + fv[0] * T, 15.0 + fv[1] * T), fv=fv)
+    cmd2, cs2 = late.step(observation(0, poly, 0.0), still)
+    cmd3, _ = Controller(ControllerParams(), HAND).step(observation(0, poly, 0.0), ahead)
+    assert cs2.dtheta_delay_rad == 0.0
+    assert cmd2.finger_vel_mm_s.left == pytest.approx(cmd3.finger_vel_mm_s.left)
+    assert cmd2.finger_vel_mm_s.right == pytest.approx(cmd3.finger_vel_mm_s.right)
+    assert cmd2.finger_vel_mm_s != plain.step(observation(0, poly, 0.0), still)[0].finger_vel_mm_s
+    # A state already as new as the command's action carries nothing further.
+    at_action = msgspec.structs.replace(still, header=Header(seq=0, stamp_ns=PERIOD_NS))
+    cmd4, _ = Controller(ControllerParams(actuation_delay_s=T), HAND).step(
+        observation(0, poly, 0.0), at_action
+    )
+    cmd5, _ = Controller(ControllerParams(), HAND).step(observation(0, poly, 0.0), still)
+    assert cmd4.finger_vel_mm_s.left == pytest.approx(cmd5.finger_vel_mm_s.left)
+    assert cmd1.header == cmd4.header  # the command still answers its frame
+
+
+@pytest.mark.parametrize("value", [-0.01, math.nan, 0.5])
+def test_a_delay_that_cannot_be_is_refused_by_name(value: float) -> None:
+    """Negative, not finite, or longer than the observation timeout (the command would
+    answer a frame the controller calls stale)."""
+    with pytest.raises(ValueError, match="actuation_delay_s"):
+        ControllerParams(actuation_delay_s=value)
+
+
 def test_state_history_finds_each_frames_own_state_and_forgets_a_restarted_source() -> None:
     h = StateHistory(4)
     assert h.at_frame(Header(seq=0, stamp_ns=0)) is None

@@ -88,22 +88,32 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     # Clamp the eq. (5) deflection to the belt's travel (belt_rubber.max_deflection_mm):
     # pressing further would push the finger's rigid back plate into the object.
     clamp_deflection: bool = True
+    # The time from a frame's exposure to its command acting on the motors (s; ESTIMATE
+    # per rig, see `Controller._at_action`). 0: the command acts at the frame's instant,
+    # which is the lock-step simulator's loop and the paper's eq. (3) as written.
+    actuation_delay_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in (
             "K_theta", "K_f_pos", "K_b_pos", "X_goal_mm", "Y_goal_mm", "theta_goal_deg",
             "delta_w_mm", "X_m_mm", "method_b_belt_mm_s", "continuous_dtheta_goal_deg",
             "nominal_period_s", "observation_timeout_s",
-            "command_validity_s", "min_radius_mm",
+            "command_validity_s", "min_radius_mm", "actuation_delay_s",
         ):  # fmt: skip
             v = getattr(self, name)
             if not math.isfinite(v):
                 raise ValueError(f"controller param {name} must be finite, got {v}")
-        for name in ("K_theta", "K_f_pos", "K_b_pos", "delta_w_mm", "X_m_mm"):
+        for name in ("K_theta", "K_f_pos", "K_b_pos", "delta_w_mm", "X_m_mm", "actuation_delay_s"):
             if getattr(self, name) < 0:
                 raise ValueError(f"controller param {name} must be >= 0")
         if self.nominal_period_s <= 0 or self.observation_timeout_s <= 0:
             raise ValueError("nominal_period_s and observation_timeout_s must be > 0")
+        if self.actuation_delay_s > self.observation_timeout_s:
+            raise ValueError(
+                f"controller param actuation_delay_s={self.actuation_delay_s} is longer than "
+                f"observation_timeout_s={self.observation_timeout_s}: a command that late "
+                "answers a frame the controller would already call stale"
+            )
         s = 1 if self.direction == "ccw" else -1
         if not self.continuous and s * self.theta_goal_deg < 0:
             raise ValueError(
@@ -122,6 +132,16 @@ class _Prev:
     belt_r_mm: float
 
 
+def _at_stamp(pos: LR, vel: LR, state: HandState, stamp_ns: int) -> tuple[float, float]:
+    """`pos` (left, right, mm) of `state` carried to `stamp_ns` at its velocity `vel`:
+    pos + vel (t - t_state). First order, exact at constant speed; unchanged when the
+    stamps agree or the velocity is not finite."""
+    h_s = (stamp_ns - state.header.stamp_ns) * 1e-9
+    if h_s == 0.0 or not vel.finite():
+        return pos.left, pos.right
+    return pos.left + vel.left * h_s, pos.right + vel.right * h_s
+
+
 def _belts_at(state: HandState, frame: Header) -> tuple[float, float]:
     """The belt positions (left, right, mm) when `frame` was taken, from a hand state
     stamped at another time: b - v (t_state - t_frame).
@@ -138,11 +158,7 @@ def _belts_at(state: HandState, frame: Header) -> tuple[float, float]:
     belt velocity, exact at constant speed, off by a t^2 / 2 (<= 0.08 mm at the belts'
     1600 mm/s^2 over 10 ms) while they accelerate. In lock-step the state is the frame's
     own: no correction, the same numbers as before."""
-    b, v = state.belt_pos_mm, state.belt_vel_mm_s
-    lag_s = (state.header.stamp_ns - frame.stamp_ns) * 1e-9
-    if lag_s == 0.0 or not v.finite():
-        return b.left, b.right
-    return b.left - v.left * lag_s, b.right - v.right * lag_s
+    return _at_stamp(state.belt_pos_mm, state.belt_vel_mm_s, state, frame.stamp_ns)
 
 
 class StateHistory:
@@ -325,6 +341,41 @@ class Controller:
             fp.left, fp.right, self.hand.geometry.belt_thickness_mm
         )
 
+    def _at_action(
+        self, frame: Header, state: HandState, belts: tuple[float, float], R: float
+    ) -> tuple[HandState, float]:
+        """The hand when this frame's command starts to act, and the rotation the belts
+        give the object until then (rad, CCW-positive; eq. (9) over the delay).
+
+        Interpretation. Eq. (3) predicts the contacts "at the next frame" from the
+        present one, which holds when the command acts at the frame's instant: the
+        lock-step simulator, and `actuation_delay_s = 0`. On a live loop the command
+        acts `actuation_delay_s` after the exposure (the camera's transfer, perception,
+        the controller, the bus, the motor bridge's cycle); meanwhile the motors run
+        the previous command, so the object is no longer where the frame saw it and
+        the fingers no longer where the newest state put them. Planning from the frame
+        as if it were the present aimed the fingers a delay behind a width that a
+        corner changes fast: with one frame of delay the lock-step faults bench dropped
+        9 of the 23 samples that turn (the square among them; docs/benchmarks.md).
+        So the hand is carried to t_frame + delay at its own velocities (as `_belts_at`
+        carries it back to the frame), the object is turned by what the belts did over
+        the delay (eq. (9): the belts' differential travel / 2R, slip ignored, as in
+        eq. (10)), and eq. (3) and (7) plan from there. With no delay: the state as it
+        is and no rotation, the paper's equations unchanged."""
+        delay_ns = int(round(self.params.actuation_delay_s * 1e9))
+        if delay_ns == 0:
+            return state, 0.0
+        t_ns = frame.stamp_ns + delay_ns
+        fl, fr = _at_stamp(state.finger_pos_mm, state.finger_vel_mm_s, state, t_ns)
+        bl, br = _at_stamp(state.belt_pos_mm, state.belt_vel_mm_s, state, t_ns)
+        moved = msgspec.structs.replace(
+            state,
+            header=msgspec.structs.replace(state.header, stamp_ns=t_ns),
+            finger_pos_mm=LR(fl, fr),
+            belt_pos_mm=LR(bl, br),
+        )
+        return moved, eq.eq9_belt_rotation_rad(bl - belts[0], br - belts[1], R)
+
     def _plan_prediction(
         self,
         obs: ObjectObservation,
@@ -347,8 +398,19 @@ class Controller:
         else:  # Method A deflects by X_m; phi is reported only
             deflect = p.X_m_mm
         deflect = self._clamp_deflection(deflect)
-        f_l, f_r = self._finger_positions(state)
-        lag = eq.eq1_finger_lag_mm(c.left[0], c.right[0], f_l, f_r, deflect)
+        c_rot = c.rot_center
+        contour = obs.contour_mm if len(obs.contour_mm) >= 3 else obs.hull_mm
+        pts = np.asarray(contour, dtype=float).reshape(-1, 2)
+        if len(pts) == 0 or not np.all(np.isfinite(pts)):
+            pts = np.array([c.left, c.right], dtype=float)
+        fingers, dth_delay = self._at_action(obs.header, state, belts, R)
+        f_l, f_r = self._finger_positions(fingers)
+        if dth_delay == 0.0 and fingers is state:  # no delay: the contacts as observed
+            x_l, x_r = c.left[0], c.right[0]
+        else:  # the contacts' X where the delay leaves the contour
+            x = eq.eq3_rotate_points(pts, c_rot, dth_delay)[:, 0]
+            x_l, x_r = float(x.min()), float(x.max())
+        lag = eq.eq1_finger_lag_mm(x_l, x_r, f_l, f_r, deflect)
         dth_f, dth_b = self._eq1(state, R, psi, dt, lag)
         dth_max = eq.eq1_max_rotation_rad(dth_f, dth_b)
         mag = eq.eq2_desired_rotation_rad(
@@ -356,14 +418,11 @@ class Controller:
         )
         dtheta_hat = s * mag  # CCW-positive
 
-        c_rot = c.rot_center
-        contour = obs.contour_mm if len(obs.contour_mm) >= 3 else obs.hull_mm
-        pts = np.asarray(contour, dtype=float).reshape(-1, 2)
-        if len(pts) == 0 or not np.all(np.isfinite(pts)):
-            pts = np.array([c.left, c.right], dtype=float)
-        pred = eq.eq3_rotate_points(pts, c_rot, dtheta_hat)
+        # Eq. (3) over the command's own period: from where the delay leaves the object
+        # (dth_delay, 0 without one) through the rotation this command asks for.
+        pred = eq.eq3_rotate_points(pts, c_rot, dth_delay + dtheta_hat)
         pcl, pcr = eq.eq3_predicted_contacts(pred)
-        cpos = eq.eq3_rotate_point(obs.centroid_mm, c_rot, dtheta_hat)
+        cpos = eq.eq3_rotate_point(obs.centroid_mm, c_rot, dth_delay + dtheta_hat)
 
         df = eq.eq7_finger_displacement_mm(
             p.K_f_pos, self.X_goal_mm, cpos[0], pcl[0], pcr[0], f_l, f_r, deflect
@@ -382,7 +441,7 @@ class Controller:
             tb_l, tb_r = eq.eq12_method_a_belt_rotation_rad(dtheta_hat)
         db = eq.eq11_belt_displacement_mm(p.K_b_pos, self.Y_goal_mm, cpos[1], R, tb_l, tb_r)
 
-        cmd, fdisp, bdisp = self._command(obs.header, state, df, db, dt)
+        cmd, fdisp, bdisp = self._command(obs.header, fingers, df, db, dt, state.header.seq)
         cs = self._rotating_state(
             obs.header,
             c,
@@ -392,6 +451,7 @@ class Controller:
             deflect,
             fdisp,
             bdisp,
+            dtheta_delay_rad=dth_delay,
             dtheta_f_max_rad=dth_f,
             dtheta_b_max_rad=dth_b,
             dtheta_max_rad=dth_max,
@@ -423,7 +483,7 @@ class Controller:
         db = eq.eq14_method_b_belt_displacement_mm(
             p.K_b_pos, self.Y_goal_mm, cy, p.method_b_belt_mm_s, dt, self.s
         )
-        cmd, fdisp, bdisp = self._command(obs.header, state, df, db, dt)
+        cmd, fdisp, bdisp = self._command(obs.header, state, df, db, dt, state.header.seq)
         psi = eq.contact_line_angle_rad(c.left, c.right, self.s)
         return cmd, self._rotating_state(obs.header, c, R, dt, psi, deflect, fdisp, bdisp)
 
@@ -478,8 +538,10 @@ class Controller:
         df: tuple[float, float],
         db: tuple[float, float],
         dt: float,
+        state_seq: int,
     ) -> tuple[HandCommand, LR, LR]:
-        """Displacements -> velocities (/ dt), clamped to the hand's limits.
+        """Displacements from `state`'s fingers -> velocities (/ dt), clamped to the
+        hand's limits; `state_seq` is the seq of the hand state the plan was made with.
 
         Fingers: the target positions are kept inside the travel (each finger within
         +-max_width/2 of the hand centre; CHOICE: the hand file gives the width range
@@ -521,7 +583,7 @@ class Controller:
             deadline_ns=header.stamp_ns + self.validity_ns,
             method=self.params.method,
             phase="rotating",
-            state_seq=state.header.seq,
+            state_seq=state_seq,
         )
         return cmd, LR(vfl * dt, vfr * dt), LR(vbl * dt, vbr * dt)
 
