@@ -159,6 +159,12 @@ class HandState(Message):
     motor_ok: list[bool] = []
     # Per motor, in the order above: the bridge's verdict (empty: all ok, the simulator).
     health: list[MotorHealth] = []
+    # The newest command the motors were given: its stamp (its frame's exposure) and when
+    # they were first given it, on this state's clock; 0 and 0 before the first. Their
+    # difference is the loop's actuation delay, which the controller can plan for
+    # (ControllerParams.actuation_delay_s = "measured").
+    command_stamp_ns: int = 0
+    command_applied_ns: int = 0
 
     def healthy(self) -> bool:
         """Every motor ok: the only state a controller may plan a motion on."""
@@ -252,9 +258,10 @@ class ControllerState(Message):
     dtheta_max_rad: float = 0.0
     dtheta_goal_rad: float = 0.0
     dtheta_hat_rad: float = 0.0
-    # The rotation the belts give the object between the frame and its command acting
-    # (controller param actuation_delay_s; 0 without a delay). Eq. (3)'s prediction
-    # turns the contour by this plus dtheta_hat.
+    # The delay planned for, frame to command acting (controller param actuation_delay_s,
+    # fixed or measured; 0 without one), and the rotation the belts give the object over
+    # it: eq. (3)'s prediction turns the contour by this plus dtheta_hat.
+    actuation_delay_s: float = 0.0
     dtheta_delay_rad: float = 0.0
     phi_rad: float = 0.0
     delta_deflect_mm: float = 0.0

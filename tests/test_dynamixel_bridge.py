@@ -233,6 +233,29 @@ def test_one_cycle_reads_state_and_writes_goals(emu: Emulator, bridge: MotorBrid
     assert right_goal == pytest.approx(20.0 - ahead, abs=0.01)
 
 
+def test_the_state_reports_when_the_motors_were_first_given_each_command(
+    emu: Emulator, bridge: MotorBridge
+) -> None:
+    """HandState.command_stamp_ns / command_applied_ns: the newest command written and the
+    cycle that first wrote it, so the controller can measure the loop's delay (exposure
+    to goals written). A command that lapses is not written and does not count."""
+    assert (bridge.cycle(T0).state.command_stamp_ns, bridge.cycle(T0).state.command_applied_ns) == (
+        0,
+        0,
+    )
+    bridge.submit(cmd(bl=5.0, stamp=T0 - 17 * MS), T0)
+    s = bridge.cycle(T0 + 3 * MS).state
+    assert (s.command_stamp_ns, s.command_applied_ns) == (T0 - 17 * MS, T0 + 3 * MS)
+    s = bridge.cycle(T0 + 13 * MS).state  # the same command again: first written as before
+    assert (s.command_stamp_ns, s.command_applied_ns) == (T0 - 17 * MS, T0 + 3 * MS)
+    bridge.submit(cmd(bl=5.0, stamp=T0 + 6 * MS), T0 + 20 * MS)
+    s = bridge.cycle(T0 + 23 * MS).state
+    assert (s.command_stamp_ns, s.command_applied_ns) == (T0 + 6 * MS, T0 + 23 * MS)
+    bridge.submit(cmd(bl=5.0, stamp=T0 + 30 * MS, deadline=T0 + 31 * MS), T0 + 30 * MS)
+    s = bridge.cycle(T0 + 33 * MS).state  # past its deadline: held, not written
+    assert s.command_stamp_ns == T0 + 6 * MS
+
+
 def test_out_of_range_commands_never_reach_the_motors(emu: Emulator, bridge: MotorBridge) -> None:
     bridge.submit(cmd(fl=-1e6, fr=1e6, bl=1e6, br=-1e6, deadline=T0 + 10**12), T0)
     bridge.cycle(T0)

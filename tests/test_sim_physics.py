@@ -350,3 +350,40 @@ def test_a_period_in_parts_moves_as_the_period_and_a_late_command_acts_from_its_
     assert late.advance(cmd(late, (0.0, 0.0), belts), late.n_sub)  # to the period's end only
     moved, moved_late = at_start.hand_state().belt_pos_mm.right, late.hand_state().belt_pos_mm.right
     assert 0.0 < moved_late < 0.6 * moved, (moved_late, moved)
+
+
+def test_the_hand_state_reports_when_each_command_was_first_applied() -> None:
+    """HandState.command_stamp_ns / command_applied_ns, as the motor bridge reports them:
+    in lock-step a command acts at its own frame's stamp (no delay); one applied a frame
+    late, or from the middle of a period (advance), reports when it first acted."""
+    sim = Simulator(HAND, sample("circle"), SimParams(), seed=0)
+    s = sim.hand_state()
+    assert (s.command_stamp_ns, s.command_applied_ns) == (0, 0)
+    sim.step(cmd(sim, (0.0, 0.0), (-5.0, 5.0)))  # frame 0's command at frame 0
+    sim.step(cmd(sim, (0.0, 0.0), (-5.0, 5.0)))
+    s = sim.hand_state()
+    assert (
+        s.command_stamp_ns
+        == s.command_applied_ns
+        == sim.stamp_ns - int(round(sim.params.control_period_s * 1e9))
+    )
+    late = cmd(sim, (0.0, 0.0), (-5.0, 5.0))  # frame k's command, applied from frame k + 1
+    sim.step(None)
+    sim.step(late)
+    s = sim.hand_state()
+    lag = s.command_applied_ns - s.command_stamp_ns  # stamps round to the ns each frame
+    assert lag == pytest.approx(sim.params.control_period_s * 1e9, abs=1)
+    sim.step(late)  # the same command again: first applied as before
+    assert sim.hand_state().command_applied_ns == s.command_applied_ns
+    mid = cmd(sim, (0.0, 0.0), (-5.0, 5.0))
+    sim.advance(mid, 7)
+    sim.advance(msgspec_replace_stamp(mid, mid.header.stamp_ns + 1), 3)
+    s = sim.hand_state()
+    step_ns = sim.model.opt.timestep * 1e9
+    assert s.command_applied_ns - mid.header.stamp_ns == pytest.approx(7 * step_ns, abs=1)
+
+
+def msgspec_replace_stamp(c: HandCommand, stamp_ns: int) -> HandCommand:
+    return HandCommand(
+        Header(c.header.seq + 1, stamp_ns), c.finger_vel_mm_s, c.belt_vel_mm_s, c.deadline_ns
+    )

@@ -202,6 +202,7 @@ class MotorBridge:
         self.counters: collections.Counter[str] = collections.Counter()
         # the command in force: the one rule of beltgrip.validity (the simulator's too)
         self.latch = CommandLatch(self.timeout_ns, check_deadline)
+        self.applied = (0, 0)  # (stamp, first written) of the newest command written
         self.holding = True
         self.hold_goal_mm: dict[str, float] = {}
         self.last_goal_mm: dict[str, float] = {}  # the last goal written under a command
@@ -443,6 +444,8 @@ class MotorBridge:
             torque_enabled=all(health[r].torque_on for r in roles),
             motor_ok=[r in self.fresh for r in roles],
             health=[health[r] for r in roles],
+            command_stamp_ns=self.applied[0],
+            command_applied_ns=self.applied[1],
         )
 
     def goals(self, now_ns: int) -> tuple[list[tuple[int, int, bytes]], bool]:
@@ -522,6 +525,9 @@ class MotorBridge:
             self.bus.bulk_write(writes)
             for role in expired:
                 self.bus.write(self.ids[role], "bus_watchdog", self.watchdog_units)
+            if not holding and self.latch.cmd is not None:
+                if self.latch.cmd.header.stamp_ns != self.applied[0]:
+                    self.applied = (self.latch.cmd.header.stamp_ns, now)
             if not holding:  # the hold's goal: the last one written under a command
                 for role in ("finger_left", "finger_right"):
                     if role in goals:

@@ -240,6 +240,7 @@ class Simulator:
         self._v_f = [0.0, 0.0]  # profiled finger velocities (mm/s)
         self._v_b = [0.0, 0.0]  # profiled belt velocities (mm/s)
         self._belt_pos = [0.0, 0.0]
+        self._applied = (0, 0)  # (stamp, first applied) of the newest command (hand_state)
         self._theta0 = self._theta()
         self._status = "running"
         self._detail = ""
@@ -299,6 +300,9 @@ class Simulator:
         m, d = self.model, self.data
         if cmd is not None and cmd.deadline_ns <= self.stamp_ns:
             cmd = None
+        if cmd is not None and cmd.header.stamp_ns != self._applied[0]:
+            now_ns = self.stamp_ns + int(round(self.sub_step * m.opt.timestep * 1e9))
+            self._applied = (cmd.header.stamp_ns, now_ns)
         vf = (0.0, 0.0) if cmd is None else (cmd.finger_vel_mm_s.left, cmd.finger_vel_mm_s.right)
         vb = (0.0, 0.0) if cmd is None else (cmd.belt_vel_mm_s.left, cmd.belt_vel_mm_s.right)
         fh, bh = self.hand.finger, self.hand.belt
@@ -447,6 +451,8 @@ class Simulator:
             current_ma=[cur_f[0], cur_f[1], cur_b[0], cur_b[1]],
             hw_error=[0, 0, 0, 0],
             torque_enabled=True,
+            command_stamp_ns=self._applied[0],
+            command_applied_ns=self._applied[1],
         )
 
     def camera_info(self) -> CameraInfo:
