@@ -416,6 +416,42 @@ def test_a_delay_plans_from_where_the_belts_leave_the_object() -> None:
     assert cmd1.header == cmd4.header  # the command still answers its frame
 
 
+def test_a_measured_delay_is_the_median_the_hand_states_report() -> None:
+    """actuation_delay_s = "measured": each command's delay counted once (by its stamp), the
+    median of the newest ones planned for as a fixed delay would be; none yet, or only one
+    past the observation timeout, is no delay."""
+    T, v = PERIOD_NS * 1e-9, 40.0
+    poly = rect(0.3)
+
+    def reporting(stamp: int, lag_ms: float) -> HandState:
+        return msgspec.structs.replace(
+            hand_state(0, bv=(-v, v)),
+            command_stamp_ns=stamp,
+            command_applied_ns=stamp + int(lag_ms * 1e6),
+        )
+
+    measured = ControllerParams(actuation_delay_s="measured")
+    c = Controller(measured, HAND)
+    assert c.step(observation(0, poly, 0.0), hand_state(0, bv=(-v, v)))[1].dtheta_delay_rad == 0
+    assert c.step(observation(0, poly, 0.0), reporting(5, 400.0))[1].dtheta_delay_rad == 0
+    for k, lag in enumerate([18.0, 30.0, 20.0, 20.0, 20.0]):  # one slow command among them
+        _, cs = c.step(observation(0, poly, 0.0), reporting(10 + k, lag))
+    _, fixed = Controller(ControllerParams(actuation_delay_s=0.020), HAND).step(
+        observation(0, poly, 0.0), hand_state(0, bv=(-v, v))
+    )
+    assert cs.dtheta_delay_rad == pytest.approx(fixed.dtheta_delay_rad) != 0
+    assert cs.actuation_delay_s == fixed.actuation_delay_s == 0.020
+    assert cs.dtheta_delay_rad == pytest.approx(v * 0.020 / cs.R_mm)
+    # the same state again adds no sample: the median stays
+    _, again = c.step(observation(0, poly, 0.0), reporting(14, 20.0))
+    assert again.dtheta_delay_rad == cs.dtheta_delay_rad
+    assert T > 0
+    p = msgspec.convert({"actuation_delay_s": "measured"}, ControllerParams)
+    assert p.actuation_delay_s == "measured"
+    with pytest.raises(msgspec.ValidationError, match="actuation_delay_s"):
+        msgspec.convert({"actuation_delay_s": "auto"}, ControllerParams)
+
+
 @pytest.mark.parametrize("value", [-0.01, math.nan, 0.5])
 def test_a_delay_that_cannot_be_is_refused_by_name(value: float) -> None:
     """Negative, not finite, or longer than the observation timeout (the command would

@@ -1,6 +1,6 @@
-"""The controller's actuation delay in the loop: the lock-step simulator with every command
-acting one frame late (python -m beltgrip.bench.faults --latency-only), the square of the
-hardware-in-the-loop run."""
+"""The controller's actuation delay in the loop, fixed and measured: the lock-step simulator
+with every command acting one frame late (python -m beltgrip.bench.faults --latency-only),
+the square of the hardware-in-the-loop run."""
 
 from __future__ import annotations
 
@@ -40,7 +40,16 @@ def test_planning_for_the_delay_turns_the_square_that_one_frame_late_drops(
         )
     )
     assert "actuation_delay_s" in planned.read_text()
+    measured = tmp_path / "measured.toml"
+    measured.write_text(
+        text.replace('method = "proposed"', 'method = "proposed"\nactuation_delay_s = "measured"')
+    )
     before, after = _faults_on_the_square(plain), _faults_on_the_square(planned)
     assert before["clean"]["outcomes"] == {"success": 1}  # no delay: it turns
     assert before["faults"]["outcomes"] == {"drop": 1}  # one frame late, unplanned
     assert after["faults"]["outcomes"] == {"success": 1}  # one frame late, planned for
+    # Measured from the hand states (when each command first acted), with no delay given:
+    # one frame late it plans for that; with none, for none (the clean run as it is).
+    found = _faults_on_the_square(measured)
+    assert found["faults"]["outcomes"] == {"success": 1}
+    assert found["clean"] == before["clean"]

@@ -91,24 +91,31 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     # The time from a frame's exposure to its command acting on the motors (s; ESTIMATE
     # per rig, see `Controller._at_action`). 0: the command acts at the frame's instant,
     # which is the lock-step simulator's loop and the paper's eq. (3) as written.
-    actuation_delay_s: float = 0.0
+    # "measured": the median of the last DELAY_SAMPLES delays the hand states report
+    # (HandState.command_applied_ns - command_stamp_ns; 0 until the first).
+    actuation_delay_s: float | Literal["measured"] = 0.0
 
     def __post_init__(self) -> None:
         for name in (
             "K_theta", "K_f_pos", "K_b_pos", "X_goal_mm", "Y_goal_mm", "theta_goal_deg",
             "delta_w_mm", "X_m_mm", "method_b_belt_mm_s", "continuous_dtheta_goal_deg",
             "nominal_period_s", "observation_timeout_s",
-            "command_validity_s", "min_radius_mm", "actuation_delay_s",
+            "command_validity_s", "min_radius_mm",
         ):  # fmt: skip
             v = getattr(self, name)
             if not math.isfinite(v):
                 raise ValueError(f"controller param {name} must be finite, got {v}")
-        for name in ("K_theta", "K_f_pos", "K_b_pos", "delta_w_mm", "X_m_mm", "actuation_delay_s"):
+        for name in ("K_theta", "K_f_pos", "K_b_pos", "delta_w_mm", "X_m_mm"):
             if getattr(self, name) < 0:
                 raise ValueError(f"controller param {name} must be >= 0")
         if self.nominal_period_s <= 0 or self.observation_timeout_s <= 0:
             raise ValueError("nominal_period_s and observation_timeout_s must be > 0")
-        if self.actuation_delay_s > self.observation_timeout_s:
+        d = self.actuation_delay_s
+        if d != "measured" and not (math.isfinite(d) and d >= 0):
+            raise ValueError(
+                f'controller param actuation_delay_s must be >= 0 s or "measured", got {d}'
+            )
+        if d != "measured" and d > self.observation_timeout_s:
             raise ValueError(
                 f"controller param actuation_delay_s={self.actuation_delay_s} is longer than "
                 f"observation_timeout_s={self.observation_timeout_s}: a command that late "
@@ -161,6 +168,12 @@ def _belts_at(state: HandState, frame: Header) -> tuple[float, float]:
     return _at_stamp(state.belt_pos_mm, state.belt_vel_mm_s, state, frame.stamp_ns)
 
 
+DELAY_SAMPLES = 9
+"""How many of the newest commands' delays `actuation_delay_s = "measured"` takes the
+median of: a command caught behind a slow frame or a bridge cycle does not move it, and
+a change of the loop's delay shows within ~0.2 s at the paper's rate."""
+
+
 class StateHistory:
     """The last `size` hand states, to find each frame's own for eqs. (9)-(10) (see
     `_belts_at`): the controller node keeps one, and the replay regression keeps one the
@@ -209,6 +222,7 @@ class Controller:
         self._prev: _Prev | None = None
         self._theta0: float | None = None
         self._goal_reached = False
+        self._delays: deque[tuple[int, int]] = deque(maxlen=DELAY_SAMPLES)  # (stamp, ns)
 
     def set_goal(self, goal: Goal) -> None:
         """Take a new goal (X, Y, theta, continuous); theta counts from the orientation at
@@ -342,7 +356,7 @@ class Controller:
         )
 
     def _at_action(
-        self, frame: Header, state: HandState, belts: tuple[float, float], R: float
+        self, frame: Header, state: HandState, belts: tuple[float, float], R: float, delay_ns: int
     ) -> tuple[HandState, float]:
         """The hand when this frame's command starts to act, and the rotation the belts
         give the object until then (rad, CCW-positive; eq. (9) over the delay).
@@ -362,7 +376,6 @@ class Controller:
         the delay (eq. (9): the belts' differential travel / 2R, slip ignored, as in
         eq. (10)), and eq. (3) and (7) plan from there. With no delay: the state as it
         is and no rotation, the paper's equations unchanged."""
-        delay_ns = int(round(self.params.actuation_delay_s * 1e9))
         if delay_ns == 0:
             return state, 0.0
         t_ns = frame.stamp_ns + delay_ns
@@ -375,6 +388,23 @@ class Controller:
             belt_pos_mm=LR(bl, br),
         )
         return moved, eq.eq9_belt_rotation_rad(bl - belts[0], br - belts[1], R)
+
+    def _delay_ns(self, state: HandState) -> int:
+        """actuation_delay_s in ns; "measured": the median delay of the newest commands the
+        hand states have reported (each counted once, by its stamp; one past the
+        observation timeout is a hold or a restart, not the loop's delay, and is left out).
+        A hand state is recorded with the session, so a replay measures the same."""
+        d = self.params.actuation_delay_s
+        if d != "measured":
+            return int(round(d * 1e9))
+        stamp, applied = state.command_stamp_ns, state.command_applied_ns
+        seen = self._delays[-1][0] if self._delays else None
+        lag = applied - stamp
+        if stamp > 0 and stamp != seen and 0 <= lag <= self.params.observation_timeout_s * 1e9:
+            self._delays.append((stamp, lag))
+        if not self._delays:
+            return 0
+        return int(np.median([ns for _, ns in self._delays]))
 
     def _plan_prediction(
         self,
@@ -403,7 +433,8 @@ class Controller:
         pts = np.asarray(contour, dtype=float).reshape(-1, 2)
         if len(pts) == 0 or not np.all(np.isfinite(pts)):
             pts = np.array([c.left, c.right], dtype=float)
-        fingers, dth_delay = self._at_action(obs.header, state, belts, R)
+        delay_ns = self._delay_ns(state)
+        fingers, dth_delay = self._at_action(obs.header, state, belts, R, delay_ns)
         f_l, f_r = self._finger_positions(fingers)
         if dth_delay == 0.0 and fingers is state:  # no delay: the contacts as observed
             x_l, x_r = c.left[0], c.right[0]
@@ -451,6 +482,7 @@ class Controller:
             deflect,
             fdisp,
             bdisp,
+            actuation_delay_s=delay_ns * 1e-9,
             dtheta_delay_rad=dth_delay,
             dtheta_f_max_rad=dth_f,
             dtheta_b_max_rad=dth_b,
