@@ -413,14 +413,23 @@ def test_a_delay_plans_from_where_the_belts_leave_the_object() -> None:
     )
     cmd5, _ = Controller(ControllerParams(), HAND).step(observation(0, poly, 0.0), still)
     assert cmd4.finger_vel_mm_s.left == pytest.approx(cmd5.finger_vel_mm_s.left)
-    assert cmd1.header == cmd4.header  # the command still answers its frame
+    assert cmd1.header == observation(0, poly, 0.0).header  # it still answers its frame
+    # A state newer than frame + delay (a slow frame) is where the hand already is: it is
+    # not carried back to the instant the command could have acted.
+    newer = msgspec.structs.replace(still, header=Header(seq=0, stamp_ns=2 * PERIOD_NS))
+    cmd6, _ = Controller(ControllerParams(actuation_delay_s=T), HAND).step(
+        observation(0, poly, 0.0), newer
+    )
+    cmd7, _ = Controller(ControllerParams(), HAND).step(observation(0, poly, 0.0), newer)
+    assert cmd6.finger_vel_mm_s.left == pytest.approx(cmd7.finger_vel_mm_s.left)
+    assert cmd6.finger_vel_mm_s.right == pytest.approx(cmd7.finger_vel_mm_s.right)
 
 
 def test_a_measured_delay_is_the_median_the_hand_states_report() -> None:
     """actuation_delay_s = "measured": each command's delay counted once (by its stamp), the
     median of the newest ones planned for as a fixed delay would be; none yet, or only one
     past the observation timeout, is no delay."""
-    T, v = PERIOD_NS * 1e-9, 40.0
+    v = 40.0
     poly = rect(0.3)
 
     def reporting(stamp: int, lag_ms: float) -> HandState:
@@ -432,30 +441,36 @@ def test_a_measured_delay_is_the_median_the_hand_states_report() -> None:
 
     measured = ControllerParams(actuation_delay_s="measured")
     c = Controller(measured, HAND)
-    assert c.step(observation(0, poly, 0.0), hand_state(0, bv=(-v, v)))[1].dtheta_delay_rad == 0
-    assert c.step(observation(0, poly, 0.0), reporting(5, 400.0))[1].dtheta_delay_rad == 0
-    for k, lag in enumerate([18.0, 30.0, 20.0, 20.0, 20.0]):  # one slow command among them
-        _, cs = c.step(observation(0, poly, 0.0), reporting(10 + k, lag))
+
+    def delay(state: HandState) -> float:
+        return c.step(observation(0, poly, 0.0), state)[1].actuation_delay_s
+
+    assert delay(hand_state(0, bv=(-v, v))) == 0  # no command yet
+    assert delay(reporting(5, 400.0)) == 0  # past the observation timeout: a hold
+    assert delay(reporting(10, 18.0)) == pytest.approx(0.018)
+    assert delay(reporting(11, 30.0)) == pytest.approx(0.024)  # the median of two
+    assert delay(reporting(11, 30.0)) == pytest.approx(0.024)  # the same command: once
+    for k in range(3):
+        last = delay(reporting(12 + k, 20.0))
+    assert last == pytest.approx(0.020)  # one slow command among five does not move it
+    _, cs = c.step(observation(0, poly, 0.0), reporting(14, 20.0))
     _, fixed = Controller(ControllerParams(actuation_delay_s=0.020), HAND).step(
         observation(0, poly, 0.0), hand_state(0, bv=(-v, v))
     )
     assert cs.dtheta_delay_rad == pytest.approx(fixed.dtheta_delay_rad) != 0
-    assert cs.actuation_delay_s == fixed.actuation_delay_s == 0.020
     assert cs.dtheta_delay_rad == pytest.approx(v * 0.020 / cs.R_mm)
-    # the same state again adds no sample: the median stays
-    _, again = c.step(observation(0, poly, 0.0), reporting(14, 20.0))
-    assert again.dtheta_delay_rad == cs.dtheta_delay_rad
-    assert T > 0
+    c.reset()
+    assert delay(hand_state(0, bv=(-v, v))) == 0  # reset forgets the measurements
     p = msgspec.convert({"actuation_delay_s": "measured"}, ControllerParams)
     assert p.actuation_delay_s == "measured"
     with pytest.raises(msgspec.ValidationError, match="actuation_delay_s"):
         msgspec.convert({"actuation_delay_s": "auto"}, ControllerParams)
 
 
-@pytest.mark.parametrize("value", [-0.01, math.nan, 0.5])
-def test_a_delay_that_cannot_be_is_refused_by_name(value: float) -> None:
-    """Negative, not finite, or longer than the observation timeout (the command would
-    answer a frame the controller calls stale)."""
+@pytest.mark.parametrize("value", [-0.01, math.nan, 0.5, "auto"])
+def test_a_delay_that_cannot_be_is_refused_by_name(value: float | str) -> None:
+    """Negative, not finite, longer than the observation timeout (the command would answer
+    a frame the controller calls stale), or a word other than "measured"."""
     with pytest.raises(ValueError, match="actuation_delay_s"):
         ControllerParams(actuation_delay_s=value)
 

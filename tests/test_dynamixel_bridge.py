@@ -236,21 +236,27 @@ def test_one_cycle_reads_state_and_writes_goals(emu: Emulator, bridge: MotorBrid
 def test_the_state_reports_when_the_motors_were_first_given_each_command(
     emu: Emulator, bridge: MotorBridge
 ) -> None:
-    """HandState.command_stamp_ns / command_applied_ns: the newest command written and the
-    cycle that first wrote it, so the controller can measure the loop's delay (exposure
-    to goals written). A command that lapses is not written and does not count."""
-    assert (bridge.cycle(T0).state.command_stamp_ns, bridge.cycle(T0).state.command_applied_ns) == (
-        0,
-        0,
-    )
+    """HandState.command_stamp_ns / command_applied_ns: the newest command written and when
+    the cycle that first wrote it had written it (after its read), so the controller can
+    measure the loop's delay (exposure to goals written). A command that lapses is not
+    written and does not count."""
+    s = bridge.cycle(T0).state
+    assert (s.command_stamp_ns, s.command_applied_ns) == (0, 0)
+
+    def written_within(rep, now: int) -> bool:  # after the cycle began, by its write's end
+        return now <= rep.state.command_applied_ns <= now + (rep.read_s + rep.write_s) * 1e9 + 1
+
     bridge.submit(cmd(bl=5.0, stamp=T0 - 17 * MS), T0)
-    s = bridge.cycle(T0 + 3 * MS).state
-    assert (s.command_stamp_ns, s.command_applied_ns) == (T0 - 17 * MS, T0 + 3 * MS)
+    first = bridge.cycle(T0 + 3 * MS)
+    assert first.state.command_stamp_ns == T0 - 17 * MS and written_within(first, T0 + 3 * MS)
     s = bridge.cycle(T0 + 13 * MS).state  # the same command again: first written as before
-    assert (s.command_stamp_ns, s.command_applied_ns) == (T0 - 17 * MS, T0 + 3 * MS)
+    assert (s.command_stamp_ns, s.command_applied_ns) == (
+        T0 - 17 * MS,
+        first.state.command_applied_ns,
+    )
     bridge.submit(cmd(bl=5.0, stamp=T0 + 6 * MS), T0 + 20 * MS)
-    s = bridge.cycle(T0 + 23 * MS).state
-    assert (s.command_stamp_ns, s.command_applied_ns) == (T0 + 6 * MS, T0 + 23 * MS)
+    rep = bridge.cycle(T0 + 23 * MS)
+    assert rep.state.command_stamp_ns == T0 + 6 * MS and written_within(rep, T0 + 23 * MS)
     bridge.submit(cmd(bl=5.0, stamp=T0 + 30 * MS, deadline=T0 + 31 * MS), T0 + 30 * MS)
     s = bridge.cycle(T0 + 33 * MS).state  # past its deadline: held, not written
     assert s.command_stamp_ns == T0 + 6 * MS

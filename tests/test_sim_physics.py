@@ -359,8 +359,8 @@ def test_the_hand_state_reports_when_each_command_was_first_applied() -> None:
     sim = Simulator(HAND, sample("circle"), SimParams(), seed=0)
     s = sim.hand_state()
     assert (s.command_stamp_ns, s.command_applied_ns) == (0, 0)
-    sim.step(cmd(sim, (0.0, 0.0), (-5.0, 5.0)))  # frame 0's command at frame 0
     sim.step(cmd(sim, (0.0, 0.0), (-5.0, 5.0)))
+    sim.step(cmd(sim, (0.0, 0.0), (-5.0, 5.0)))  # frame 1's command at frame 1
     s = sim.hand_state()
     assert (
         s.command_stamp_ns

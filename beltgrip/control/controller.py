@@ -92,7 +92,9 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
     # per rig, see `Controller._at_action`). 0: the command acts at the frame's instant,
     # which is the lock-step simulator's loop and the paper's eq. (3) as written.
     # "measured": the median of the last DELAY_SAMPLES delays the hand states report
-    # (HandState.command_applied_ns - command_stamp_ns; 0 until the first).
+    # (HandState.command_applied_ns - command_stamp_ns; 0 until the first), which needs
+    # the frames and the motors on one clock (the robot's; the bridge's check_deadline).
+    # Method B predicts nothing and ignores it.
     actuation_delay_s: float | Literal["measured"] = 0.0
 
     def __post_init__(self) -> None:
@@ -111,6 +113,10 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
         if self.nominal_period_s <= 0 or self.observation_timeout_s <= 0:
             raise ValueError("nominal_period_s and observation_timeout_s must be > 0")
         d = self.actuation_delay_s
+        if isinstance(d, str) and d != "measured":
+            raise ValueError(
+                f'controller param actuation_delay_s must be seconds or "measured", got {d!r}'
+            )
         if d != "measured" and not (math.isfinite(d) and d >= 0):
             raise ValueError(
                 f'controller param actuation_delay_s must be >= 0 s or "measured", got {d}'
@@ -375,10 +381,19 @@ class Controller:
         carries it back to the frame), the object is turned by what the belts did over
         the delay (eq. (9): the belts' differential travel / 2R, slip ignored, as in
         eq. (10)), and eq. (3) and (7) plan from there. With no delay: the state as it
-        is and no rotation, the paper's equations unchanged."""
+        is and no rotation, the paper's equations unchanged.
+
+        What stays the frame's: R, psi, the betas (eqs. (1)-(2)), w_o and phi (eqs.
+        (4)-(5)) and the goal's remainder; they change little over one delay, and the
+        contacts they come from carry perception's tie rule, which a turned contour
+        would not. Eq. (1)'s lag compares the carried fingers with the extremes of the
+        turned contour (X only, so no tie is needed): with a delay the lag's contacts
+        are the contour's, not perception's refined ones."""
         if delay_ns == 0:
             return state, 0.0
-        t_ns = frame.stamp_ns + delay_ns
+        # Never back before the newest state: a state newer than frame + delay (a slow
+        # frame) says where the hand already is, and the command cannot act before it.
+        t_ns = max(frame.stamp_ns + delay_ns, state.header.stamp_ns)
         fl, fr = _at_stamp(state.finger_pos_mm, state.finger_vel_mm_s, state, t_ns)
         bl, br = _at_stamp(state.belt_pos_mm, state.belt_vel_mm_s, state, t_ns)
         moved = msgspec.structs.replace(
@@ -436,7 +451,7 @@ class Controller:
         delay_ns = self._delay_ns(state)
         fingers, dth_delay = self._at_action(obs.header, state, belts, R, delay_ns)
         f_l, f_r = self._finger_positions(fingers)
-        if dth_delay == 0.0 and fingers is state:  # no delay: the contacts as observed
+        if fingers is state:  # no delay: the contacts as observed
             x_l, x_r = c.left[0], c.right[0]
         else:  # the contacts' X where the delay leaves the contour
             x = eq.eq3_rotate_points(pts, c_rot, dth_delay)[:, 0]

@@ -523,11 +523,12 @@ class MotorBridge:
                 self.bus.write(self.ids[role], "bus_watchdog", 0)
                 self.counters["watchdog_expiries"] += 1
             self.bus.bulk_write(writes)
+            written = now + round((time.perf_counter() - t0) * 1e9)  # after the read
             for role in expired:
                 self.bus.write(self.ids[role], "bus_watchdog", self.watchdog_units)
             if not holding and self.latch.cmd is not None:
                 if self.latch.cmd.header.stamp_ns != self.applied[0]:
-                    self.applied = (self.latch.cmd.header.stamp_ns, now)
+                    self.applied = (self.latch.cmd.header.stamp_ns, written)
             if not holding:  # the hold's goal: the last one written under a command
                 for role in ("finger_left", "finger_right"):
                     if role in goals:
