@@ -83,6 +83,17 @@ def test_messages_are_the_same_through_the_index(good, monkeypatch, topics) -> N
     keep = None if topics is None else TopicFilter(topics)
     (ix, im, ist), (_, tm, tst) = _both(good, monkeypatch, keep)
     assert ix and im == tm and len(im) > 0
+    if keep is not None:
+        # A filtered indexed read skips the chunks that hold none of the topics, and its
+        # report describes the chunks it read (McapFile._indexed_messages): fewer or as
+        # many as the pass, none bad. Which chunks hold a topic depends on the messages'
+        # sizes (the hand state's two delay fields moved one chunk's last hand state out).
+        (ok, bad, lost, complete), (t_ok, t_bad, t_lost, t_complete) = (
+            ist.pop("chunks"),
+            tst.pop("chunks"),
+        )
+        assert 0 < ok <= t_ok and bad == t_bad == 0 and lost == t_lost == 0
+        assert complete == t_complete
     assert ist == tst
 
 
