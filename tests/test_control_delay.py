@@ -9,7 +9,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+from msgspec.structs import replace
+from test_recording_data import hand_state
+
 from beltgrip.pipeline import PIPELINES_DIR
+from beltgrip.recording.recorder import Recorder
+from beltgrip.schemas import topics
+from beltgrip.schemas.codec import decode, encode
+from beltgrip.schemas.messages import HandState
 from beltgrip.sim.rules import CONTROL_PERIOD_S
 
 
@@ -53,3 +60,35 @@ def test_planning_for_the_delay_turns_the_square_that_one_frame_late_drops(
     found = _faults_on_the_square(measured)
     assert found["faults"]["outcomes"] == {"success": 1}
     assert found["clean"] == before["clean"]
+
+
+def test_beltgrip_info_reports_the_delay_the_hand_states_measured(tmp_path: Path) -> None:
+    """`beltgrip info` on a recording: the loop's delay (exposure to the motors first given
+    each command, from the hand states), each command once, so a rig's first run shows
+    what the controller planned for; a recording whose states carry none shows no line."""
+
+    def record(path: Path, lags_ms: list[float]) -> None:
+        rec = Recorder(path)
+        for k, lag in enumerate(lags_ms):
+            for again in range(2):  # two states report each command: it counts once
+                s = decode(HandState, hand_state(2 * k + again))
+                stamp = 1_000_000_000 + k * 23_000_000
+                if lag >= 0:
+                    s = replace(
+                        s, command_stamp_ns=stamp, command_applied_ns=stamp + int(lag * 1e6)
+                    )
+                rec.receive(topics.key("hand.state"), encode(s), stamp + 30_000_000 + again)
+        rec.close()
+
+    def info(path: Path) -> str:
+        cmd = [sys.executable, "-m", "beltgrip.cli", "info", str(path)]
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        assert p.returncode == 0, p.stderr[-2000:]
+        return p.stdout
+
+    record(tmp_path / "measured.mcap", [15.0, 17.0, 16.0, 40.0])
+    assert "loop delay: 16.5 ms p50, 40.0 ms p95, exposure to the motors over 4 commands" in (
+        info(tmp_path / "measured.mcap")
+    )
+    record(tmp_path / "none.mcap", [-1.0, -1.0])
+    assert "loop delay" not in info(tmp_path / "none.mcap")

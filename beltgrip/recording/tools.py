@@ -37,6 +37,7 @@ from beltgrip.schemas import topics
 from beltgrip.schemas.codec import MessageError, decode
 from beltgrip.schemas.messages import (
     ALL_MESSAGES,
+    HandState,
     Image,
     Message,
     NodeStatus,
@@ -151,6 +152,21 @@ class InfoReport:
     # node -> {topic: n}: the last `superseded:<topic>` counters in each node's recorded
     # NodeStatus (what keep-latest skipped on purpose, as the node itself counted it)
     superseded: dict[str, dict[str, int]] = field(default_factory=dict)
+    # ms, one per command the hand states report: exposure to the motors first given it
+    # (HandState.command_applied_ns - command_stamp_ns), what a controller with
+    # actuation_delay_s = "measured" plans for
+    delays_ms: list[float] = field(default_factory=list)
+
+    def delay_ms(self) -> dict[str, float] | None:
+        """The loop's delay over the recording (n, p50, p95), or None without any."""
+        if not self.delays_ms:
+            return None
+        d = sorted(self.delays_ms)
+        return {
+            "n": len(d),
+            "p50": round(statistics.median(d), 3),
+            "p95": round(d[min(len(d) - 1, int(0.95 * len(d)))], 3),
+        }
 
     @property
     def duration_s(self) -> float:
@@ -220,6 +236,7 @@ class InfoReport:
                 for k, c in per_key.items()
             },
             "recorder_counts": self.recorder_counts,
+            "actuation_delay_ms": self.delay_ms(),
             "git_revision": self.start_meta.get("git_revision", ""),
             "project_version": self.start_meta.get("project_version", ""),
         }
@@ -282,6 +299,12 @@ class InfoReport:
         for node, by_topic in sorted(self.superseded.items()):
             for t, n in sorted(by_topic.items()):
                 lines.append(f"superseded: {node} skipped {n} {t} samples for newer ones")
+        delay = self.delay_ms()
+        if delay:
+            lines.append(
+                f"loop delay: {delay['p50']:.1f} ms p50, {delay['p95']:.1f} ms p95, exposure to "
+                f"the motors over {delay['n']} commands (the hand states' command times)"
+            )
         jumps = sum(c.jumps for c in per_key.values())
         if jumps:
             lines.append(f"seq jumps: {jumps} (a source reset or a forged seq): not losses")
@@ -302,6 +325,7 @@ def info(path: str | Path) -> InfoReport:
     with McapFile(path) as f:
         chans: dict[str, ChannelSummary] = {}
         superseded: dict[str, dict[str, int]] = {}
+        delays: dict[int, int] = {}  # command stamp -> ns until the motors were given it
         start = end = 0
         for m in f.messages():
             ch = m.channel
@@ -318,6 +342,15 @@ def info(path: str | Path) -> InfoReport:
             c.count_seq(m.sequence, m.publish_time, seq_is_copied(ch.topic_name))
             start = m.log_time if not start else min(start, m.log_time)
             end = max(end, m.log_time)
+            if ch.topic_name == "hand.state":
+                try:
+                    hs = decode_recorded(m)
+                except MessageError:
+                    continue  # a bad state costs its delay sample, not the report
+                if isinstance(hs, HandState) and hs.command_stamp_ns > 0:
+                    delays.setdefault(
+                        hs.command_stamp_ns, hs.command_applied_ns - hs.command_stamp_ns
+                    )
             if ch.topic_name == "node.status":
                 try:
                     st = decode_recorded(m)
@@ -349,6 +382,7 @@ def info(path: str | Path) -> InfoReport:
             start_meta=f.meta(META_START) or {},
             stop_meta=f.meta(META_STOP) or {},
             superseded=superseded,
+            delays_ms=[ns / 1e6 for ns in delays.values()],
         )
 
 
