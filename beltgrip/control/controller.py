@@ -113,15 +113,16 @@ class ControllerParams(msgspec.Struct, forbid_unknown_fields=True):
         if self.nominal_period_s <= 0 or self.observation_timeout_s <= 0:
             raise ValueError("nominal_period_s and observation_timeout_s must be > 0")
         d = self.actuation_delay_s
-        if isinstance(d, str) and d != "measured":
-            raise ValueError(
-                f'controller param actuation_delay_s must be seconds or "measured", got {d!r}'
-            )
-        if d != "measured" and not (math.isfinite(d) and d >= 0):
+        if isinstance(d, str):
+            if d != "measured":
+                raise ValueError(
+                    f'controller param actuation_delay_s must be seconds or "measured", got {d!r}'
+                )
+        elif not (math.isfinite(d) and d >= 0):
             raise ValueError(
                 f'controller param actuation_delay_s must be >= 0 s or "measured", got {d}'
             )
-        if d != "measured" and d > self.observation_timeout_s:
+        elif d > self.observation_timeout_s:
             raise ValueError(
                 f"controller param actuation_delay_s={self.actuation_delay_s} is longer than "
                 f"observation_timeout_s={self.observation_timeout_s}: a command that late "
@@ -487,7 +488,7 @@ class Controller:
             tb_l, tb_r = eq.eq12_method_a_belt_rotation_rad(dtheta_hat)
         db = eq.eq11_belt_displacement_mm(p.K_b_pos, self.Y_goal_mm, cpos[1], R, tb_l, tb_r)
 
-        cmd, fdisp, bdisp = self._command(obs.header, fingers, df, db, dt, state.header.seq)
+        cmd, fdisp, bdisp = self._command(obs.header, fingers, df, db, dt)
         cs = self._rotating_state(
             obs.header,
             c,
@@ -530,7 +531,7 @@ class Controller:
         db = eq.eq14_method_b_belt_displacement_mm(
             p.K_b_pos, self.Y_goal_mm, cy, p.method_b_belt_mm_s, dt, self.s
         )
-        cmd, fdisp, bdisp = self._command(obs.header, state, df, db, dt, state.header.seq)
+        cmd, fdisp, bdisp = self._command(obs.header, state, df, db, dt)
         psi = eq.contact_line_angle_rad(c.left, c.right, self.s)
         return cmd, self._rotating_state(obs.header, c, R, dt, psi, deflect, fdisp, bdisp)
 
@@ -585,10 +586,10 @@ class Controller:
         df: tuple[float, float],
         db: tuple[float, float],
         dt: float,
-        state_seq: int,
     ) -> tuple[HandCommand, LR, LR]:
         """Displacements from `state`'s fingers -> velocities (/ dt), clamped to the
-        hand's limits; `state_seq` is the seq of the hand state the plan was made with.
+        hand's limits (`state` may be the newest one carried to the command's action,
+        `_at_action`, which keeps its seq).
 
         Fingers: the target positions are kept inside the travel (each finger within
         +-max_width/2 of the hand centre; CHOICE: the hand file gives the width range
@@ -630,7 +631,7 @@ class Controller:
             deadline_ns=header.stamp_ns + self.validity_ns,
             method=self.params.method,
             phase="rotating",
-            state_seq=state_seq,
+            state_seq=state.header.seq,
         )
         return cmd, LR(vfl * dt, vfr * dt), LR(vbl * dt, vbr * dt)
 
