@@ -15,6 +15,9 @@ caller passes in: the bridge's is its wall clock, the simulator's its simulated 
   arrived (`command_in_force`); after that the consumer holds (belts stop, fingers hold):
   a sender that stops (crashed, cut off, a one-off forgery) moves the hand for at most
   one timeout.
+- Each consumer reports, in its hand states, the newest command it obeyed and when it
+  first did (`first_applied`): the loop's actuation delay, which the controller can plan
+  for.
 
 Moved here from beltgrip.dynamixel.safety (which re-exports it) so that the simulator
 does not depend on the motor package for it.
@@ -47,6 +50,13 @@ def command_problem(cmd: object) -> str | None:
     if not isinstance(cmd.deadline_ns, int) or cmd.deadline_ns <= 0:
         return f"deadline_ns must be a positive integer, got {cmd.deadline_ns!r}"
     return None
+
+
+def first_applied(applied: tuple[int, int], cmd: HandCommand, now_ns: int) -> tuple[int, int]:
+    """(stamp, first applied ns) of the newest command obeyed, after obeying `cmd` at
+    `now_ns`: a command counts from the first time it acts, by its stamp, however many
+    cycles or steps it stays in force (HandState.command_stamp_ns, command_applied_ns)."""
+    return applied if cmd.header.stamp_ns == applied[0] else (cmd.header.stamp_ns, now_ns)
 
 
 def command_in_force(

@@ -166,6 +166,13 @@ class HandState(Message):
     command_stamp_ns: int = 0
     command_applied_ns: int = 0
 
+    def command_delay_ns(self) -> int | None:
+        """The newest command's delay, exposure to the motors first given it; None before
+        the first command."""
+        if self.command_stamp_ns <= 0:
+            return None
+        return self.command_applied_ns - self.command_stamp_ns
+
     def healthy(self) -> bool:
         """Every motor ok: the only state a controller may plan a motion on."""
         return all(h.state == "ok" for h in self.health)

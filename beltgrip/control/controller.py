@@ -413,10 +413,13 @@ class Controller:
         d = self.params.actuation_delay_s
         if d != "measured":
             return int(round(d * 1e9))
-        stamp, applied = state.command_stamp_ns, state.command_applied_ns
+        stamp, lag = state.command_stamp_ns, state.command_delay_ns()
         seen = self._delays[-1][0] if self._delays else None
-        lag = applied - stamp
-        if stamp > 0 and stamp != seen and 0 <= lag <= self.params.observation_timeout_s * 1e9:
+        if (
+            lag is not None
+            and stamp != seen
+            and 0 <= lag <= self.params.observation_timeout_s * 1e9
+        ):
             self._delays.append((stamp, lag))
         if not self._delays:
             return 0

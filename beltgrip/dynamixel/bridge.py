@@ -53,7 +53,7 @@ from beltgrip.dynamixel.bus import BusError, MotorBus
 from beltgrip.dynamixel.health import HealthMonitor, MotorRead, describe_hw_error
 from beltgrip.hand import HandConfig
 from beltgrip.schemas.messages import LR, HandCommand, HandState, Header, MotorHealth
-from beltgrip.validity import CommandLatch
+from beltgrip.validity import CommandLatch, first_applied
 
 # The homing mark of beltgrip/calibration/fingers.py: (item, value) a homed finger's motor
 # holds in RAM, cleared by a power cycle. Defined here, below calibration, which imports it.
@@ -526,10 +526,9 @@ class MotorBridge:
             written = now + round((time.perf_counter() - t0) * 1e9)  # after the read
             for role in expired:
                 self.bus.write(self.ids[role], "bus_watchdog", self.watchdog_units)
-            if not holding and self.latch.cmd is not None:
-                if self.latch.cmd.header.stamp_ns != self.applied[0]:
-                    self.applied = (self.latch.cmd.header.stamp_ns, written)
             if not holding:  # the hold's goal: the last one written under a command
+                if self.latch.cmd is not None:
+                    self.applied = first_applied(self.applied, self.latch.cmd, written)
                 for role in ("finger_left", "finger_right"):
                     if role in goals:
                         self.last_goal_mm[role] = self.joints[role].pulses_to_mm(goals[role][1])

@@ -347,10 +347,9 @@ def info(path: str | Path) -> InfoReport:
                     hs = decode_recorded(m)
                 except MessageError:
                     continue  # a bad state costs its delay sample, not the report
-                if isinstance(hs, HandState) and hs.command_stamp_ns > 0:
-                    delays.setdefault(
-                        hs.command_stamp_ns, hs.command_applied_ns - hs.command_stamp_ns
-                    )
+                lag = hs.command_delay_ns() if isinstance(hs, HandState) else None
+                if lag is not None:
+                    delays.setdefault(hs.command_stamp_ns, lag)
             if ch.topic_name == "node.status":
                 try:
                     st = decode_recorded(m)

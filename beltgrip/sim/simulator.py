@@ -44,6 +44,7 @@ from beltgrip.sim.camera import DEPTH_SCALE_M, Camera
 from beltgrip.sim.model import MM, build_xml
 from beltgrip.sim.objects import ObjectSpec, find_object
 from beltgrip.sim.rules import CONTROL_PERIOD_S, GOAL_TOLERANCE_DEG
+from beltgrip.validity import first_applied
 
 COLOR_FRAME_ID = "camera_color"
 DEPTH_FRAME_ID = "camera_depth"
@@ -300,9 +301,9 @@ class Simulator:
         m, d = self.model, self.data
         if cmd is not None and cmd.deadline_ns <= self.stamp_ns:
             cmd = None
-        if cmd is not None and cmd.header.stamp_ns != self._applied[0]:
+        if cmd is not None:
             now_ns = self.stamp_ns + int(round(self.sub_step * m.opt.timestep * 1e9))
-            self._applied = (cmd.header.stamp_ns, now_ns)
+            self._applied = first_applied(self._applied, cmd, now_ns)
         vf = (0.0, 0.0) if cmd is None else (cmd.finger_vel_mm_s.left, cmd.finger_vel_mm_s.right)
         vb = (0.0, 0.0) if cmd is None else (cmd.belt_vel_mm_s.left, cmd.belt_vel_mm_s.right)
         fh, bh = self.hand.finger, self.hand.belt
