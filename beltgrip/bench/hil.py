@@ -40,6 +40,7 @@ import tomllib
 from pathlib import Path
 
 from beltgrip.bus.runtime import BusConfig, zenoh_config
+from beltgrip.percentile import nearest_rank
 from beltgrip.pipeline import PIPELINES_DIR
 from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode
@@ -76,13 +77,6 @@ def hil_pipeline(
     path = folder / "hil.json"
     path.write_text(json.dumps(doc, indent=2))
     return path
-
-
-def _pct(xs: list[float], q: float) -> float | None:
-    if not xs:
-        return None
-    s = sorted(xs)
-    return round(s[min(len(s) - 1, int(q * len(s)))], 1)
 
 
 def run(
@@ -176,8 +170,8 @@ def run(
             else None,
             "command_latency_ms": {
                 "n": len(latency_ms),
-                "p50": _pct(latency_ms, 0.5),
-                "p95": _pct(latency_ms, 0.95),
+                "p50": nearest_rank(latency_ms, 0.5, 1),
+                "p95": nearest_rank(latency_ms, 0.95, 1),
             },
             "controller_phases": {k: v for k, v in ctl.counters.items() if k.startswith("phase:")}
             if ctl

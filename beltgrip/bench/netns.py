@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from beltgrip.hand import DEFAULT_HAND_FILE
+from beltgrip.percentile import nearest_rank
 from beltgrip.pipeline import PIPELINES_DIR
 
 PORT = 7447  # the secure pipelines' port: a fresh namespace has nothing else on it
@@ -373,13 +374,6 @@ def stop(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> int:
 
 
 # -- the benchmark ------------------------------------------------------------------------
-def _pct(xs: list[float], q: float) -> float | None:
-    if not xs:
-        return None
-    s = sorted(xs)
-    return round(s[min(len(s) - 1, int(q * len(s)))], 1)
-
-
 def _free_port() -> int:
     import socket
 
@@ -506,9 +500,9 @@ def measure(link: Link | None, seconds: float, cut_s: float, compression: str) -
         "command_hz": round(len(cmds) / ((t1 - t0) / 1e9), 1),
         "late_on_arrival": len(cmds) - len(fresh),
         "frame_to_command_ms": {
-            "p50": _pct(lat, 0.5),
-            "p90": _pct(lat, 0.9),
-            "p99": _pct(lat, 0.99),
+            "p50": nearest_rank(lat, 0.5, 1),
+            "p90": nearest_rank(lat, 0.9, 1),
+            "p99": nearest_rank(lat, 0.99, 1),
             "max": round(max(lat), 1) if lat else None,
         },
         "hand_states": len(states),

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import msgspec
 
 from beltgrip.hand import HandConfig, load_hand
+from beltgrip.percentile import nearest_rank
 from beltgrip.progress import Progress
 from beltgrip.recording.accounting import SeqCount, saturating_add, seq_is_copied
 from beltgrip.recording.mcap_writer import McapWriter, WriterOptions
@@ -161,11 +162,11 @@ class InfoReport:
         """The loop's delay over the recording (n, p50, p95), or None without any."""
         if not self.delays_ms:
             return None
-        d = sorted(self.delays_ms)
+        d = self.delays_ms
         return {
             "n": len(d),
             "p50": round(statistics.median(d), 3),
-            "p95": round(d[min(len(d) - 1, int(0.95 * len(d)))], 3),
+            "p95": nearest_rank(d, 0.95, 3),
         }
 
     @property
