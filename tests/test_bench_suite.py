@@ -14,7 +14,7 @@ import sys
 import pytest
 from test_control_controller import hand_state
 
-from beltgrip.bench import e2e_camera, report, stages, suite
+from beltgrip.bench import e2e_camera, hil, report, stages, suite
 from beltgrip.bench.recorder import COMPARED
 
 
@@ -196,6 +196,24 @@ def test_hil_bench_names_an_unknown_object_before_launching_anything() -> None:
     )
     assert p.returncode == 2 and "--object: unknown sample 'warp_drive'" in p.stderr
     assert p.stdout == ""
+
+
+def test_hil_bench_splits_a_late_command_into_the_frame_and_the_loop() -> None:
+    """Each command's latency is its frame's lateness on the bus plus the loop's share,
+    paired by seq and stamp; a command whose frame was not seen (or is another trial's
+    frame of the same seq) is in neither part."""
+    ms = 1_000_000
+    frames = {0: (100 * ms, 150 * ms), 1: (123 * ms, 128 * ms), 2: (146 * ms, 150 * ms)}
+    commands = [
+        (0, 100 * ms, 160 * ms),  # 50 late on the bus, 10 in the loop
+        (1, 123 * ms, 140 * ms),  # 5 and 12
+        (2, 999 * ms, 1000 * ms),  # another frame's stamp: left out
+        (3, 169 * ms, 180 * ms),  # no truth seen: left out
+    ]
+    split = hil.latency_split(commands, frames)
+    assert split["frame_on_bus"] == {"n": 2, "p50": 50.0, "p95": 50.0}
+    assert split["loop"] == {"n": 2, "p50": 12.0, "p95": 12.0}
+    assert hil.latency_split([], frames)["loop"] == {"n": 0, "p50": None, "p95": None}
 
 
 def test_perception_bench_times_the_search_window_it_tracked() -> None:

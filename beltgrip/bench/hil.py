@@ -18,6 +18,9 @@ one JSON object:
 - bridge: cycles, cycle_hz, commands accepted (received) and rejected, cycles_holding;
 - command latency: control.command receipt here minus its stamp (the frame's exposure on
   CLOCK_REALTIME), median and 95th percentile, ms: camera -> perception -> controller;
+  and the same split in two (`latency_split`): the frame's own lateness on the bus (the
+  simulated camera: the simulator's physics and rendering after the exposure) and the
+  loop's share (the frame on the bus -> the command);
 - controller phases (counters), launcher exit code;
 - machine_probe: the simulator's held physics measured just before (how fast the machine
   is now); with --runs, a summary: successes, the p95 range and how many runs had p95
@@ -79,6 +82,36 @@ def hil_pipeline(
     return path
 
 
+def latency_split(
+    commands: list[tuple[int, int, int]], frames: dict[int, tuple[int, int]]
+) -> dict[str, dict[str, float | int | None]]:
+    """The command latency in two parts, ms (n, p50, p95 each): `frame_on_bus` (when the
+    frame reached the bus, less its exposure stamp: the simulated camera's lateness) and
+    `loop` (the command's receipt less the frame's: perception, the controller, the bus).
+
+    `commands`: (seq, stamp_ns, receipt_ns) of each control.command; `frames`: seq ->
+    (stamp_ns, receipt_ns) of each sim.truth. The truth stands for the frame: hil_sim
+    publishes it right after the frame's images (nodes/sim.Frames), so the loop's share
+    reads short by those two puts (0.2-0.5 ms p50, docs/benchmarks.md's stages), and both
+    receipts are here, one hop from their publishers. A command whose frame's truth was
+    not received (published before this script subscribed) is left out of both parts, so
+    they count the same commands."""
+    lag, loop = [], []
+    for seq, stamp_ns, rx_ns in commands:
+        if seq not in frames:
+            continue
+        f_stamp, f_rx = frames[seq]
+        if f_stamp != stamp_ns:  # not this frame's command (a restarted simulator)
+            continue
+        lag.append((f_rx - f_stamp) / 1e6)
+        loop.append((rx_ns - f_rx) / 1e6)
+
+    def stats(xs: list[float]) -> dict[str, float | int | None]:
+        return {"n": len(xs), "p50": nearest_rank(xs, 0.5, 1), "p95": nearest_rank(xs, 0.95, 1)}
+
+    return {"frame_on_bus": stats(lag), "loop": stats(loop)}
+
+
 def run(
     obj: str, size: str, timeout_s: float, recorder: bool = True, overlay_every: int = -1
 ) -> dict:
@@ -97,18 +130,25 @@ def run(
         lines: list[str] = []
         threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True).start()
         truths: list[SimTruth] = []
+        truth_rx: dict[int, tuple[int, int]] = {}  # seq -> (stamp, receipt), ns
         latency_ms: list[float] = []
+        commands: list[tuple[int, int, int]] = []  # (seq, stamp, receipt), ns
         status: dict[str, NodeStatus] = {}
         lock = threading.Lock()
 
         def on_truth(s: zenoh.Sample) -> None:
+            rx = time.time_ns()
+            t = decode(SimTruth, s.payload.to_bytes())
             with lock:
-                truths.append(decode(SimTruth, s.payload.to_bytes()))
+                truths.append(t)
+                truth_rx[t.header.seq] = (t.header.stamp_ns, rx)
 
         def on_cmd(s: zenoh.Sample) -> None:
+            rx = time.time_ns()
             m = decode(HandCommand, s.payload.to_bytes())
             with lock:
-                latency_ms.append((time.time_ns() - m.header.stamp_ns) / 1e6)
+                latency_ms.append((rx - m.header.stamp_ns) / 1e6)
+                commands.append((m.header.seq, m.header.stamp_ns, rx))
 
         def on_status(s: zenoh.Sample) -> None:
             m = decode(NodeStatus, s.payload.to_bytes())
@@ -173,6 +213,7 @@ def run(
                 "p50": nearest_rank(latency_ms, 0.5, 1),
                 "p95": nearest_rank(latency_ms, 0.95, 1),
             },
+            "command_latency_split_ms": latency_split(commands, truth_rx),
             "controller_phases": {k: v for k, v in ctl.counters.items() if k.startswith("phase:")}
             if ctl
             else None,
@@ -219,9 +260,12 @@ def main(argv: list[str] | None = None) -> None:
         res = run(args.object, args.size, args.timeout_s, not args.no_recorder, args.overlay_every)
         runs.append(res)
         lat = res.get("command_latency_ms") or {}
+        split = res.get("command_latency_split_ms") or {}
+        lag, loop = split.get("frame_on_bus") or {}, split.get("loop") or {}
         print(
             f"hil run {i + 1}/{args.runs}: {res.get('outcome')} at {res.get('max_deg')} deg, "
-            f"command latency p50 {lat.get('p50')} / p95 {lat.get('p95')} ms, "
+            f"command latency p50 {lat.get('p50')} / p95 {lat.get('p95')} ms "
+            f"(p95 of the frame's lateness {lag.get('p95')}, of the loop {loop.get('p95')}), "
             f"world slowed {res.get('slipped_s')} s of {res.get('wall_s')} s wall",
             file=sys.stderr,
             flush=True,
@@ -230,6 +274,9 @@ def main(argv: list[str] | None = None) -> None:
         print(json.dumps({**runs[0], "machine_probe": probe}, indent=2))
         return
     p95 = [r["command_latency_ms"]["p95"] for r in runs if r.get("command_latency_ms")]
+    splits = [r["command_latency_split_ms"] for r in runs if r.get("command_latency_split_ms")]
+    lag95 = [x["frame_on_bus"]["p95"] for x in splits if x["frame_on_bus"]["p95"] is not None]
+    loop95 = [x["loop"]["p95"] for x in splits if x["loop"]["p95"] is not None]
     period_ms = CONTROL_PERIOD_S * 1e3
     summary = {
         "runs": args.runs,
@@ -238,6 +285,10 @@ def main(argv: list[str] | None = None) -> None:
         "latency_p95_ms_range": [min(p95), max(p95)] if p95 else None,
         # the issue's latency goal, run by run: p95 within one frame period
         "runs_with_p95_within_a_period": sum(x is not None and x <= period_ms for x in p95),
+        # the same latency in two parts (latency_split): where a late command's time went
+        "frame_on_bus_p95_ms_range": [min(lag95), max(lag95)] if lag95 else None,
+        "loop_p95_ms_range": [min(loop95), max(loop95)] if loop95 else None,
+        "runs_with_loop_p95_within_a_period": sum(x <= period_ms for x in loop95),
         "period_ms": round(period_ms, 1),
         "machine_probe": probe,
         # runs in which the simulator could not keep real time (its world slowed)
