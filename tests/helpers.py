@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,6 +19,7 @@ from typing import Any
 
 import zenoh
 
+from beltgrip.bench import free_port
 from beltgrip.bus.runtime import BusConfig, zenoh_config
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.emulator import Emulator
@@ -29,13 +29,6 @@ from beltgrip.hand import DEFAULT_HAND_FILE, load_hand
 # test's own process: generous, since on a loaded CI machine a thread may not run for tens
 # of ms, and a missing reply (the fault tests' subject) then costs this long per try.
 RX_TIMEOUT_MS = 50.0
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def endpoint(port: int) -> str:

@@ -38,7 +38,6 @@ import json
 import math
 import os
 import pickle
-import socket
 import subprocess
 import sys
 import tempfile
@@ -52,7 +51,7 @@ import msgspec
 import numpy as np
 import zenoh
 
-from beltgrip.bench import stages
+from beltgrip.bench import free_port, stages
 from beltgrip.bench.e2e_camera import PublisherParams, plan, playback_order, render_pool
 from beltgrip.bus.runtime import TRACE_ENV, zenoh_config
 from beltgrip.control.controller import Controller
@@ -75,12 +74,6 @@ from beltgrip.schemas.messages import (
 
 # Phases the controller answers without a frame (watchdog, start-up): not a frame's answer.
 _NOT_FRAME_ANSWERS = {"no_observation"}
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def stats_ms(values_ms: list[float] | np.ndarray) -> dict[str, float | int]:
@@ -399,7 +392,7 @@ def measure(
         pool_file = folder / "pool.pkl"
         with pool_file.open("wb") as f:
             pickle.dump(pool, f, protocol=pickle.HIGHEST_PROTOCOL)
-        port = _free_port()
+        port = free_port()
         pipeline_file = _pipeline(folder, port, overlay_every, recorder, extra_nodes)
         pipeline = load_pipeline(pipeline_file)
         # every node of the run (and the bench camera) writes its trace here on stop

@@ -33,7 +33,6 @@ import argparse
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -42,6 +41,7 @@ import time
 import tomllib
 from pathlib import Path
 
+from beltgrip.bench import free_port
 from beltgrip.bus.runtime import BusConfig, zenoh_config
 from beltgrip.percentile import nearest_rank
 from beltgrip.pipeline import PIPELINES_DIR
@@ -50,12 +50,6 @@ from beltgrip.schemas.codec import decode
 from beltgrip.schemas.messages import HandCommand, NodeStatus, SimTruth
 from beltgrip.sim.objects import ObjectError
 from beltgrip.sim.rules import CONTROL_PERIOD_S
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def hil_pipeline(
@@ -118,7 +112,7 @@ def run(
     import zenoh
 
     with tempfile.TemporaryDirectory(prefix="beltgrip-hil-") as tmp:
-        port = _free_port()
+        port = free_port()
         path = hil_pipeline(Path(tmp), obj, size, port, recorder, overlay_every)
         proc = subprocess.Popen(
             [sys.executable, "-m", "beltgrip.cli", "launch", str(path)],

@@ -31,7 +31,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -39,18 +38,12 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from beltgrip.bench import e2e
+from beltgrip.bench import e2e, free_port
 
 # The Foxglove WebSocket protocol; the SDK's server calls it foxglove.sdk.v1 and refuses
 # the old name alone (tests/foxglove_ws.py)
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 VARIANTS = ("without", "idle", "subscriber", "stuck", "watching")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def client(port: int, read: bool) -> dict[str, int]:
@@ -132,7 +125,7 @@ def _variant(name: str, rate: float, seconds: float) -> dict[str, Any]:
     extra: dict[str, Any] = {}
     hook = None
     counts: dict[str, int] = {}
-    port = _free_port()
+    port = free_port()
     if name in ("idle", "stuck", "watching"):
         extra["live"] = {"type": "foxglove", "params": {"port": port}}
     if name == "subscriber":

@@ -30,7 +30,6 @@ import argparse
 import json
 import os
 import re
-import socket
 import statistics
 import subprocess
 import sys
@@ -41,6 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from beltgrip.bench import free_port
 from beltgrip.dynamixel import control_table as ct
 from beltgrip.dynamixel import units
 from beltgrip.hand import DEFAULT_HAND_FILE, HandConfig, load_hand
@@ -50,12 +50,6 @@ BELT_MM_S = 20.0
 RATE_HZ = 100.0
 SCENARIOS = ("kill", "silent", "overload", "late")
 _TRIP = re.compile(r"motor (\d+): bus watchdog expired at ([0-9.]+)")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass
@@ -99,7 +93,7 @@ class MotorRig:
         if not self.emulator.stdout.readline():  # type: ignore[union-attr]
             raise RuntimeError("beltgrip emulator did not start")
         threading.Thread(target=self._read_emulator, daemon=True).start()
-        self.port = _free_port()
+        self.port = free_port()
         ep = f"tcp/127.0.0.1:{self.port}"
         params = {"port": self.link, "rate_hz": RATE_HZ, "rx_timeout_ms": self.rx_timeout_ms}
         doc = {

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from beltgrip.bench import free_port
 from beltgrip.hand import DEFAULT_HAND_FILE
 from beltgrip.percentile import nearest_rank
 from beltgrip.pipeline import PIPELINES_DIR
@@ -374,12 +375,6 @@ def stop(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> int:
 
 
 # -- the benchmark ------------------------------------------------------------------------
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass
@@ -401,7 +396,7 @@ class Split:
         from beltgrip.security.certs import make_deployment
 
         host = self.link.robot_ip if self.link else "127.0.0.1"
-        self.port = PORT if self.link else _free_port()
+        self.port = PORT if self.link else free_port()
         certs = self.folder / "certs"
         make_deployment(certs, (host,))
         env = {"BELTGRIP_CERT_DIR": str(certs), "BELTGRIP_ROBOT_HOST": host}

@@ -34,6 +34,8 @@ from typing import Any
 
 import zenoh
 
+from beltgrip.bench import free_port
+
 FRAME_BYTES = 848 * 480 * 3  # one bgr8 frame, as hand.toml's camera
 FRAME_HZ = 44.0
 SMALL_HZ = 100.0
@@ -173,12 +175,6 @@ def role_sub(args: argparse.Namespace) -> None:
     s.close()
 
 
-def _free_port() -> int:
-    with socket.socket() as so:
-        so.bind(("127.0.0.1", 0))
-        return so.getsockname()[1]
-
-
 def _wait_port(port: int, timeout_s: float = 20.0) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -199,12 +195,12 @@ def run_variant(
 ) -> dict[str, Any]:
     """One run of `v`: returns the figures (rates in Hz) described in the module doc."""
     ep = lambda p: f"tcp/127.0.0.1:{p}"  # noqa: E731
-    pa = _free_port()
+    pa = free_port()
     procs = [_spawn("router", "--listen", ep(pa), "--extra", json.dumps(v.router))]
     _wait_port(pa)
     sub_port = pa
     if two_routers:  # subscribers on a second router, as the workstation's
-        pb = _free_port()
+        pb = free_port()
         extra = json.dumps(v.router)
         procs.append(_spawn("router", "--listen", ep(pb), "--connect", ep(pa), "--extra", extra))
         _wait_port(pb)
