@@ -198,6 +198,45 @@ def test_hil_bench_names_an_unknown_object_before_launching_anything() -> None:
     assert p.stdout == ""
 
 
+def test_bench_measures_the_bus_alone_through_the_cli() -> None:
+    """`beltgrip bench --only bus_floor`: the e2e graph's three hops in raw Zenoh (four
+    processes on loopback), every frame of each rate accounted for, and a table row per
+    rate."""
+    p = _bench("--only", "bus_floor", "--scale", "0.05")
+    assert p.returncode == 0, p.stderr[-3000:]
+    sec = json.loads(p.stdout)["sections"]["bus_floor"]
+    assert sec["ok"], sec
+    phases = sec["result"]["phases"]
+    assert list(phases) == ["30fps", "60fps", "90fps"]
+    for name, ph in phases.items():
+        f = ph["frame_to_reply"]
+        assert ph["published"] == round(ph["rate_hz"] * 1.0), name
+        assert f["n"] + ph["unanswered"] == ph["published"] and f["n"] > 0, name
+        assert 0 < f["p50_ms"] <= f["p99_ms"] <= f["max_ms"], name
+        assert re.search(rf"bus alone {name} ms p50 / p99 / max, lost\s+{f['p50_ms']} /", p.stderr)
+
+
+def test_bench_targets_put_the_bus_alone_beside_the_floor_target() -> None:
+    """The bus alone is shown beside the e2e target's figures and changes nothing of
+    whether the target is met; without the section the value has no such keys."""
+    f = {"n": 10, "p50_ms": 2.0, "p99_ms": 3.0, "max_ms": 4.0, "mean_ms": 2.0}
+    floor = {"n": 10, "p50_ms": 1.5, "p99_ms": 2.0, "max_ms": 2.0, "mean_ms": 1.5}
+    e2e = {
+        "phases": {"90fps": {"frame_to_command": f, "lost_at_controller": 0}},
+        "floor_in_process": {"90fps": {"with_codec": floor, "paced_with_codec": floor}},
+        "lost_at_recorder": 0,
+    }
+    bus = {"phases": {"90fps": {"frame_to_reply": {**f, "p50_ms": 0.9, "p99_ms": 1.4}}}}
+    name = "e2e_90fps_within_floor+1ms_p50_2x_p99_0_lost"
+    alone = report.targets({"e2e": {"ok": True, "result": e2e}})[name]
+    both = report.targets(
+        {"e2e": {"ok": True, "result": e2e}, "bus_floor": {"ok": True, "result": bus}}
+    )[name]
+    assert alone["met"] is both["met"] is True
+    assert "bus_alone_p50_ms" not in alone["value"]
+    assert both["value"] == {**alone["value"], "bus_alone_p50_ms": 0.9, "bus_alone_p99_ms": 1.4}
+
+
 def test_hil_bench_splits_a_late_command_into_the_frame_and_the_loop() -> None:
     """Each command's latency is its frame's lateness on the bus plus the loop's share,
     paired by seq and stamp; a command whose frame was not seen (or is another trial's

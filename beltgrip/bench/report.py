@@ -112,6 +112,12 @@ def targets(sections: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
         ("e2e_90fps_within_paced_floor+1ms_p50_2x_p99_0_lost", "paced_with_codec"),
     ):
         t[name] = _versus_floor(res.get("e2e"), key)
+        # beside it, not in it: the three hops alone in raw Zenoh in the same run
+        # (bench/bus_floor.py), the least any pipeline of separate processes here takes
+        bus = _get(res.get("bus_floor"), "phases", "90fps", "frame_to_reply")
+        if t[name]["value"] is not None and bus and bus.get("n"):
+            t[name]["value"]["bus_alone_p50_ms"] = bus["p50_ms"]
+            t[name]["value"]["bus_alone_p99_ms"] = bus["p99_ms"]
     if skipped := sections.get("dora", {}).get("skipped"):
         t[DORA_TARGET] = {"value": {"skipped": skipped}, "met": None}
         t[DORA_TARGET_NO_RECORDER] = {"value": {"skipped": skipped}, "met": None}
@@ -188,6 +194,17 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
         for stage, v in (st or {}).items():
             rows.append(
                 (f"  {last} stage {stage} ms p50 / p99", f"{v['p50_ms']} / {v['p99_ms']}", "")
+            )
+    if b := s.get("bus_floor"):
+        for name, ph in b["phases"].items():
+            f = ph["frame_to_reply"]
+            rows.append(
+                (
+                    f"bus alone {name} ms p50 / p99 / max, lost",
+                    f"{f.get('p50_ms')} / {f.get('p99_ms')} / {f.get('max_ms')}, "
+                    f"{ph['unanswered']}",
+                    "raw Zenoh, the e2e graph's 3 hops: no codec, no work, no recorder",
+                )
             )
     if d := s.get("dora"):
         pairs = (  # (dora's run, ours on the same graph, the row's words)

@@ -91,6 +91,18 @@ SECTIONS: dict[str, Section] = {
             210,  # the rates' seconds twice: over the bus, then the floor paced in-process
         ),
         Section(
+            "bus_floor",
+            "the e2e graph's three hops alone in raw Zenoh: no codec, no work, no recorder",
+            lambda k: _py(
+                "beltgrip.bench.bus_floor",
+                "--seconds",
+                f"{max(1.0, 8.0 * k):g}",
+                "--warmup",
+                f"{max(0.5, 2.0 * min(k, 1.0)):g}",
+            ),
+            90,
+        ),
+        Section(
             "recorder",
             "colour + depth at 90 fps into the recorder",
             lambda k: _py("beltgrip.bench.recorder", "--seconds", f"{max(0.5, 5.0 * k):g}"),

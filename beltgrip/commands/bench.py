@@ -1,13 +1,14 @@
 """Measure how fast the pipeline is (JSON on stdout, a readable table on stderr).
 
-Sections: perception, controller, end to end over Zenoh with the recorder on, recorder,
-raw disk, simulator, evaluation trials per minute, motor bridge, capture, closed loop;
+Sections: perception, controller, end to end over Zenoh with the recorder on, the same
+three hops in raw Zenoh alone, recorder, raw disk, simulator, evaluation trials per
+minute, motor bridge, capture, closed loop;
 and, named with --only, the same graph on dora-rs (where dora-rs is installed; with the
 recorder and without, beside ours).
 
 Runs each area's benchmark (beltgrip/bench/<area>.py) in turn as a child process, in the
 same run as its baseline: plain full-frame OpenCV beside perception, the nodes' logic
-in-process beside the bus, the raw disk beside the recorder, the wire time beside the motor
+in-process and the raw Zenoh hops beside the bus, the raw disk beside the recorder, the wire time beside the motor
 bridge. Medians and p99 over many repetitions; the load average before and after says how
 busy the machine was. The default scale runs in under 5 minutes on 2 cores.
 
