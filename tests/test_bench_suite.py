@@ -216,6 +216,20 @@ def test_bench_measures_the_bus_alone_through_the_cli() -> None:
         assert re.search(rf"bus alone {name} ms p50 / p99 / max, lost\s+{f['p50_ms']} /", p.stderr)
 
 
+def test_bench_closed_loop_reports_the_physics_cost_of_each_frame() -> None:
+    """`beltgrip bench --only closed_loop`: beside the trial's outcome, the simulator's
+    own CPU per frame, what a real-time world must fit in a period, in JSON and table."""
+    p = _bench("--only", "closed_loop", "--scale", "0.05")
+    assert p.returncode == 0, p.stderr[-3000:]
+    (tr,) = json.loads(p.stdout)["sections"]["closed_loop"]["result"]
+    ph = tr["physics_cpu_ms"]
+    assert 0 < ph["p50"] <= ph["p95"] <= ph["max"]
+    assert 0 <= ph["frames_over_a_period"] <= tr["frames"]
+    assert re.search(
+        rf"its physics, CPU ms a frame p50 / p95 / max\s+{ph['p50']} / {ph['p95']} /", p.stderr
+    )
+
+
 def test_bench_targets_put_the_bus_alone_beside_the_floor_target() -> None:
     """The bus alone is shown beside the e2e target's figures and changes nothing of
     whether the target is met; without the section the value has no such keys."""

@@ -8,7 +8,10 @@ obs = perception.step(color, sim.camera_info(), depth); cmd = controller.step(ob
 stop when the simulator's trial status leaves "running"; else sim.step(cmd). Prints one
 JSON list: outcome (the simulator's status, or goal_reached when the controller reached its
 goal), final and maximum rotation since the start (ground truth, deg), frames, simulated
-seconds, and how often the controller held (phases).
+seconds, how often the controller held (phases), and the physics' own CPU per frame
+(`physics_cpu_ms`: sim.step's thread time, p50 / p95 / max, and how many frames took
+longer than a control period): what a real-time simulator must compute within a period,
+beside whatever else shares its core (the hardware-in-the-loop run's world).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import time
 
 from beltgrip.control.controller import Controller, ControllerParams
 from beltgrip.hand import load_hand
+from beltgrip.percentile import nearest_rank
 from beltgrip.perception.pipeline import Perception
 from beltgrip.sim.objects import sample
 from beltgrip.sim.simulator import SimParams, Simulator
@@ -35,6 +39,7 @@ def trial(name: str, size: str, method: str, timeout_s: float, seed: int = 0) ->
     theta0 = sim.truth().theta_rad
     max_deg = 0.0
     frames = 0
+    physics_ms: list[float] = []
     t0 = time.perf_counter()
     while True:
         state = sim.hand_state()
@@ -46,7 +51,9 @@ def trial(name: str, size: str, method: str, timeout_s: float, seed: int = 0) ->
         max_deg = max(max_deg, math.degrees(truth.theta_rad - theta0))
         if truth.status != "running" or cmd.phase == "goal_reached":
             break
+        c0 = time.thread_time()
         sim.step(cmd)
+        physics_ms.append((time.thread_time() - c0) * 1e3)
         frames += 1
     return {
         "object": f"{name}/{size}",
@@ -62,6 +69,12 @@ def trial(name: str, size: str, method: str, timeout_s: float, seed: int = 0) ->
         "sim_s": round(truth.sim_time_s, 2),
         "wall_s": round(time.perf_counter() - t0, 1),
         "phases": dict(phases),
+        "physics_cpu_ms": {
+            "p50": nearest_rank(physics_ms, 0.5, 2),
+            "p95": nearest_rank(physics_ms, 0.95, 2),
+            "max": round(max(physics_ms), 2) if physics_ms else None,
+            "frames_over_a_period": sum(x > sim.params.control_period_s * 1e3 for x in physics_ms),
+        },
     }
 
 

@@ -304,6 +304,14 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                     f"{tr['object']} {tr['method']}: {tr['outcome']}",
                 )
             )
+            if ph := tr.get("physics_cpu_ms"):
+                rows.append(
+                    (
+                        "  its physics, CPU ms a frame p50 / p95 / max",
+                        f"{ph['p50']} / {ph['p95']} / {ph['max']}",
+                        f"{ph['frames_over_a_period']} frames over a control period",
+                    )
+                )
     for name, v in doc["sections"].items():
         if not v.get("ok"):
             rows.append((f"{name}: FAILED", v.get("error", "")[:80], ""))
