@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import subprocess
 import sys
 import tempfile
@@ -41,6 +40,7 @@ from typing import Any
 
 import msgspec
 
+from beltgrip.bus.loopback import free_port
 from beltgrip.eval.trial import TrialSpec, node_of_type, trial_pipeline
 from beltgrip.pipeline import load_pipeline, parse_pipeline
 from beltgrip.recording.tools import info
@@ -108,12 +108,6 @@ SESSIONS: tuple[Session, ...] = (
         why="the proposed method turns the small L past the flat edge at 180 deg",
     ),
 )
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def session_pipeline(s: Session, out: Path, port: int, pipeline_file: Path) -> dict[str, Any]:

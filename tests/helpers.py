@@ -19,7 +19,7 @@ from typing import Any
 
 import zenoh
 
-from beltgrip.bench import free_port
+from beltgrip.bus.loopback import free_port
 from beltgrip.bus.runtime import BusConfig, zenoh_config
 from beltgrip.dynamixel import units
 from beltgrip.dynamixel.emulator import Emulator

@@ -3,15 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now: each bench's own bus,
-    so that two runs, or a run beside a pipeline on the default port, never meet."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def pin_to_one_core() -> bool:

@@ -51,8 +51,9 @@ import msgspec
 import numpy as np
 import zenoh
 
-from beltgrip.bench import free_port, stages
+from beltgrip.bench import stages
 from beltgrip.bench.e2e_camera import PublisherParams, plan, playback_order, render_pool
+from beltgrip.bus.loopback import free_port
 from beltgrip.bus.runtime import TRACE_ENV, zenoh_config
 from beltgrip.control.controller import Controller
 from beltgrip.eval.trial import IMAGE_NOISE_SIGMA

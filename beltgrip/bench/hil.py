@@ -41,7 +41,7 @@ import time
 import tomllib
 from pathlib import Path
 
-from beltgrip.bench import free_port
+from beltgrip.bus.loopback import free_port
 from beltgrip.bus.runtime import BusConfig, zenoh_config
 from beltgrip.percentile import nearest_rank
 from beltgrip.pipeline import PIPELINES_DIR
@@ -85,11 +85,14 @@ def latency_split(
 
     `commands`: (seq, stamp_ns, receipt_ns) of each control.command; `frames`: seq ->
     (stamp_ns, receipt_ns) of each sim.truth. The truth stands for the frame: hil_sim
-    publishes it right after the frame's images (nodes/sim.Frames), so the loop's share
-    reads short by those two puts (0.2-0.5 ms p50, docs/benchmarks.md's stages), and both
-    receipts are here, one hop from their publishers. A command whose frame's truth was
-    not received (published before this script subscribed) is left out of both parts, so
-    they count the same commands."""
+    publishes it right after the frame's depth and colour images (nodes/sim.Frames), so
+    the colour's put and the truth's own fall in the frame's lateness and the loop's share
+    reads short by them (the colour's put: 0.2-0.4 ms p50, docs/benchmarks.md's stages).
+    Both reach this script the same way, through the router (it is a client), so that
+    hop is in the frame's lateness and cancels out of the loop's share but for its
+    jitter. Each part has its own percentiles: they do not add up to the whole's. A
+    command whose frame's truth was not received (published before this script
+    subscribed) is left out of both parts, so they count the same commands."""
     lag, loop = [], []
     for seq, stamp_ns, rx_ns in commands:
         if seq not in frames:

@@ -38,7 +38,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from beltgrip.bench import e2e, free_port
+from beltgrip.bench import e2e
+from beltgrip.bus.loopback import free_port
 
 # The Foxglove WebSocket protocol; the SDK's server calls it foxglove.sdk.v1 and refuses
 # the old name alone (tests/foxglove_ws.py)

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from beltgrip.bench import free_port
+from beltgrip.bus.loopback import free_port
 from beltgrip.dynamixel import control_table as ct
 from beltgrip.dynamixel import units
 from beltgrip.hand import DEFAULT_HAND_FILE, HandConfig, load_hand

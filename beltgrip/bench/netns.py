@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from beltgrip.bench import free_port
+from beltgrip.bus.loopback import free_port
 from beltgrip.hand import DEFAULT_HAND_FILE
 from beltgrip.percentile import nearest_rank
 from beltgrip.pipeline import PIPELINES_DIR

@@ -18,6 +18,7 @@ from typing import Any
 
 import msgspec
 
+from beltgrip.bus.loopback import free_port
 from beltgrip.hand import ConfigError
 from beltgrip.live.view import INPUTS
 from beltgrip.pipeline import Pipeline, parse_pipeline
@@ -80,9 +81,7 @@ def replay_pipeline(
 ) -> Pipeline:
     """A pipeline of its own (router on a free loopback port, the live node on `port`, a
     replayer of `recording` looping at the recorded pace) written to `folder`."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     raw = {
         "namespace": run.spec.namespace,
         "hand": str(run.hand_path()),

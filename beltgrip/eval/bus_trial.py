@@ -9,7 +9,6 @@ node logs go to `<run_dir>/nodes.log`, and a client session of our own follows
 from __future__ import annotations
 
 import math
-import socket
 import threading
 import time
 from collections.abc import Callable
@@ -19,6 +18,7 @@ from pathlib import Path
 import msgspec
 import zenoh
 
+from beltgrip.bus.loopback import free_port
 from beltgrip.bus.runtime import BusConfig, zenoh_config
 from beltgrip.eval.trial import TrialResult, TrialSpec, node_of_type
 from beltgrip.launch import Launcher
@@ -28,15 +28,9 @@ from beltgrip.schemas.codec import MessageError, decode
 from beltgrip.schemas.messages import ControllerState, SimTruth
 
 
-def free_loopback_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def localize(p: Pipeline, run_dir: Path, realtime: bool = False) -> Pipeline:
     """`p` on a fresh loopback port, recording into run_dir, optionally in real time."""
-    port = free_loopback_port()
+    port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     raw = msgspec.to_builtins(p.spec)
     for name, node in raw["nodes"].items():

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -18,6 +17,7 @@ from typing import Any
 import msgspec
 import zenoh
 
+from beltgrip.bus.loopback import free_port
 from beltgrip.bus.runtime import BusConfig, zenoh_config
 from beltgrip.launch import wait_for_endpoint
 from beltgrip.lockstep import WATCHDOG_PHASE
@@ -85,9 +85,7 @@ def regress_over_bus(
         )
         rep = RegressReport(str(f.path), "bus", params_from=cfg.source)
         rep.damage = list(f.report.problems)
-        with socket.socket() as sock:
-            sock.bind(("127.0.0.1", 0))
-            port = sock.getsockname()[1]
+        port = free_port()
         got: list[tuple[str, bytes]] = []
         running: set[str] = set()
         lock = threading.Lock()
