@@ -14,7 +14,7 @@ import sys
 import pytest
 from test_control_controller import hand_state
 
-from beltgrip.bench import e2e_camera, hil, report, stages, suite
+from beltgrip.bench import bus_floor, e2e_camera, hil, report, stages, suite
 from beltgrip.bench.recorder import COMPARED
 
 
@@ -199,7 +199,7 @@ def test_hil_bench_names_an_unknown_object_before_launching_anything() -> None:
 
 
 def test_bench_measures_the_bus_alone_through_the_cli() -> None:
-    """`beltgrip bench --only bus_floor`: the e2e graph's three hops in raw Zenoh (four
+    """`beltgrip bench --only bus_floor`: the e2e graph's three hops in raw Zenoh (five
     processes on loopback), every frame of each rate accounted for, and a table row per
     rate."""
     p = _bench("--only", "bus_floor", "--scale", "0.05")
@@ -230,6 +230,15 @@ def test_bench_closed_loop_reports_the_physics_cost_of_each_frame() -> None:
     )
 
 
+def test_bus_floor_names_a_child_that_died() -> None:
+    """A relay or the router that exits mid-run fails the section by name, rather than
+    reporting every frame unanswered as a figure."""
+    dead = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"])
+    dead.wait(timeout=30)
+    with pytest.raises(RuntimeError, match=r"the perception process exited \(3\)"):
+        bus_floor._check_alive({"perception": dead})
+
+
 def test_bench_targets_put_the_bus_alone_beside_the_floor_target() -> None:
     """The bus alone is shown beside the e2e target's figures and changes nothing of
     whether the target is met; without the section the value has no such keys."""
@@ -256,16 +265,19 @@ def test_hil_bench_splits_a_late_command_into_the_frame_and_the_loop() -> None:
     paired by seq and stamp; a command whose frame was not seen (or is another trial's
     frame of the same seq) is in neither part."""
     ms = 1_000_000
-    frames = {0: (100 * ms, 150 * ms), 1: (123 * ms, 128 * ms), 2: (146 * ms, 150 * ms)}
-    commands = [
-        (0, 100 * ms, 160 * ms),  # 50 late on the bus, 10 in the loop
-        (1, 123 * ms, 140 * ms),  # 5 and 12
-        (2, 999 * ms, 1000 * ms),  # another frame's stamp: left out
-        (3, 169 * ms, 180 * ms),  # no truth seen: left out
+    frames = {k: (100 * k * ms, (100 * k + lag) * ms) for k, lag in enumerate((50, 5, 8, 4, 6))}
+    frames[5] = (500 * ms, 504 * ms)
+    commands = [  # (seq, stamp, receipt): the loop's share is receipt - the truth's
+        (k, 100 * k * ms, frames[k][1] + loop * ms) for k, loop in enumerate((10, 12, 3, 7, 9))
+    ]
+    commands += [
+        (5, 999 * ms, 1000 * ms),  # another frame's stamp: left out
+        (6, 600 * ms, 700 * ms),  # no truth seen: left out
     ]
     split = hil.latency_split(commands, frames)
-    assert split["frame_on_bus"] == {"n": 2, "p50": 50.0, "p95": 50.0}
-    assert split["loop"] == {"n": 2, "p50": 12.0, "p95": 12.0}
+    # nearest rank over five: p50 the 3rd smallest, p95 the 5th
+    assert split["frame_on_bus"] == {"n": 5, "p50": 6.0, "p95": 50.0}
+    assert split["loop"] == {"n": 5, "p50": 9.0, "p95": 12.0}
     assert hil.latency_split([], frames)["loop"] == {"n": 0, "p50": None, "p95": None}
 
 

@@ -6,20 +6,23 @@ The e2e section's path is camera -> perception -> controller -> motor side, one 
 each, every process a peer introduced by a router (pipelines/sim.toml's bus). Its target
 is the in-process floor plus 1 ms at p50; what the three hops cost with nothing else
 done is a floor of its own, below which no pipeline of separate processes on this bus
-and this machine can go. This script measures it in the same shape:
+and this machine can go. This script measures it in the same shape, five processes:
 
-- a router process, and three more: a source that puts a frame-sized payload (848x480x3
-  bytes and a 16-byte seq and stamp) at each rate in turn, and two relays that, on each
-  sample, copy the payload out of Zenoh (as a node must to read it) and put an
+- a router, and three peers: a source that puts a frame-sized payload (the hand file's
+  camera, bgr8, and a 16-byte seq and stamp) at each rate in turn, and two relays that,
+  on each sample, copy the payload out of Zenoh (as a node must to read it) and put an
   observation-sized, then a command-sized, payload carrying the same seq and stamp;
-- this process as the motor side, a peer like the others: frame -> reply latency is its
-  receipt time less the stamp (CLOCK_REALTIME, one host).
+- this process as the motor side, the fourth peer: frame -> reply latency is its receipt
+  time less the stamp (CLOCK_REALTIME, one host).
 
 Each hop is a callback putting straight from Zenoh's thread: no decode, no hand-off to
-a node's loop, no perception or controller, no recorder. The keys are this run's own, the
-publishers take the QoS of the topics they stand for (the topics table), and the peers
-run with sim.toml's bus settings on a free loopback port. Prints JSON: per rate the
-frames sent and answered and the frame -> reply latency (n, p50, p99, max, mean ms).
+a node's loop, no perception or controller, no recorder. The keys are under a namespace
+of this run's own (its port), the publishers take the QoS of the topics they stand for
+(the topics table), and the peers run with sim.toml's bus settings on a free loopback
+port. The source starts once its publisher matches the first relay's subscriber, and
+reports per rate what it sent, how many frames it sent late (over a period behind their
+time) and the rate it achieved, as the e2e bench's camera does. Prints JSON: per rate
+those, the frames answered and the frame -> reply latency (n, p50, p99, max, mean ms).
 `measure()` is what `beltgrip bench` calls.
 """
 
@@ -31,30 +34,39 @@ import os
 import struct
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import zenoh
 
-from beltgrip.bench import free_port
-from beltgrip.bench.e2e import stats_ms
-from beltgrip.bench.e2e_camera import plan
+from beltgrip.bus.loopback import free_port
 from beltgrip.bus.runtime import BusConfig, publisher_qos, zenoh_config
+from beltgrip.hand import load_hand
 from beltgrip.pipeline import PIPELINES_DIR, load_pipeline, node_module
 from beltgrip.schemas import topics
 
-FRAME_BYTES = 848 * 480 * 3
 OBSERVATION_BYTES = 2048  # an ObjectObservation with its ~100-point contours, encoded
 COMMAND_BYTES = 128
 HEADER = struct.Struct("<qq")  # seq, stamp_ns (CLOCK_REALTIME)
-NAMESPACE = "busfloor"
 # (the key it reads, the topic it stands for and writes, payload bytes) of each relay
 RELAYS = {
     "perception": ("camera.color", "perception.object", OBSERVATION_BYTES),
     "controller": ("perception.object", "control.command", COMMAND_BYTES),
 }
-READY_KEY = f"{NAMESPACE}/ready"
+
+
+def namespace(port: int) -> str:
+    """This run's keys: under a namespace of its own, whatever else shares the machine."""
+    return f"busfloor{port}"
+
+
+def frame_bytes() -> int:
+    """One bgr8 frame of the hand file's camera."""
+    c = load_hand().camera
+    return c.width * c.height * 3
 
 
 def buses(port: int) -> tuple[BusConfig, BusConfig]:
@@ -65,13 +77,17 @@ def buses(port: int) -> tuple[BusConfig, BusConfig]:
     return p.bus(connect=(ep,)), router.bus_config(router.Params(listen=[ep]), p.bus())
 
 
-def _publisher(session: zenoh.Session, name: str) -> zenoh.Publisher:
+def _publisher(session: zenoh.Session, port: int, name: str) -> zenoh.Publisher:
     return session.declare_publisher(
-        topics.key(name, NAMESPACE), **publisher_qos(topics.topic(name))
+        topics.key(name, namespace(port)), **publisher_qos(topics.topic(name))
     )
 
 
-def _child(role: str, port: int, phases: str) -> int:
+def _ready_key(port: int) -> str:
+    return f"{namespace(port)}/ready"
+
+
+def _child(role: str, port: int, phases: str, report: str) -> int:
     """One process of the graph: the router, the source or a relay (`RELAYS`)."""
     if role == "router":
         with zenoh.open(zenoh_config(buses(port)[1])):
@@ -80,99 +96,126 @@ def _child(role: str, port: int, phases: str) -> int:
     session = zenoh.open(zenoh_config(buses(port)[0]))
     if role in RELAYS:
         src, dst, size = RELAYS[role]
-        pub = _publisher(session, dst)
+        pub = _publisher(session, port, dst)
         pad = bytes(size - HEADER.size)
 
         def relay(s: zenoh.Sample) -> None:
             data = s.payload.to_bytes()  # the copy out of Zenoh a node makes to read it
             pub.put(data[: HEADER.size] + pad)
 
-        session.declare_subscriber(topics.key(src, NAMESPACE), relay)
-        token = session.liveliness().declare_token(f"{READY_KEY}/{role}")
+        session.declare_subscriber(topics.key(src, namespace(port)), relay)
+        token = session.liveliness().declare_token(f"{_ready_key(port)}/{role}")
         sys.stdin.read()
         token.undeclare()
     elif role == "source":
-        pub = _publisher(session, "camera.color")
-        frame = bytearray(FRAME_BYTES + HEADER.size)
-        time.sleep(0.5)  # the peers' links (warm-up frames are not counted either)
-        t0 = time.monotonic()
-        for ph in json.loads(phases):
-            period = 1.0 / ph["rate_hz"]
-            for k in range(ph["count"]):
-                dt = t0 + k * period - time.monotonic()
-                if dt > 0:
-                    time.sleep(dt)
-                HEADER.pack_into(frame, 0, ph["first_seq"] + k, time.time_ns())
-                pub.put(frame)
-            t0 += ph["count"] * period
+        _source(session, port, json.loads(phases), Path(report))
     else:
         raise SystemExit(f"unknown role {role!r}")
     session.close()
     return 0
 
 
-def _spawn(role: str, port: int, phases: list[dict[str, Any]] | None = None) -> subprocess.Popen:
+def _source(session: zenoh.Session, port: int, phases: list[dict[str, Any]], report: Path) -> None:
+    """Each phase at its rate, each frame stamped when its time comes; what was sent, late
+    and achieved per phase into `report` (JSON)."""
+    pub = _publisher(session, port, "camera.color")
+    deadline = time.monotonic() + 10.0
+    while not pub.matching_status.matching:  # the first relay's subscriber, linked
+        if time.monotonic() > deadline:
+            raise SystemExit("no subscriber matched the frames within 10 s")
+        time.sleep(0.01)
+    frame = bytearray(frame_bytes() + HEADER.size)
+    sent: list[dict[str, Any]] = []
+    t0 = time.monotonic()
+    for ph in phases:
+        period, late = 1.0 / ph["rate_hz"], 0
+        for k in range(ph["count"]):
+            dt = t0 + k * period - time.monotonic()
+            if dt > 0:
+                time.sleep(dt)
+            elif dt < -period:
+                late += 1
+            HEADER.pack_into(frame, 0, ph["first_seq"] + k, time.time_ns())
+            pub.put(frame)
+        took = time.monotonic() - t0
+        sent.append({**ph, "late": late, "achieved_hz": round(ph["count"] / took, 2)})
+        t0 += ph["count"] * period
+    report.write_text(json.dumps(sent))
+
+
+def _spawn(role: str, port: int, *extra: str) -> subprocess.Popen:
+    """A child of the graph; its stdout is not this script's (which carries the JSON)."""
     argv = [sys.executable, "-m", "beltgrip.bench.bus_floor", "--role", role, "--port", str(port)]
-    if phases is not None:
-        argv += ["--phases", json.dumps(phases)]
-    return subprocess.Popen(argv, stdin=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [*argv, *extra], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True
+    )
+
+
+def _check_alive(procs: dict[str, subprocess.Popen]) -> None:
+    """RuntimeError naming a child of the graph that has exited before its time."""
+    for role, p in procs.items():
+        if p.poll() is not None:
+            raise RuntimeError(f"the {role} process exited ({p.returncode}) during the run")
 
 
 def measure(
     rates_hz: list[float], seconds: float, warmup_s: float, start_timeout_s: float = 30.0
 ) -> dict[str, Any]:
     """The raw three-hop chain at each rate: frames sent, answered, frame -> reply ms."""
+    from beltgrip.bench.e2e import stats_ms  # not in the children: numpy, the simulator
+    from beltgrip.bench.e2e_camera import plan
+
     phases = plan(rates_hz, seconds, warmup_s)
     port = free_port()
     arrived: dict[int, int] = {}  # seq -> frame -> reply ns
     ready: set[str] = set()  # the relays whose liveliness token this session sees
     lock = threading.Lock()
-    procs = [_spawn("router", port)]
+    procs = {"router": _spawn("router", port)}
     session: zenoh.Session | None = None
-    try:
-        deadline = time.monotonic() + start_timeout_s
-        while session is None:
-            try:
-                session = zenoh.open(zenoh_config(buses(port)[0]))
-            except zenoh.ZError:  # the router not listening yet
+    with tempfile.TemporaryDirectory(prefix="beltgrip-bus-floor-") as tmp:
+        report = Path(tmp) / "sent.json"
+        try:
+            session = zenoh.open(zenoh_config(buses(port)[0]))  # links as the router is up
+
+            def on_reply(s: zenoh.Sample) -> None:
+                rx = time.time_ns()
+                seq, stamp = HEADER.unpack_from(s.payload.to_bytes())
+                with lock:
+                    arrived.setdefault(seq, rx - stamp)
+
+            session.declare_subscriber(topics.key("control.command", namespace(port)), on_reply)
+            procs |= {role: _spawn(role, port) for role in RELAYS}
+            deadline = time.monotonic() + start_timeout_s
+            while len(ready) < len(RELAYS):  # each relay's token: its subscriber is declared
+                _check_alive(procs)
                 if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.1)
-
-        def on_reply(s: zenoh.Sample) -> None:
-            rx = time.time_ns()
-            seq, stamp = HEADER.unpack_from(s.payload.to_bytes())
-            with lock:
-                arrived.setdefault(seq, rx - stamp)
-
-        session.declare_subscriber(topics.key("control.command", NAMESPACE), on_reply)
-        procs += [_spawn(role, port) for role in RELAYS]
-        while len(ready) < len(RELAYS):  # each relay's token: its subscriber is declared
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"relays not ready after {start_timeout_s} s: {ready}")
-            for r in session.liveliness().get(f"{READY_KEY}/*", timeout=1.0):
-                if r.ok is not None:
-                    ready.add(str(r.ok.key_expr).rsplit("/", 1)[-1])
-            time.sleep(0.05)
-        source = _spawn("source", port, phases)
-        procs.append(source)
-        source.wait(timeout=sum(p["count"] / p["rate_hz"] for p in phases) + start_timeout_s)
-        if source.returncode != 0:
-            raise RuntimeError(f"the source failed ({source.returncode})")
-        time.sleep(0.5)  # the last replies
-    finally:
-        if session is not None:
-            session.close()
-        for p in procs:
-            if p.poll() is None:
-                p.stdin.close()
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+                    raise RuntimeError(f"relays not ready after {start_timeout_s} s: {ready}")
+                for r in session.liveliness().get(f"{_ready_key(port)}/*", timeout=1.0):
+                    if r.ok is not None:
+                        ready.add(str(r.ok.key_expr).rsplit("/", 1)[-1])
+                time.sleep(0.05)
+            source = _spawn("source", port, "--phases", json.dumps(phases), "--report", str(report))
+            procs["source"] = source
+            source.wait(timeout=sum(p["count"] / p["rate_hz"] for p in phases) + start_timeout_s)
+            if source.returncode != 0:
+                raise RuntimeError(f"the source failed ({source.returncode})")
+            time.sleep(0.5)  # the last replies
+            _check_alive({k: v for k, v in procs.items() if k != "source"})
+            sent = json.loads(report.read_text())
+        finally:
+            if session is not None:
+                session.close()
+            for p in procs.values():
+                if p.poll() is None:
+                    p.stdin.close()
+            for p in procs.values():
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
     out: dict[str, Any] = {"bus": buses(port)[0].mode, "hops": 3, "phases": {}}
-    for ph in phases:
+    for ph in sent:
         if ph["name"] == "warmup":
             continue
         seqs = range(ph["first_seq"], ph["first_seq"] + ph["count"])
@@ -180,6 +223,8 @@ def measure(
         out["phases"][ph["name"]] = {
             "rate_hz": ph["rate_hz"],
             "published": ph["count"],
+            "publisher_late": ph["late"],
+            "publisher_achieved_hz": ph["achieved_hz"],
             "unanswered": ph["count"] - len(lat),
             "frame_to_reply": stats_ms(lat),
         }
@@ -194,9 +239,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--role", help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--phases", default="[]", help=argparse.SUPPRESS)
+    ap.add_argument("--report", default="", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.role:
-        return _child(a.role, a.port, a.phases)
+        return _child(a.role, a.port, a.phases, a.report)
     try:
         rates = [float(x) for x in a.rates.split(",") if x.strip()]
     except ValueError:

@@ -34,9 +34,9 @@ from typing import Any
 
 import zenoh
 
-from beltgrip.bench import free_port
+from beltgrip.bench.bus_floor import frame_bytes
+from beltgrip.bus.loopback import free_port
 
-FRAME_BYTES = 848 * 480 * 3  # one bgr8 frame, as hand.toml's camera
 FRAME_HZ = 44.0
 SMALL_HZ = 100.0
 
@@ -120,7 +120,7 @@ def role_pub(args: argparse.Namespace) -> None:
 
     fp, sp = declare("bench/frame", v.frame), declare("bench/small", v.small)
     dp = declare("bench/depth", v.frame) if args.depth else None
-    frame = bytearray(FRAME_BYTES)
+    frame = bytearray(frame_bytes())
     times: dict[str, list[float]] = {"frame": [], "small": [], "depth": []}
     t0 = time.monotonic()
     next_frame = t0
@@ -294,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
             else [v for v in VARIANTS if v.name in args.variants.split(",")]
         )
         print(
-            f"frames {FRAME_BYTES / 1e6:.2f} MB at {FRAME_HZ:g} Hz + small at {SMALL_HZ:g} Hz"
+            f"frames {frame_bytes() / 1e6:.2f} MB at {FRAME_HZ:g} Hz + small at {SMALL_HZ:g} Hz"
             + (" + depth" if args.depth else "")
             + "; one subscriber "
             + (f"taking {args.slow_ms:g} ms a frame" if args.slow_ms else "SIGSTOPped")

@@ -8,9 +8,10 @@ recorder and without, beside ours).
 
 Runs each area's benchmark (beltgrip/bench/<area>.py) in turn as a child process, in the
 same run as its baseline: plain full-frame OpenCV beside perception, the nodes' logic
-in-process and the raw Zenoh hops beside the bus, the raw disk beside the recorder, the wire time beside the motor
-bridge. Medians and p99 over many repetitions; the load average before and after says how
-busy the machine was. The default scale runs in under 5 minutes on 2 cores.
+in-process and the raw Zenoh hops beside the bus, the raw disk beside the recorder, the
+wire time beside the motor bridge. Medians and p99 over many repetitions; the load
+average before and after says how busy the machine was. The default scale runs in under
+5 minutes on 2 cores.
 
 Examples:
   beltgrip bench > figures.json             # everything; the table on the terminal
