@@ -260,6 +260,38 @@ def test_bench_targets_put_the_bus_alone_beside_the_floor_target() -> None:
     assert both["value"] == {**alone["value"], "bus_alone_p50_ms": 0.9, "bus_alone_p99_ms": 1.4}
 
 
+def test_bench_hil_target_needs_nine_turns_in_ten_and_every_p95_within_a_frame() -> None:
+    """The optional hil section's verdict: 9 of 10 turned and each run's p95 within a
+    frame period; the loop's own share is shown beside it and decides nothing; not run,
+    not measured (never a pass). Its table row names both."""
+
+    def verdict(successes: int, within: int, loop_within: int = 10) -> dict:
+        summary = {
+            "runs": 10,
+            "successes": successes,
+            "latency_p95_ms_range": [20.0, 60.0],
+            "runs_with_p95_within_a_period": within,
+            "loop_p95_ms_range": [11.8, 15.2],
+            "runs_with_loop_p95_within_a_period": loop_within,
+            "runs_with_slips": 3,
+            "machine_probe": {"held_physics_cpu_ms": 12.2},
+        }
+        sections = {"hil": {"ok": True, "result": {"summary": summary, "runs": []}}}
+        return report.targets(sections)[report.HIL_TARGET], sections
+
+    assert verdict(9, 10)[0]["met"] is True
+    assert verdict(8, 10)[0]["met"] is False
+    assert verdict(10, 9)[0]["met"] is False
+    assert verdict(10, 9, loop_within=10)[0]["value"]["runs_with_loop_p95_within_a_period"] == 10
+    assert verdict(10, 10, loop_within=0)[0]["met"] is True
+    assert report.targets({})[report.HIL_TARGET] == {"value": None, "met": None}
+    _, sections = verdict(10, 0)
+    rows = report.table_rows({"sections": sections, "targets": report.targets(sections)})
+    assert ("hil 10 runs: turned, p95 ms, within a frame", "10, [20.0, 60.0], 0") == rows[0][:2]
+    assert "the loop's own share: p95 [11.8, 15.2], within a frame in 10" in rows[0][2]
+    assert not suite.SECTIONS["hil"].default  # ten real-time runs: only when named
+
+
 def test_hil_bench_splits_a_late_command_into_the_frame_and_the_loop() -> None:
     """Each command's latency is its frame's lateness on the bus plus the loop's share,
     paired by seq and stamp; a command whose frame was not seen (or is another trial's

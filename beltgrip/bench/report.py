@@ -21,6 +21,33 @@ TARGET_RECORDER_CORE_FRACTION = 0.30
 # graph with its recorder), and both without one (the dora section's own pair).
 DORA_TARGET = "e2e_faster_than_dora_p50_and_p99_every_rate"
 DORA_TARGET_NO_RECORDER = "e2e_no_recorder_faster_than_dora_p50_and_p99_every_rate"
+# ... and, run when named (the hil section, beltgrip/bench/hil.py): the hardware-in-the-loop
+# pipeline as shipped, recorder on, turning the square in 9 of 10 runs with each run's
+# command latency p95 within one frame period.
+HIL_TARGET = "hil_9_of_10_turn_p95_within_a_frame"
+TARGET_HIL_SUCCESS_SHARE = 0.9
+
+
+def versus_hil(summary: dict[str, Any] | None) -> dict[str, Any]:
+    """The hil section's summary (beltgrip/bench/hil.py) against its target; beside the
+    verdict, not in it, the loop's own share of the latency (hil.latency_split)."""
+    if not summary or not summary.get("runs"):
+        return {"value": None, "met": None}
+    n = summary["runs"]
+    keys = (
+        "runs",
+        "successes",
+        "latency_p95_ms_range",
+        "runs_with_p95_within_a_period",
+        "loop_p95_ms_range",
+        "runs_with_loop_p95_within_a_period",
+        "runs_with_slips",
+    )
+    return {
+        "value": {k: summary.get(k) for k in keys},
+        "met": summary["successes"] >= TARGET_HIL_SUCCESS_SHARE * n
+        and summary["runs_with_p95_within_a_period"] == n,
+    }
 
 
 def versus_dora(e2e: dict[str, Any] | None, dora: dict[str, Any] | None) -> dict[str, Any]:
@@ -127,6 +154,7 @@ def targets(sections: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
         t[DORA_TARGET_NO_RECORDER] = versus_dora(
             _get(d, "ours_without_recorder"), _get(d, "without_recorder")
         )
+    t[HIL_TARGET] = versus_hil(_get(res.get("hil"), "summary"))
     runs = _get(res.get("recorder"), "runs") or []
     paced = [r for r in runs if r.get("paced_fps")]
     if paced:
@@ -295,6 +323,17 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                     "",
                 )
             )
+    if (h := _get(s.get("hil"), "summary")) is not None:
+        rows.append(
+            (
+                f"hil {h['runs']} runs: turned, p95 ms, within a frame",
+                f"{h['successes']}, {h['latency_p95_ms_range']}, "
+                f"{h['runs_with_p95_within_a_period']}",
+                f"the loop's own share: p95 {h.get('loop_p95_ms_range')}, within a frame in "
+                f"{h.get('runs_with_loop_p95_within_a_period')}; probe "
+                f"{_get(h, 'machine_probe', 'held_physics_cpu_ms')} ms",
+            )
+        )
     if cl := s.get("closed_loop"):
         for tr in cl:
             rows.append(

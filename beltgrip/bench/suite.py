@@ -11,7 +11,8 @@ counts (frames, cycles, seconds); 1.0 is sized so the whole run stays under 5 mi
 and the rest still run. The optional `dora` section (the e2e graph on dora-rs, issue 20)
 runs when named (`--only e2e,dora --budget-s 600`: three graphs as long as e2e's each,
 past the default run's 5 minutes), and is reported as skipped, with the reason, where
-dora-rs is not installed.
+dora-rs is not installed. So does the optional `hil` section (`--only hil --budget-s
+600`: the hardware-in-the-loop pipeline as shipped, ten real-time runs of the square).
 
 Shared machines are noisy: the scripts report medians and p99 over many repetitions, every
 ratio is against a baseline measured in the same run (plain OpenCV beside perception, the
@@ -159,6 +160,16 @@ SECTIONS: dict[str, Section] = {
             ),
             60,
         ),
+        # not in the default run (ten real-time runs of the hardware-in-the-loop
+        # pipeline, ~3 min on 2 cores): --only hil --budget-s 600
+        Section(
+            "hil",
+            "the hardware-in-the-loop pipeline as shipped (hil.toml, recorder on), the "
+            "square 10 times (optional: ~3 min; run with --only hil --budget-s 600)",
+            lambda k: _py("beltgrip.bench.hil", "--runs", str(_n(10, k, 2))),
+            600,
+            default=False,
+        ),
         # not in the default run (three graphs as long as e2e's: ours without the
         # recorder, dora's without and with it): --only e2e,dora --budget-s 600
         Section(
@@ -271,7 +282,8 @@ def add_arguments(ap: Any) -> None:
     ap.add_argument(
         "--only",
         default="",
-        help="comma-separated sections to run (default all but dora): " + ", ".join(SECTIONS),
+        help="comma-separated sections to run (default all but dora and hil): "
+        + ", ".join(SECTIONS),
     )
     ap.add_argument(
         "--scale",

@@ -4,7 +4,8 @@ Sections: perception, controller, end to end over Zenoh with the recorder on, th
 three hops in raw Zenoh alone, recorder, raw disk, simulator, evaluation trials per
 minute, motor bridge, capture, closed loop;
 and, named with --only, the same graph on dora-rs (where dora-rs is installed; with the
-recorder and without, beside ours).
+recorder and without, beside ours) and the hardware-in-the-loop pipeline as shipped, ten
+runs of the square.
 
 Runs each area's benchmark (beltgrip/bench/<area>.py) in turn as a child process, in the
 same run as its baseline: plain full-frame OpenCV beside perception, the nodes' logic
@@ -18,6 +19,7 @@ Examples:
   beltgrip bench --only perception,e2e      # some sections
   beltgrip bench --scale 0.05 --no-table    # a quick smoke run
   beltgrip bench --only e2e,dora --budget-s 600   # our bus beside dora-rs (~5 min)
+  beltgrip bench --only hil --budget-s 600        # hardware in the loop, 10 runs (~3 min)
 
 Exit status: 0 when every section ran, 1 if one failed (its error is in the JSON),
 2 for bad arguments.
