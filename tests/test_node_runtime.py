@@ -178,3 +178,37 @@ def test_a_node_keeps_freed_frame_buffers_instead_of_faulting_them_in_again() ->
     default = float(faults("default"))
     assert default > 200, f"the default heap faults only {default} pages a frame"
     assert float(kept) < 20, f"kept: {kept} page faults a frame"
+
+
+_FROZEN_HEAP = """
+import gc, sys
+from beltgrip.bus.runtime import BusConfig, run_node
+
+def run(ctx, params):
+    cycle = []
+    cycle.append(cycle)  # garbage the node makes: still collected
+    del cycle
+    print(gc.get_freeze_count(), len(gc.get_objects()), gc.collect())
+    return 0
+
+bus = BusConfig(mode="peer", listen=("tcp/127.0.0.1:0",))
+sys.exit(run_node("frozen", "test", run, None, bus, "frozen_heap_test", None, None))
+"""
+
+
+def test_a_node_leaves_its_startup_heap_out_of_garbage_collections() -> None:
+    """run_node's freeze_startup_heap: what the process made before the node's loop (its
+    imports, the session) is frozen, so a full collection traverses only what the node
+    made since, and what it makes is still collected. Counted in objects, not timed: a
+    full collection of the unfrozen heap took 15-48 ms in the e2e bench's processes."""
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-c", _FROZEN_HEAP], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    frozen, tracked, collected = (int(x) for x in out.stdout.split()[-3:])
+    assert frozen > 10_000, f"only {frozen} objects frozen"
+    assert tracked < frozen / 10, f"{tracked} objects still tracked against {frozen} frozen"
+    assert collected >= 1  # the node's own cycle

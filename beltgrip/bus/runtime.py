@@ -40,6 +40,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import ctypes
+import gc
 import json
 import os
 import re
@@ -573,6 +574,24 @@ def keep_freed_memory() -> bool:
     )
 
 
+def freeze_startup_heap() -> int:
+    """Leave what the process has made so far (the imported modules, the session, the
+    node's context) out of every later garbage collection; the number of objects frozen.
+
+    A full collection traverses every tracked object, and a node that has imported
+    numpy, OpenCV, Zenoh and MuJoCo holds some hundred thousand: measured in the e2e
+    bench, 30-48 ms for one full collection in the bench camera, during the run (the
+    frames behind it went out together, and perception dropped one of them as
+    superseded: the bench's one unanswered frame), and 15-27 ms in perception, the
+    controller, the recorder and the router. On the robot such a pause is a late frame or
+    a late command whenever it comes. After `gc.freeze()` a collection looks only at what
+    the node made since; the objects frozen are never freed, which they would not be
+    anyway (they live as long as the process)."""
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
 def run_node(
     name: str,
     node_type: str,
@@ -620,6 +639,7 @@ def run_node(
 
     signals = StopSignals().install()
     threading.Thread(target=_stop_on_signal, args=(ctx, signals), daemon=True).start()
+    freeze_startup_heap()
     code = 1
     try:
         code = int(run(ctx, params) or 0)
