@@ -116,6 +116,12 @@ class Camera(_S):
     distance_mm: float
     axis_y_mm: float
 
+    @property
+    def bgr8_bytes(self) -> int:
+        """The size of one colour frame as the camera sends it (bgr8, no row padding):
+        what the bus benches put in place of a frame."""
+        return self.width * self.height * 3
+
 
 class HandConfig(_S):
     geometry: Geometry

@@ -14,7 +14,7 @@ import sys
 import pytest
 from test_control_controller import hand_state
 
-from beltgrip.bench import bus_floor, e2e_camera, hil, report, stages, suite
+from beltgrip.bench import bus_floor, e2e_camera, hil, pacing, report, stages, suite
 from beltgrip.bench.recorder import COMPARED
 
 
@@ -113,7 +113,7 @@ def test_parse_json_output_skips_leading_lines() -> None:
 
 
 def test_e2e_plan_and_playback() -> None:
-    phases = e2e_camera.plan([30.0, 90.0], seconds=2.0, warmup_s=1.0)
+    phases = pacing.plan([30.0, 90.0], seconds=2.0, warmup_s=1.0)
     assert [p["name"] for p in phases] == ["warmup", "30fps", "90fps"]
     assert [p["count"] for p in phases] == [30, 60, 180]
     assert [p["first_seq"] for p in phases] == [0, 30, 90]  # seq runs on across phases
@@ -121,7 +121,7 @@ def test_e2e_plan_and_playback() -> None:
     assert order == [0, 1, 2, 3, 2, 1, 0, 1, 2, 3]  # back and forth, never a jump
     assert all(abs(a - b) == 1 for a, b in zip(order, order[1:], strict=False))
     with pytest.raises(ValueError):
-        e2e_camera.plan([0.0], seconds=1.0, warmup_s=0.0)
+        pacing.plan([0.0], seconds=1.0, warmup_s=0.0)
     with pytest.raises(ValueError):
         e2e_camera.playback_order(0, 3)
 
@@ -136,7 +136,7 @@ def test_paced_frames_feed_both_bench_graphs_the_same_frames() -> None:
         "width": 2,
         "height": 1,
     }
-    phases = e2e_camera.plan([1000.0], seconds=0.004, warmup_s=0.002)
+    phases = pacing.plan([1000.0], seconds=0.004, warmup_s=0.002)
     report: list[dict] = []
     got = list(e2e_camera.paced_frames(pool, phases, 3, report))
     assert [img.header.seq for _, _, img in got] == list(range(6))
@@ -155,7 +155,7 @@ def test_a_rate_change_sends_the_next_phase_a_period_after_the_last_frame() -> N
     so the last frame of every phase but the last went unanswered. The gap's lower bound
     holds by construction (a sleep never ends early), so this asserts no timing."""
     pool = {"states": [hand_state(100)], "datas": [bytes(6)], "width": 2, "height": 1}
-    phases = e2e_camera.plan([20.0, 1000.0], seconds=0.1, warmup_s=0.0)
+    phases = pacing.plan([20.0, 1000.0], seconds=0.1, warmup_s=0.0)
     stamps = [img.header.stamp_ns for _, _, img in e2e_camera.paced_frames(pool, phases, 0, [])]
     last_slow = phases[0]["count"] - 1
     assert stamps[last_slow + 1] - stamps[last_slow] >= 0.05e9 * 0.99  # 20 fps's period

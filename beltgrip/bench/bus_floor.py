@@ -42,6 +42,7 @@ from typing import Any
 
 import zenoh
 
+from beltgrip.bench.pacing import paced_seqs, plan
 from beltgrip.bus.loopback import free_port
 from beltgrip.bus.runtime import BusConfig, publisher_qos, zenoh_config
 from beltgrip.hand import load_hand
@@ -61,12 +62,6 @@ RELAYS = {
 def namespace(port: int) -> str:
     """This run's keys: under a namespace of its own, whatever else shares the machine."""
     return f"busfloor{port}"
-
-
-def frame_bytes() -> int:
-    """One bgr8 frame of the hand file's camera."""
-    c = load_hand().camera
-    return c.width * c.height * 3
 
 
 def buses(port: int) -> tuple[BusConfig, BusConfig]:
@@ -116,30 +111,19 @@ def _child(role: str, port: int, phases: str, report: str) -> int:
 
 
 def _source(session: zenoh.Session, port: int, phases: list[dict[str, Any]], report: Path) -> None:
-    """Each phase at its rate, each frame stamped when its time comes; what was sent, late
-    and achieved per phase into `report` (JSON)."""
+    """Each phase at its rate (the bench cameras' pacing), each frame stamped when its time
+    comes; what was sent, late and achieved per phase into `report` (JSON)."""
     pub = _publisher(session, port, "camera.color")
     deadline = time.monotonic() + 10.0
     while not pub.matching_status.matching:  # the first relay's subscriber, linked
         if time.monotonic() > deadline:
             raise SystemExit("no subscriber matched the frames within 10 s")
         time.sleep(0.01)
-    frame = bytearray(frame_bytes() + HEADER.size)
+    frame = bytearray(load_hand().camera.bgr8_bytes + HEADER.size)
     sent: list[dict[str, Any]] = []
-    t0 = time.monotonic()
-    for ph in phases:
-        period, late = 1.0 / ph["rate_hz"], 0
-        for k in range(ph["count"]):
-            dt = t0 + k * period - time.monotonic()
-            if dt > 0:
-                time.sleep(dt)
-            elif dt < -period:
-                late += 1
-            HEADER.pack_into(frame, 0, ph["first_seq"] + k, time.time_ns())
-            pub.put(frame)
-        took = time.monotonic() - t0
-        sent.append({**ph, "late": late, "achieved_hz": round(ph["count"] / took, 2)})
-        t0 += ph["count"] * period
+    for seq in paced_seqs(phases, sent):
+        HEADER.pack_into(frame, 0, seq, time.time_ns())
+        pub.put(frame)
     report.write_text(json.dumps(sent))
 
 
@@ -163,10 +147,10 @@ def measure(
 ) -> dict[str, Any]:
     """The raw three-hop chain at each rate: frames sent, answered, frame -> reply ms."""
     from beltgrip.bench.e2e import stats_ms  # not in the children: numpy, the simulator
-    from beltgrip.bench.e2e_camera import plan
 
     phases = plan(rates_hz, seconds, warmup_s)
     port = free_port()
+    peer = buses(port)[0]
     arrived: dict[int, int] = {}  # seq -> frame -> reply ns
     ready: set[str] = set()  # the relays whose liveliness token this session sees
     lock = threading.Lock()
@@ -175,7 +159,7 @@ def measure(
     with tempfile.TemporaryDirectory(prefix="beltgrip-bus-floor-") as tmp:
         report = Path(tmp) / "sent.json"
         try:
-            session = zenoh.open(zenoh_config(buses(port)[0]))  # links as the router is up
+            session = zenoh.open(zenoh_config(peer))  # links as the router is up
 
             def on_reply(s: zenoh.Sample) -> None:
                 rx = time.time_ns()
@@ -214,7 +198,7 @@ def measure(
                 except subprocess.TimeoutExpired:
                     p.kill()
                     p.wait()
-    out: dict[str, Any] = {"bus": buses(port)[0].mode, "hops": 3, "phases": {}}
+    out: dict[str, Any] = {"bus": peer.mode, "hops": 3, "phases": {}}
     for ph in sent:
         if ph["name"] == "warmup":
             continue

@@ -63,7 +63,8 @@ import msgspec
 
 from beltgrip.bench import cpu_model, e2e, stages
 from beltgrip.bench.dora_nodes import RECORDED, RECORDING, RunParams, input_id
-from beltgrip.bench.e2e_camera import plan, render_pool
+from beltgrip.bench.e2e_camera import render_pool
+from beltgrip.bench.pacing import plan
 from beltgrip.eval.trial import IMAGE_NOISE_SIGMA
 from beltgrip.schemas import topics
 

@@ -52,7 +52,8 @@ import numpy as np
 import zenoh
 
 from beltgrip.bench import stages
-from beltgrip.bench.e2e_camera import PublisherParams, plan, playback_order, render_pool
+from beltgrip.bench.e2e_camera import PublisherParams, playback_order, render_pool
+from beltgrip.bench.pacing import plan
 from beltgrip.bus.loopback import free_port
 from beltgrip.bus.runtime import TRACE_ENV, zenoh_config
 from beltgrip.control.controller import Controller

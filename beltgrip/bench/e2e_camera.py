@@ -28,6 +28,7 @@ from typing import Any
 
 import msgspec
 
+from beltgrip.bench.pacing import paced_seqs
 from beltgrip.bus.runtime import NodeContext, run_node
 from beltgrip.control.controller import Controller
 from beltgrip.eval.trial import IMAGE_NOISE_SIGMA
@@ -74,22 +75,6 @@ def playback_order(n_pool: int, n_frames: int) -> list[int]:
     return [cycle[k % len(cycle)] for k in range(n_frames)]
 
 
-def plan(rates_hz: list[float], seconds: float, warmup_s: float) -> list[dict[str, Any]]:
-    """The publication phases: a warm-up at the first rate, then each rate for `seconds`;
-    seq numbers run on across phases."""
-    if not rates_hz or any(r <= 0 for r in rates_hz) or seconds <= 0:
-        raise ValueError(f"need positive rates and seconds, got {rates_hz}, {seconds}")
-    phases, seq = [], 0
-    for name, rate, secs in [("warmup", rates_hz[0], warmup_s)] + [
-        (f"{r:g}fps", r, seconds) for r in rates_hz
-    ]:
-        count = max(1, int(round(rate * secs))) if secs > 0 else 0
-        if count:
-            phases.append({"name": name, "rate_hz": rate, "first_seq": seq, "count": count})
-            seq += count
-    return phases
-
-
 class PublisherParams(msgspec.Struct, forbid_unknown_fields=True):
     pool_file: str = ""
     phases: list[dict[str, Any]] = []
@@ -114,33 +99,12 @@ def paced_frames(
     datas: list[bytes] = pool["datas"]
     w, h = pool["width"], pool["height"]
     order = playback_order(len(datas), sum(ph["count"] for ph in phases))
-    # A phase's first frame is due one period of the last phase after its last frame, as
-    # a camera changing rate sends it: starting the phase "now" sent two frames at once
-    # at every change, and perception's newest-frame rule dropped the first (the last
-    # frame of every phase but the last was counted unanswered).
-    t_start: float | None = None
-    for ph in phases:
-        period = 1.0 / ph["rate_hz"]
-        t_start = time.monotonic() if t_start is None else t_start
-        late = sent = 0
-        for k in range(ph["count"]):
-            if stopping is not None and stopping():
-                break
-            seq = ph["first_seq"] + k
-            dt = t_start + k * period - time.monotonic()
-            if dt > 0:
-                time.sleep(dt)
-            elif dt < -period:
-                late += 1
-            idx = order[seq]
-            hdr = Header(seq=seq, stamp_ns=time.time_ns(), frame_id="camera_color")
-            state = msgspec.structs.replace(states[idx], header=hdr)
-            info_due = bool(info_every and seq % info_every == 0)
-            yield info_due, state, Image(hdr, w, h, "bgr8", w * 3, datas[idx])
-            sent += 1
-        wall = time.monotonic() - t_start  # from the phase's first frame
-        report.append({**ph, "sent": sent, "late": late, "achieved_hz": round(sent / wall, 2)})
-        t_start += ph["count"] * period  # the next phase's first frame: a period after
+    for seq in paced_seqs(phases, report, stopping):
+        idx = order[seq]
+        hdr = Header(seq=seq, stamp_ns=time.time_ns(), frame_id="camera_color")
+        state = msgspec.structs.replace(states[idx], header=hdr)
+        info_due = bool(info_every and seq % info_every == 0)
+        yield info_due, state, Image(hdr, w, h, "bgr8", w * 3, datas[idx])
 
 
 def publisher_run(ctx: NodeContext, p: PublisherParams) -> int:

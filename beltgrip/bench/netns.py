@@ -375,8 +375,6 @@ def stop(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> int:
 
 
 # -- the benchmark ------------------------------------------------------------------------
-
-
 @dataclass
 class Split:
     """A running robot/workstation split: both launches and the robot-side observer.

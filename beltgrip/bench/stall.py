@@ -34,8 +34,8 @@ from typing import Any
 
 import zenoh
 
-from beltgrip.bench.bus_floor import frame_bytes
 from beltgrip.bus.loopback import free_port
+from beltgrip.hand import load_hand
 
 FRAME_HZ = 44.0
 SMALL_HZ = 100.0
@@ -120,7 +120,7 @@ def role_pub(args: argparse.Namespace) -> None:
 
     fp, sp = declare("bench/frame", v.frame), declare("bench/small", v.small)
     dp = declare("bench/depth", v.frame) if args.depth else None
-    frame = bytearray(frame_bytes())
+    frame = bytearray(load_hand().camera.bgr8_bytes)
     times: dict[str, list[float]] = {"frame": [], "small": [], "depth": []}
     t0 = time.monotonic()
     next_frame = t0
@@ -293,8 +293,9 @@ def main(argv: list[str] | None = None) -> int:
             if args.variants == "all"
             else [v for v in VARIANTS if v.name in args.variants.split(",")]
         )
+        frame_mb = load_hand().camera.bgr8_bytes / 1e6
         print(
-            f"frames {frame_bytes() / 1e6:.2f} MB at {FRAME_HZ:g} Hz + small at {SMALL_HZ:g} Hz"
+            f"frames {frame_mb:.2f} MB at {FRAME_HZ:g} Hz + small at {SMALL_HZ:g} Hz"
             + (" + depth" if args.depth else "")
             + "; one subscriber "
             + (f"taking {args.slow_ms:g} ms a frame" if args.slow_ms else "SIGSTOPped")

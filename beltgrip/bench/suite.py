@@ -57,6 +57,11 @@ def _py(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", module, *args]
 
 
+def _warmup_arg(scale: float) -> str:
+    """The bench cameras' warm-up seconds at `scale` (e2e, dora, bus_floor)."""
+    return f"{max(0.5, 2.0 * min(scale, 1.0)):g}"
+
+
 def _e2e_args(scale: float) -> list[str]:
     """The e2e section's sizes at `scale`; the dora section runs the same graph with the
     same ones, so the two compare frame for frame."""
@@ -64,7 +69,7 @@ def _e2e_args(scale: float) -> list[str]:
         "--seconds",
         f"{max(1.0, 12.0 * scale):g}",
         "--warmup",
-        f"{max(0.5, 2.0 * min(scale, 1.0)):g}",
+        _warmup_arg(scale),
         "--pool",
         str(_n(90, min(scale, 1.0), 10)),
     ]
@@ -99,7 +104,7 @@ SECTIONS: dict[str, Section] = {
                 "--seconds",
                 f"{max(1.0, 8.0 * k):g}",
                 "--warmup",
-                f"{max(0.5, 2.0 * min(k, 1.0)):g}",
+                _warmup_arg(k),
             ),
             90,
         ),
