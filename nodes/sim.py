@@ -47,7 +47,7 @@ from typing import Literal
 import msgspec
 
 from beltgrip.bus.runtime import Event, NodeContext, Publisher
-from beltgrip.schemas.messages import HandCommand, Header, Message, NodeStatus
+from beltgrip.schemas.messages import HandCommand, HandState, Header, Message, NodeStatus
 from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
 from beltgrip.validity import CommandLatch
 
@@ -86,13 +86,21 @@ class Params(SourceParams, forbid_unknown_fields=True):
 
 
 def restamp(msg: Message, offset_ns: int) -> Message:
-    """`msg` with its header's stamp moved by `offset_ns` (seq and frame_id kept)."""
+    """`msg` on a clock `offset_ns` ahead: its header's stamp moved (seq and frame_id
+    kept), and so are a hand state's command times, which are on the stamps' clock (0,
+    before the first command, stays 0): a state that kept them on the simulator's clock
+    would pair its command with the wrong frame (recording.tools, the controller's
+    measured delay, which only their difference leaves unharmed)."""
     if not offset_ns:
         return msg
     h = msg.header  # type: ignore[attr-defined]
-    return msgspec.structs.replace(
-        msg, header=Header(seq=h.seq, stamp_ns=h.stamp_ns + offset_ns, frame_id=h.frame_id)
-    )
+    moved: dict[str, object] = {
+        "header": Header(seq=h.seq, stamp_ns=h.stamp_ns + offset_ns, frame_id=h.frame_id)
+    }
+    if isinstance(msg, HandState) and msg.command_stamp_ns > 0:
+        moved["command_stamp_ns"] = msg.command_stamp_ns + offset_ns
+        moved["command_applied_ns"] = msg.command_applied_ns + offset_ns
+    return msgspec.structs.replace(msg, **moved)
 
 
 class Frames:

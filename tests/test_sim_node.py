@@ -300,3 +300,26 @@ def test_realtime_commands_as_on_the_bridge_a_forged_one_cannot_take_over(
             proc.send_signal(signal.SIGINT)
         proc.wait(timeout=30)
     assert any("command refused: stamped" in x for x in lines), lines
+
+
+def test_restamp_moves_a_hand_states_command_times_with_its_stamp() -> None:
+    """hil_sim's bus clock (Frames.offset_ns) moves every time on the stamps' clock: a
+    hand state's command times too, or its command would pair with the wrong frame.
+    Before the first command they stay 0 (none)."""
+    from beltgrip.nodes.sim import restamp
+
+    off = 5 * 10**18
+    s = Simulator(HAND, sample("circle"), SimParams(), seed=0)
+    fresh = restamp(s.hand_state(), off)
+    assert (fresh.command_stamp_ns, fresh.command_applied_ns) == (0, 0)
+    s.step(answer(0, s.stamp_ns))  # frame 0 is stamped 0: its command reads as none
+    s.step(answer(1, s.stamp_ns))
+    s.step(None)
+    state = s.hand_state()
+    moved = restamp(state, off)
+    assert state.command_stamp_ns > 0
+    assert moved.header.stamp_ns == state.header.stamp_ns + off
+    assert moved.command_stamp_ns == state.command_stamp_ns + off
+    assert moved.command_applied_ns == state.command_applied_ns + off
+    assert moved.command_delay_ns() == state.command_delay_ns()
+    assert moved.header.seq == state.header.seq
