@@ -65,7 +65,9 @@ def test_planning_for_the_delay_turns_the_square_that_one_frame_late_drops(
 def test_beltgrip_info_reports_the_delay_the_hand_states_measured(tmp_path: Path) -> None:
     """`beltgrip info` on a recording: the loop's delay (exposure to the motors first given
     each command, from the hand states), each command once, so a rig's first run shows
-    what the controller planned for; a recording whose states carry none shows no line."""
+    what the controller planned for; a recording whose states carry none shows no line.
+    p50 and p95 by nearest rank, as the benches: each a delay that was measured (17 of
+    15, 16, 17 and 40), not the 16.5 between two."""
 
     def record(path: Path, lags_ms: list[float]) -> None:
         rec = Recorder(path)
@@ -87,7 +89,7 @@ def test_beltgrip_info_reports_the_delay_the_hand_states_measured(tmp_path: Path
         return p.stdout
 
     record(tmp_path / "measured.mcap", [15.0, 17.0, 16.0, 40.0])
-    assert "loop delay: 16.5 ms p50, 40.0 ms p95, exposure to the motors over 4 commands" in (
+    assert "loop delay: 17.0 ms p50, 40.0 ms p95, exposure to the motors over 4 commands" in (
         info(tmp_path / "measured.mcap")
     )
     record(tmp_path / "none.mcap", [-1.0, -1.0])

@@ -165,7 +165,7 @@ class InfoReport:
         d = self.delays_ms
         return {
             "n": len(d),
-            "p50": round(statistics.median(d), 3),
+            "p50": nearest_rank(d, 0.5, 3),  # a measured command's, as the benches' p50
             "p95": nearest_rank(d, 0.95, 3),
         }
 
