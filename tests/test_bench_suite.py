@@ -198,6 +198,44 @@ def test_hil_bench_names_an_unknown_object_before_launching_anything() -> None:
     assert p.stdout == ""
 
 
+def test_hil_bench_runs_the_shipped_pipeline_and_sums_its_runs() -> None:
+    """`python -m beltgrip.bench.hil --runs 2`: pipelines/hil.toml as shipped (hil_sim,
+    the real motor bridge over a pty to the emulator, perception, controller, recorder)
+    launched twice, each run's verdict and latencies read off the bus, and the summary
+    the hil section's target is judged on built from those runs. The small circle (about
+    12 s a run) rather than the bench's square: the path, not the goal, is under test."""
+    p = subprocess.run(
+        [sys.executable, "-m", "beltgrip.bench.hil", "--object", "circle", "--size", "small"]
+        + ["--runs", "2", "--timeout-s", "120"],
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    doc = json.loads(p.stdout)
+    runs, summary = doc["runs"], doc["summary"]
+    assert len(runs) == summary["runs"] == 2
+    assert [r["outcome"] for r in runs] == summary["outcomes"]
+    assert summary["successes"] == sum(r["outcome"] == "success" for r in runs) >= 1
+    for r in runs:
+        assert r["launch_rc"] == 0 and r["recorder"] is True, r
+        assert r["bridge"]["commands_received"] > 0 and r["bridge"]["commands_rejected"] == 0
+        lat, split = r["command_latency_ms"], r["command_latency_split_ms"]
+        assert lat["n"] > 0 and 0 < lat["p50"] <= lat["p95"], lat
+        assert 0 < split["loop"]["n"] <= lat["n"]
+    p95 = [r["command_latency_ms"]["p95"] for r in runs]
+    assert summary["latency_p95_ms_range"] == [min(p95), max(p95)]
+    period = summary["period_ms"]
+    assert summary["runs_with_p95_within_a_period"] == sum(x <= period for x in p95)
+    assert len(re.findall(r"^hil run [12]/2: ", p.stderr, re.M)) == 2
+    target = report.versus_hil(summary)
+    assert None not in target["value"].values(), target
+    assert target["met"] is (
+        summary["successes"] >= report.TARGET_HIL_SUCCESS_SHARE * 2
+        and summary["runs_with_p95_within_a_period"] == 2
+    )
+
+
 def test_bench_measures_the_bus_alone_through_the_cli() -> None:
     """`beltgrip bench --only bus_floor`: the e2e graph's three hops in raw Zenoh (five
     processes on loopback), every frame of each rate accounted for, and a table row per
