@@ -176,3 +176,70 @@ def test_accuracy_against_the_simulators_truth_over_a_revolution(
         assert e["centroid"]["max"] <= 0.3, (mode, e)
         assert e["theta"]["max"] <= 1.0, (mode, e)
         assert e["contact"]["max"] <= 0.5, (mode, e)
+
+
+@pytest.mark.parametrize("mode", ["color", "auto"])
+def test_the_tracking_window_answers_as_the_whole_workspace_frame_by_frame(mode: str) -> None:
+    """Tracking is a saving, not a change of answer (issue 20): each noisy frame of a
+    turning sample gives the observation the whole workspace gives, in both modes. The
+    automatic mode learns its background on the workspace's border, not the window's; on
+    the window's, the long ellipse's contacts moved by up to 0.9 mm. Only the marker's
+    pixel is added up in another order (the box's offset in two parts), so it and theta
+    may differ in the last bit."""
+    from beltgrip.bench.perception_accuracy import camera_info
+    from beltgrip.sim.camera import Camera
+
+    g = HAND.geometry
+    seg_y = g.belt_top_y_mm - g.belt_length_mm / 12 * (np.arange(12) + 0.5)
+    zeros = (np.zeros(12), np.zeros(12))
+    for name in ("long_ellipse", "square"):
+        obj = sample(name, "large", g.max_width_mm)
+        cam = Camera(HAND, seed=1, noise_sigma=3.0)
+        tracked = Perception(PerceptionParams(mode=mode), HAND)
+        whole = Perception(PerceptionParams(mode=mode, track=False), HAND)
+        windows = set()
+        for k in range(36):
+            th = math.radians(5.0 * k)
+            R = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+            world = np.asarray(obj.outline_mm) @ R.T + (0.0, g.belt_mid_y_mm)
+            mk = R @ np.asarray(obj.marker_mm) + (0.0, g.belt_mid_y_mm)
+            ex = (float(world[:, 0].min()), float(world[:, 0].max()))
+            img, _ = cam.render(world, tuple(mk), ex, zeros, seg_y, obj.color_bgr, k, 0.0, False)
+            info = camera_info(HAND, k)
+            windows.add(tracked.search_window)
+            a, b = (p.step(_img(img, k), info) for p in (tracked, whole))
+            assert a.found and b.found, (name, k, a.reason, b.reason)
+            assert math.isclose(a.theta_rad, b.theta_rad, abs_tol=1e-12), (name, k)
+            assert math.dist(a.marker_px, b.marker_px) < 1e-9, (name, k)
+            same = {"processing_ms": 0.0, "theta_rad": 0.0, "marker_px": (0.0, 0.0)}
+            assert msgspec.structs.replace(a, **same) == msgspec.structs.replace(b, **same), (
+                name,
+                k,
+            )
+        # the window followed the object (tracking was on), the reference searched it all
+        roi = whole.search_window
+        area = lambda w: (w[2] - w[0]) * (w[3] - w[1])  # noqa: E731
+        tracked_windows = windows - {None, roi}
+        assert len(tracked_windows) >= 5
+        assert all(area(w) < 0.6 * area(roi) for w in tracked_windows)
+
+
+def test_perception_accuracy_gives_the_same_figures_on_the_full_frame() -> None:
+    """`python -m beltgrip.bench.perception_accuracy --full-frame`: the figures of the
+    tracked window and of the whole workspace are the same (issue 20's check), noise
+    included."""
+    import json
+    import subprocess
+    import sys
+
+    def run(*extra: str) -> dict:
+        cmd = [sys.executable, "-m", "beltgrip.bench.perception_accuracy"]
+        cmd += ["--samples", "long_ellipse/large", "--step-deg", "10", "--noise", "3", *extra]
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert p.returncode == 0, p.stderr[-2000:]
+        return json.loads(p.stdout)
+
+    tracked, full = run(), run("--full-frame")
+    assert (tracked["args"]["full_frame"], full["args"]["full_frame"]) == (False, True)
+    assert tracked["samples"] == full["samples"] and tracked["worst"] == full["worst"]
+    assert tracked["worst"]["auto"]["lost"] == 0

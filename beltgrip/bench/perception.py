@@ -55,10 +55,9 @@ def baseline(color: Image, params: PerceptionParams, mm_per_px: float) -> tuple:
 
 def _segment_window(p: Perception, color: Image, win: tuple[int, int, int, int]) -> float:
     """Seconds to segment `color` in `win` as Perception.step does (Perception.segment)."""
-    x0, y0, x1, y1 = win
     bgr = image_array(color, "bgr8")
     t0 = time.perf_counter()
-    p.segment(bgr[y0:y1, x0:x1])
+    p.segment(bgr, win)
     return time.perf_counter() - t0
 
 

@@ -25,6 +25,7 @@ held corner counts as an error up to the band in X (a short edge at a large step
 Prints one JSON object: per sample and mode the max and mean of each error and the
 number of frames without a usable observation.
 Usage: python -m beltgrip.bench.perception_accuracy [--step-deg 2] [--noise 0] [--samples a,b]
+       [--full-frame]  (no tracking window: the figures the tracked window must equal)
 """
 
 from __future__ import annotations
@@ -73,7 +74,9 @@ def camera_info(hand, seq: int) -> CameraInfo:
     return nominal_camera_info(hand, Header(seq=seq, stamp_ns=seq), DEPTH_SCALE_M)
 
 
-def run_sample(hand, obj, modes, step_deg, noise, blur, seed, depth) -> dict:
+def run_sample(hand, obj, modes, step_deg, noise, blur, seed, depth, track=True) -> dict:
+    """`track` False: every frame searched on the whole workspace (PerceptionParams.track),
+    the reference the tracking window must match (issue 20)."""
     cam = Camera(hand, seed=seed, noise_sigma=noise, blur_sigma_px=blur)
     g = hand.geometry
     n_seg = 12
@@ -81,7 +84,7 @@ def run_sample(hand, obj, modes, step_deg, noise, blur, seed, depth) -> dict:
     zeros = (np.zeros(n_seg), np.zeros(n_seg))
     outline = np.asarray(obj.outline_mm, float)
     marker = np.asarray(obj.marker_mm, float)
-    percs = {m: Perception(PerceptionParams(mode=m), hand) for m in modes}
+    percs = {m: Perception(PerceptionParams(mode=m, track=track), hand) for m in modes}
     tie = percs[modes[0]].params.contact_tie_mm
     n = int(round(360.0 / step_deg)) + 1
     errs = {m: {k: [] for k in ("centroid", "theta", "cx", "contact", "strict")} for m in modes}
@@ -137,6 +140,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--samples", default="", help="comma list name/size (default: all 32)")
     ap.add_argument("--modes", default="color,auto")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--full-frame",
+        action="store_true",
+        help="no tracking window: every frame searched on the whole workspace (the "
+        "reference the tracked window's figures must equal)",
+    )
     a = ap.parse_args(argv)
     hand = load_hand()
     if a.samples:
@@ -148,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, size in todo:
         obj = sample(name, size, hand.geometry.max_width_mm)
         res[f"{name}/{size}"] = run_sample(
-            hand, obj, modes, a.step_deg, a.noise, a.blur, a.seed, a.depth
+            hand, obj, modes, a.step_deg, a.noise, a.blur, a.seed, a.depth, not a.full_frame
         )
     summary = {}
     for m in modes:

@@ -49,6 +49,7 @@ from beltgrip.perception.segmentation import (
     half_coverage_contour,
     hsv_mask,
     object_contour,
+    ring_thresholds,
 )
 from beltgrip.schemas.messages import (
     CameraInfo,
@@ -75,7 +76,7 @@ class PerceptionParams(msgspec.Struct, forbid_unknown_fields=True):
     """`[nodes.<perception>.params]`; every field defaulted for the simulated samples."""
 
     # "color": the paper's per-object HSV ranges. "auto": no per-object colour (background
-    # colour model from the search window's border, see segmentation.auto_mask).
+    # colour model from the workspace's border, see segmentation.auto_mask).
     mode: Literal["color", "auto"] = "color"
     object_hsv: list[HsvRange] = msgspec.field(default_factory=_default_object_hsv)
     # The marker is the same for every sample (paper VI-A-3), so both modes use this.
@@ -300,31 +301,36 @@ class Perception:
         return self._roi
 
     def segment(
-        self, crop: np.ndarray
+        self, bgr: np.ndarray, win: Window
     ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, AutoThresholds] | None, Blob]:
         """(object mask, marker mask, automatic mode's (chroma, thresholds) or None, the
-        object's outer contour) of a BGR crop: the part of a frame that scales with its
-        pixels, which the perception bench also times alone. Needs the projection of a
-        first step (the minimum area is in mm); raises SegmentationError."""
-        if self._proj is None:
+        object's outer contour) of the window `win` of the BGR frame `bgr`: the part of a
+        frame that scales with the window's pixels, which the perception bench also times
+        alone. Automatic mode learns the background on the workspace's border ring, not
+        the window's (segmentation.ring_thresholds), so a tracking window gives the mask
+        the whole workspace would. Needs the projection of a first step (the minimum area
+        is in mm, the workspace in pixels); raises SegmentationError."""
+        if self._proj is None or self._roi is None:
             raise RuntimeError("segment() needs a first step's camera info (the projection)")
-        obj, marker, auto = self._masks(crop)
+        x0, y0, x1, y1 = win
+        obj, marker, auto = self._masks(bgr[y0:y1, x0:x1], bgr)
         min_area_px = self.params.min_area_mm2 / self._proj.mm_per_px**2
         return obj, marker, auto, object_contour(obj, min_area_px, self.params.ambiguity_ratio)
 
     def _masks(
-        self, crop: np.ndarray
+        self, crop: np.ndarray, bgr: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, AutoThresholds] | None]:
         """(object mask, marker mask, automatic mode's (chroma, thresholds) or None) of a
-        BGR crop."""
+        BGR crop of the frame `bgr`."""
+        p = self.params
         hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
-        marker = hsv_mask(hsv, self.params.marker_hsv)
-        if self.params.mode == "color":
-            return cv2.bitwise_or(hsv_mask(hsv, self.params.object_hsv), marker), marker, None
+        marker = hsv_mask(hsv, p.marker_hsv)
+        if p.mode == "color":
+            return cv2.bitwise_or(hsv_mask(hsv, p.object_hsv), marker), marker, None
+        rx0, ry0, rx1, ry1 = self._roi  # type: ignore[misc]  # set: segment() checked
+        th = ring_thresholds(bgr[ry0:ry1, rx0:rx1], quantile=p.auto_quantile, margin=p.auto_margin)
         cv = chroma_value(hsv)
-        obj, th = auto_mask(
-            crop, hsv, quantile=self.params.auto_quantile, margin=self.params.auto_margin, cv=cv
-        )
+        obj, th = auto_mask(crop, hsv, cv=cv, th=th)
         return obj, marker, (cv[0], th)
 
     # -- the frame -----------------------------------------------------------------------------
@@ -368,7 +374,7 @@ class Perception:
         while True:
             x0, y0, x1, y1 = win
             try:
-                obj_mask, marker_mask, auto, blob = self.segment(bgr[y0:y1, x0:x1])
+                obj_mask, marker_mask, auto, blob = self.segment(bgr, win)
                 if blob.touches_border:
                     raise SegmentationError("object touches the border of the region of interest")
                 break

@@ -6,10 +6,13 @@ Two ways to find the object's pixels:
   pipeline file). OpenCV's HSV: H in [0, 180), S and V in [0, 256).
 - `auto_mask`: no per-object colour (beyond the paper). The background of the hand
   workspace (dark backdrop, black belts) is learned from the frame itself: the pixels on
-  the border ring of the search window are background by construction (the window is the
-  workspace between and around the belts, or the last object's box plus a margin), and a
-  pixel is object where its chroma (max - min of B, G, R) or brightness (max of B, G, R)
-  stands out of the ring's distribution (above its 99th percentile plus a margin).
+  the border ring of the workspace (the region of interest between and around the belts)
+  are background by construction, and a pixel is object where its chroma (max - min of
+  B, G, R) or brightness (max of B, G, R) stands out of the ring's distribution (above
+  its 99th percentile plus a margin). The ring is the workspace's whichever window is
+  searched (`ring_thresholds`): a tracking window's own ring, 4 mm from the object,
+  learned another background (its quantile of the noise), so tracking changed the mask
+  and, through it, the contacts (up to 0.9 mm on the long ellipse at noise 3).
   This is a background *colour* model, not a per-pixel one, so belts that move with the
   fingers do not show up as foreground. It works for any object that is
   more colourful or brighter than the hand's backdrop, which is what the 32 samples are.
@@ -112,6 +115,23 @@ def quantile_linear(a: np.ndarray, q: float) -> float:
     return above - d * (1 - g) if g >= 0.5 else below + d * g
 
 
+def ring_thresholds(
+    bgr: np.ndarray, ring_px: int = 2, quantile: float = 0.99, margin: float = 30.0
+) -> AutoThresholds:
+    """`auto_mask`'s thresholds from the border ring of the BGR window `bgr` alone: the
+    ring's pixels converted on their own (HSV is per pixel, so the same values, to the
+    bit, as converting the whole window), without converting the window inside it. What
+    perception takes from the workspace while it segments a smaller tracking window."""
+    if bgr.shape[0] <= 2 * ring_px or bgr.shape[1] <= 2 * ring_px:
+        raise ValueError(f"window {bgr.shape[1]}x{bgr.shape[0]} too small for the border ring")
+    w = ring_px
+    strips = (bgr[:w], bgr[-w:], bgr[w:-w, :w], bgr[w:-w, -w:])
+    # one row of pixels: OpenCV converts row by row, and a column of 1-pixel rows cost 6x
+    ring = np.concatenate([a.reshape(-1, 3) for a in strips]).reshape(1, -1, 3)
+    chroma, v = chroma_value(cv2.cvtColor(ring, cv2.COLOR_BGR2HSV))
+    return AutoThresholds(*(quantile_linear(a.ravel(), quantile) + margin for a in (chroma, v)))
+
+
 def auto_mask(
     bgr: np.ndarray,
     hsv: np.ndarray | None = None,
@@ -119,20 +139,24 @@ def auto_mask(
     quantile: float = 0.99,
     margin: float = 30.0,
     cv: tuple[np.ndarray, np.ndarray] | None = None,
+    th: AutoThresholds | None = None,
 ) -> tuple[np.ndarray, AutoThresholds]:
     """Object mask without per-object colour (see the module docstring).
 
     chroma = max(B,G,R) - min(B,G,R) = S * V / 255 and value = V, from the HSV image when
     given (already computed for the marker), else from `bgr`. Chroma rather than
     saturation: on near-black pixels noise gives a high saturation but a small chroma.
+    The thresholds come from `bgr`'s own border ring unless given (`th`: the workspace's,
+    `ring_thresholds`, when `bgr` is a tracking window inside it).
     """
-    if bgr.shape[0] <= 2 * ring_px or bgr.shape[1] <= 2 * ring_px:
+    if th is None and (bgr.shape[0] <= 2 * ring_px or bgr.shape[1] <= 2 * ring_px):
         raise ValueError(f"window {bgr.shape[1]}x{bgr.shape[0]} too small for the border ring")
     if cv is None:
         chroma, v = chroma_value(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV) if hsv is None else hsv)
     else:
         chroma, v = cv
-    th = auto_thresholds(chroma, v, ring_px, quantile, margin)
+    if th is None:
+        th = auto_thresholds(chroma, v, ring_px, quantile, margin)
     _, m1 = cv2.threshold(chroma, th.chroma, 255, cv2.THRESH_BINARY)
     _, m2 = cv2.threshold(v, th.value, 255, cv2.THRESH_BINARY)
     return cv2.bitwise_or(m1, m2), th
