@@ -18,13 +18,15 @@ from beltgrip.bench import bus_floor, e2e_camera, hil, pacing, report, stages, s
 from beltgrip.bench.recorder import COMPARED
 
 
-def _bench(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+def _module(module: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    """`python -m module args` as a user runs it, its output captured."""
     return subprocess.run(
-        [sys.executable, "-m", "beltgrip.cli", "bench", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
+        [sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=timeout
     )
+
+
+def _bench(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return _module("beltgrip.cli", "bench", *args, timeout=timeout)
 
 
 def test_bench_tiny_budget_prints_json_and_table(tmp_path) -> None:
@@ -165,13 +167,10 @@ def test_e2e_bench_breaks_each_answered_frame_into_its_stages() -> None:
     """The real pipeline's nodes trace each frame (BELTGRIP_TRACE_DIR); the bench joins
     the traces of four processes by seq, and the stages of a frame add up to its whole
     path, which is the latency the motor side measured."""
-    p = subprocess.run(
-        [sys.executable, "-m", "beltgrip.bench.e2e", "--rates", "30", "--seconds", "1"]
-        + ["--warmup", "0.5", "--pool", "4"],
-        capture_output=True,
-        text=True,
+    p = _module(
+        "beltgrip.bench.e2e", "--rates", "30", "--seconds", "1", "--warmup", "0.5", "--pool", "4",
         timeout=180,
-    )
+    )  # fmt: skip
     assert p.returncode == 0, p.stderr[-3000:]
     doc = json.loads(p.stdout)
     ph = doc["phases"]["30fps"]
@@ -188,12 +187,7 @@ def test_e2e_bench_breaks_each_answered_frame_into_its_stages() -> None:
 
 
 def test_hil_bench_names_an_unknown_object_before_launching_anything() -> None:
-    p = subprocess.run(
-        [sys.executable, "-m", "beltgrip.bench.hil", "--object", "warp_drive"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    p = _module("beltgrip.bench.hil", "--object", "warp_drive", timeout=60)
     assert p.returncode == 2 and "--object: unknown sample 'warp_drive'" in p.stderr
     assert p.stdout == ""
 
@@ -204,13 +198,10 @@ def test_hil_bench_runs_the_shipped_pipeline_and_sums_its_runs() -> None:
     launched twice, each run's verdict and latencies read off the bus, and the summary
     the hil section's target is judged on built from those runs. The small circle (about
     12 s a run) rather than the bench's square: the path, not the goal, is under test."""
-    p = subprocess.run(
-        [sys.executable, "-m", "beltgrip.bench.hil", "--object", "circle", "--size", "small"]
-        + ["--runs", "2", "--timeout-s", "120"],
-        capture_output=True,
-        text=True,
-        timeout=400,
-    )
+    p = _module(
+        "beltgrip.bench.hil", "--object", "circle", "--size", "small", "--runs", "2",
+        "--timeout-s", "120", timeout=400,
+    )  # fmt: skip
     assert p.returncode == 0, p.stderr[-3000:]
     doc = json.loads(p.stdout)
     runs, summary = doc["runs"], doc["summary"]
@@ -355,8 +346,7 @@ def test_perception_bench_times_the_search_window_it_tracked() -> None:
     """The segmentation of each frame's search window is timed beside the whole step: the
     windows are the ones the step used (the workspace first, then the tracked box), so the
     window is a part of the frame and every frame finds the object."""
-    cmd = [sys.executable, "-m", "beltgrip.bench.perception", "--frames", "12"]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    p = _module("beltgrip.bench.perception", "--frames", "12")
     assert p.returncode == 0, p.stderr[-2000:]
     doc = json.loads(p.stdout)
     assert doc["found"] == 12
