@@ -47,7 +47,7 @@ from typing import Literal
 import msgspec
 
 from beltgrip.bus.runtime import Event, NodeContext, Publisher
-from beltgrip.schemas.messages import HandCommand, HandState, Header, Message, NodeStatus
+from beltgrip.schemas.messages import HandCommand, Header, Message, NodeStatus
 from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
 from beltgrip.validity import CommandLatch
 
@@ -86,21 +86,19 @@ class Params(SourceParams, forbid_unknown_fields=True):
 
 
 def restamp(msg: Message, offset_ns: int) -> Message:
-    """`msg` on a clock `offset_ns` ahead: its header's stamp moved (seq and frame_id
-    kept), and so are a hand state's command times, which are on the stamps' clock (0,
-    before the first command, stays 0): a state that kept them on the simulator's clock
-    would pair its command with the wrong frame (recording.tools, the controller's
-    measured delay, which only their difference leaves unharmed)."""
+    """`msg` with its header's stamp moved by `offset_ns` (seq and frame_id kept).
+
+    A hand state's command times (HandState.command_stamp_ns, command_applied_ns) are left
+    as they are: they hold the stamps of the commands the simulator obeyed, on whatever
+    clock those were stamped. Only hil_sim sets an offset, and it publishes no state (the
+    motor bridge does, on the bus clock); a source that published one would first have to
+    move its commands back onto the simulator's clock (Frames refuses it)."""
     if not offset_ns:
         return msg
     h = msg.header  # type: ignore[attr-defined]
-    moved: dict[str, object] = {
-        "header": Header(seq=h.seq, stamp_ns=h.stamp_ns + offset_ns, frame_id=h.frame_id)
-    }
-    if isinstance(msg, HandState) and msg.command_stamp_ns > 0:
-        moved["command_stamp_ns"] = msg.command_stamp_ns + offset_ns
-        moved["command_applied_ns"] = msg.command_applied_ns + offset_ns
-    return msgspec.structs.replace(msg, **moved)
+    return msgspec.structs.replace(
+        msg, header=Header(seq=h.seq, stamp_ns=h.stamp_ns + offset_ns, frame_id=h.frame_id)
+    )
 
 
 class Frames:
@@ -118,7 +116,7 @@ class Frames:
         with_state: bool = True,
     ) -> None:
         self.ctx, self.sim, self.info_every = ctx, sim, info_every
-        self.offset_ns = 0
+        self._offset_ns = 0
 
         def pub(name: str) -> Publisher:
             return ctx.publisher(name, paced_by_consumers=paced_by_consumers)
@@ -128,6 +126,21 @@ class Frames:
         self.color = pub("camera.color")
         self.depth = pub("camera.depth") if sim.params.depth else None
         self.truth = pub("sim.truth")
+
+    @property
+    def offset_ns(self) -> int:
+        """How far the published stamps are ahead of the simulator's clock (hil_sim's bus
+        clock; 0 for the sim node)."""
+        return self._offset_ns
+
+    @offset_ns.setter
+    def offset_ns(self, ns: int) -> None:
+        if ns and self.state is not None:
+            raise ValueError(
+                "a clock offset with the hand state published: its command times would be "
+                "on another clock than its stamp (restamp)"
+            )
+        self._offset_ns = ns
 
     def publish(self) -> bool:
         """Publish the current frame; False when its image was dropped."""

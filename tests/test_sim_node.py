@@ -9,8 +9,17 @@ import threading
 from pathlib import Path
 
 import msgspec
+import pytest
 import zenoh
-from helpers import client_session, launch, stop_launch, wait_until, write_pipeline
+from helpers import (
+    client_session,
+    endpoint,
+    free_port,
+    launch,
+    stop_launch,
+    wait_until,
+    write_pipeline,
+)
 from mcap.reader import make_reader
 
 from beltgrip.hand import load_hand
@@ -302,24 +311,25 @@ def test_realtime_commands_as_on_the_bridge_a_forged_one_cannot_take_over(
     assert any("command refused: stamped" in x for x in lines), lines
 
 
-def test_restamp_moves_a_hand_states_command_times_with_its_stamp() -> None:
-    """hil_sim's bus clock (Frames.offset_ns) moves every time on the stamps' clock: a
-    hand state's command times too, or its command would pair with the wrong frame.
-    Before the first command they stay 0 (none)."""
-    from beltgrip.nodes.sim import restamp
+def test_frames_refuse_a_clock_offset_with_the_hand_state_published() -> None:
+    """hil_sim moves its stamps onto the bus clock and leaves the hand state to the motor
+    bridge. A source that also published the simulator's state with an offset would
+    publish command times on another clock than the state's stamp (restamp leaves them),
+    so Frames refuses the offset by name; without the state it is taken."""
+    from beltgrip.bus.runtime import BusConfig, NodeContext, zenoh_config
+    from beltgrip.nodes.sim import Frames
 
-    off = 5 * 10**18
-    s = Simulator(HAND, sample("circle"), SimParams(), seed=0)
-    fresh = restamp(s.hand_state(), off)
-    assert (fresh.command_stamp_ns, fresh.command_applied_ns) == (0, 0)
-    s.step(answer(0, s.stamp_ns))  # frame 0 is stamped 0: its command reads as none
-    s.step(answer(1, s.stamp_ns))
-    s.step(None)
-    state = s.hand_state()
-    moved = restamp(state, off)
-    assert state.command_stamp_ns > 0
-    assert moved.header.stamp_ns == state.header.stamp_ns + off
-    assert moved.command_stamp_ns == state.command_stamp_ns + off
-    assert moved.command_applied_ns == state.command_applied_ns + off
-    assert moved.command_delay_ns() == state.command_delay_ns()
-    assert moved.header.seq == state.header.seq
+    session = zenoh.open(zenoh_config(BusConfig(mode="peer", listen=(endpoint(free_port()),))))
+    ctx = NodeContext("frames-test", session, "", HAND, None)
+    try:
+        sim = Simulator(HAND, sample("circle"), SimParams(), seed=0)
+        with_state = Frames(ctx, sim, 1, paced_by_consumers=False)
+        with pytest.raises(ValueError, match="command times would be on another clock"):
+            with_state.offset_ns = 10**18
+        assert with_state.offset_ns == 0
+        without = Frames(ctx, sim, 1, paced_by_consumers=False, with_state=False)
+        without.offset_ns = 10**18
+        assert without.offset_ns == 10**18
+    finally:
+        ctx.close()
+        session.close()
