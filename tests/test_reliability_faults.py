@@ -103,7 +103,10 @@ def test_kill_and_restart_controller_perception_and_router(tmp_path: Path) -> No
         {
             "sim": {"type": "sim", "params": sim},
             "perception": {"type": "perception", "params": {"overlay_every": 0}},
-            "controller": {"type": "controller", "params": {"method": "proposed"}},
+            "controller": {
+                "type": "controller",
+                "params": {"method": "proposed", "actuation_delay_s": "measured"},
+            },
         },
     )
     router = Node("router", pipeline)
