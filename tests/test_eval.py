@@ -77,6 +77,37 @@ def test_demo_writes_its_outputs(tmp_path: Path) -> None:
         assert (out / name).stat().st_size > 0, name
 
 
+def test_demo_realtime_paces_the_simulator_and_no_video_skips_the_video(tmp_path: Path) -> None:
+    """`beltgrip demo --realtime --no-video`: the run's pipeline has the simulator on the
+    wall clock (the lock-step default otherwise), the summary says so, and no camera.mp4
+    is written while the recording, plot and log are."""
+    out = tmp_path / "rt"
+    r = _beltgrip(
+        "demo", "--realtime", "--no-video", "--object", "circle", "--size", "small",
+        "--goal-deg", str(GOAL), "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "circle (small), method proposed, real time" in r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["clock"] == "realtime" and "video" not in summary
+    assert summary["outcome"] in ("success", "drop", "stall", "timeout") and summary["frames"] > 0
+    nodes = json.loads((out / "pipeline.json").read_text())["nodes"]
+    (sim,) = (n for n in nodes.values() if n["type"] == "sim")
+    assert sim["params"]["clock"] == "realtime"
+    assert not (out / "camera.mp4").exists()
+    for name in ("recording.mcap", "plot.png", "nodes.log"):
+        assert (out / name).stat().st_size > 0, name
+    lockstep = tmp_path / "ls"
+    r = _beltgrip(
+        "demo", "--no-video", "--object", "circle", "--size", "small", "--goal-deg", str(GOAL),
+        "--out", str(lockstep),
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads((lockstep / "summary.json").read_text())["clock"] == "lockstep"
+    nodes = json.loads((lockstep / "pipeline.json").read_text())["nodes"]
+    assert {n["params"].get("clock") for n in nodes.values() if n["type"] == "sim"} == {"lockstep"}
+
+
 def test_demo_bad_object_is_a_clear_error(tmp_path: Path) -> None:
     r = _beltgrip("demo", "--object", "dodecahedron", "--out", str(tmp_path), timeout=60)
     assert r.returncode == 2 and "dodecahedron" in r.stderr
