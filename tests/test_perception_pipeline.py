@@ -212,13 +212,14 @@ def test_the_tracking_window_answers_as_the_whole_workspace_frame_by_frame(mode:
             assert math.isclose(a.theta_rad, b.theta_rad, abs_tol=1e-12), (name, k)
             assert math.dist(a.marker_px, b.marker_px) < 1e-9, (name, k)
             same = {"processing_ms": 0.0, "theta_rad": 0.0, "marker_px": (0.0, 0.0)}
-            assert msgspec.structs.replace(a, **same) == msgspec.structs.replace(b, **same), (
-                name,
-                k,
-            )
+            a, b = (msgspec.structs.replace(o, **same) for o in (a, b))
+            assert a == b, (name, k)
         # the window followed the object (tracking was on), the reference searched it all
         roi = whole.search_window
-        area = lambda w: (w[2] - w[0]) * (w[3] - w[1])  # noqa: E731
+
+        def area(w: tuple[int, int, int, int]) -> int:
+            return (w[2] - w[0]) * (w[3] - w[1])
+
         tracked_windows = windows - {None, roi}
         assert len(tracked_windows) >= 5
         assert all(area(w) < 0.6 * area(roi) for w in tracked_windows)

@@ -2,7 +2,7 @@
 
 Why from the automatic mode: the paper gives each object's colour by hand (V-B). Here
 the object's pixels are found without any colour (perception's automatic mode: the
-object stands out of the background colour model of the search window's border), and
+object stands out of the background colour model of the workspace's border), and
 the HSV range is read off them. The colour mode then segments with that range, which
 holds where the automatic mode's background model would not (a busy background behind
 the hand, a belt of the object's brightness). The automatic mode stays the default;

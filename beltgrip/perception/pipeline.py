@@ -120,8 +120,8 @@ class PerceptionParams(msgspec.Struct, forbid_unknown_fields=True):
     # The contour in the message is simplified with this tolerance (shape kept to
     # 0.5 px), so a message carries ~100 points instead of every boundary pixel.
     contour_epsilon_px: float = 0.5
-    # auto mode: object = chroma or brightness above the search window border's
-    # auto_quantile + auto_margin (segmentation.auto_mask).
+    # auto mode: object = chroma or brightness above the workspace border's
+    # auto_quantile + auto_margin (segmentation.auto_mask, ring_thresholds).
     auto_quantile: float = 0.99
     auto_margin: float = 30.0
     use_depth: bool = True  # a depth image sets the face distance (median under the mask)

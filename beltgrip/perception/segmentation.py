@@ -9,10 +9,10 @@ Two ways to find the object's pixels:
   the border ring of the workspace (the region of interest between and around the belts)
   are background by construction, and a pixel is object where its chroma (max - min of
   B, G, R) or brightness (max of B, G, R) stands out of the ring's distribution (above
-  its 99th percentile plus a margin). The ring is the workspace's whichever window is
-  searched (`ring_thresholds`): a tracking window's own ring, 4 mm from the object,
-  learned another background (its quantile of the noise), so tracking changed the mask
-  and, through it, the contacts (up to 0.9 mm on the long ellipse at noise 3).
+  its 99th percentile plus a margin). Whichever window is searched, the ring is the
+  workspace's (`ring_thresholds`): a tracking window's own ring, 4 mm from the object,
+  learned another background (another quantile of the noise), so tracking changed the
+  mask and, through it, the contacts (up to 0.9 mm on the long ellipse at noise 3).
   This is a background *colour* model, not a per-pixel one, so belts that move with the
   fingers do not show up as foreground. It works for any object that is
   more colourful or brighter than the hand's backdrop, which is what the 32 samples are.
@@ -65,10 +65,12 @@ def hsv_mask(hsv: np.ndarray, ranges: list[HsvRange]) -> np.ndarray:
 
 
 def _ring(a: np.ndarray, w: int) -> np.ndarray:
-    """The values on the border ring of width `w` of a 2-D array."""
-    return np.concatenate(
-        (a[:w].ravel(), a[-w:].ravel(), a[w:-w, :w].ravel(), a[w:-w, -w:].ravel())
-    )
+    """The values on the border ring of width `w` of an image: (N,) of a 2-D one, (N, C)
+    pixels of an (H, W, C) one; the same order for both."""
+    if a.shape[0] <= 2 * w or a.shape[1] <= 2 * w:
+        raise ValueError(f"window {a.shape[1]}x{a.shape[0]} too small for the border ring")
+    strips = (a[:w], a[-w:], a[w:-w, :w], a[w:-w, -w:])
+    return np.concatenate([s.reshape(-1, *a.shape[2:]) for s in strips])
 
 
 @dataclass(frozen=True)
@@ -88,11 +90,17 @@ def auto_thresholds(
     mixes several background colours (black belt, grey backdrop), and everything the
     background can look like must stay below the threshold. The ring is background by
     construction; if the object pokes into it, the threshold rises above the object and
-    the frame is refused or re-done on the whole workspace, never answered with a cut
-    outline (the pipeline's border test).
+    the frame is refused, never answered with a cut outline (and an object that reaches
+    the workspace's border fails the pipeline's border test as well).
     """
+    return _thresholds(_ring(chroma, ring_px), _ring(value, ring_px), quantile, margin)
+
+
+def _thresholds(
+    chroma_ring: np.ndarray, value_ring: np.ndarray, quantile: float, margin: float
+) -> AutoThresholds:
     return AutoThresholds(
-        *(quantile_linear(_ring(a, ring_px), quantile) + margin for a in (chroma, value))
+        *(quantile_linear(a, quantile) + margin for a in (chroma_ring, value_ring))
     )
 
 
@@ -122,14 +130,10 @@ def ring_thresholds(
     ring's pixels converted on their own (HSV is per pixel, so the same values, to the
     bit, as converting the whole window), without converting the window inside it. What
     perception takes from the workspace while it segments a smaller tracking window."""
-    if bgr.shape[0] <= 2 * ring_px or bgr.shape[1] <= 2 * ring_px:
-        raise ValueError(f"window {bgr.shape[1]}x{bgr.shape[0]} too small for the border ring")
-    w = ring_px
-    strips = (bgr[:w], bgr[-w:], bgr[w:-w, :w], bgr[w:-w, -w:])
     # one row of pixels: OpenCV converts row by row, and a column of 1-pixel rows cost 6x
-    ring = np.concatenate([a.reshape(-1, 3) for a in strips]).reshape(1, -1, 3)
+    ring = _ring(bgr, ring_px).reshape(1, -1, 3)
     chroma, v = chroma_value(cv2.cvtColor(ring, cv2.COLOR_BGR2HSV))
-    return AutoThresholds(*(quantile_linear(a.ravel(), quantile) + margin for a in (chroma, v)))
+    return _thresholds(chroma.ravel(), v.ravel(), quantile, margin)
 
 
 def auto_mask(
@@ -146,11 +150,10 @@ def auto_mask(
     chroma = max(B,G,R) - min(B,G,R) = S * V / 255 and value = V, from the HSV image when
     given (already computed for the marker), else from `bgr`. Chroma rather than
     saturation: on near-black pixels noise gives a high saturation but a small chroma.
-    The thresholds come from `bgr`'s own border ring unless given (`th`: the workspace's,
-    `ring_thresholds`, when `bgr` is a tracking window inside it).
+    The thresholds come from `bgr`'s own border ring (`ring_px`, `quantile`, `margin`)
+    unless given (`th`: the workspace's, `ring_thresholds`, when `bgr` is a tracking window
+    inside it; the three are then not used).
     """
-    if th is None and (bgr.shape[0] <= 2 * ring_px or bgr.shape[1] <= 2 * ring_px):
-        raise ValueError(f"window {bgr.shape[1]}x{bgr.shape[0]} too small for the border ring")
     if cv is None:
         chroma, v = chroma_value(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV) if hsv is None else hsv)
     else:
