@@ -198,9 +198,11 @@ def test_hil_bench_runs_the_shipped_pipeline_and_sums_its_runs() -> None:
     launched twice, each run's verdict and latencies read off the bus, and the summary
     the hil section's target is judged on built from those runs. The small circle (about
     12 s a run) rather than the bench's square: the path, not the goal, is under test."""
+    # each run ends by the trial's end, or its 60 s of wall time (and the launcher's stop);
+    # the whole inside pytest's own 300 s, which would leave the launched nodes behind
     p = _module(
         "beltgrip.bench.hil", "--object", "circle", "--size", "small", "--runs", "2",
-        "--timeout-s", "120", timeout=400,
+        "--timeout-s", "60", timeout=280,
     )  # fmt: skip
     assert p.returncode == 0, p.stderr[-3000:]
     doc = json.loads(p.stdout)

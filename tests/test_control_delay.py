@@ -66,8 +66,8 @@ def test_beltgrip_info_reports_the_delay_the_hand_states_measured(tmp_path: Path
     """`beltgrip info` on a recording: the loop's delay (exposure to the motors first given
     each command, from the hand states), each command once, so a rig's first run shows
     what the controller planned for; a recording whose states carry none shows no line.
-    p50 and p95 by nearest rank, as the benches: each a delay that was measured (17 of
-    15, 16, 17 and 40), not the 16.5 between two."""
+    p50 and p95 by nearest rank (beltgrip.percentile): each a delay that was measured (17
+    of 15, 16, 17 and 40), not the 16.5 between two."""
 
     def record(path: Path, lags_ms: list[float]) -> None:
         rec = Recorder(path)

@@ -154,8 +154,8 @@ class InfoReport:
     # NodeStatus (what keep-latest skipped on purpose, as the node itself counted it)
     superseded: dict[str, dict[str, int]] = field(default_factory=dict)
     # ms, one per command the hand states report: exposure to the motors first given it
-    # (HandState.command_applied_ns - command_stamp_ns), what a controller with
-    # actuation_delay_s = "measured" plans for
+    # (HandState.command_applied_ns - command_stamp_ns): the delays a controller with
+    # actuation_delay_s = "measured" plans for (the median of its last few)
     delays_ms: list[float] = field(default_factory=list)
 
     def delay_ms(self) -> dict[str, float] | None:
@@ -165,7 +165,7 @@ class InfoReport:
         d = self.delays_ms
         return {
             "n": len(d),
-            "p50": nearest_rank(d, 0.5, 3),  # a measured command's, as the benches' p50
+            "p50": nearest_rank(d, 0.5, 3),  # a delay that was measured, as the p95
             "p95": nearest_rank(d, 0.95, 3),
         }
 
