@@ -7,7 +7,8 @@
 - Stop (Ctrl-C, SIGTERM, or `stop_all`): SIGINT to the nodes in rising STOP_RANK order
   (sources first, the recorder after everything it records, the router last), each rank
   given a grace period before SIGKILL, so the recorder closes its file after the last
-  message has reached it.
+  message has reached it. A node that runs in the idle class (the recorder) is put back
+  in the normal one first, so that a busy CPU cannot starve its stop (bus/priority.py).
 Children run in their own process group (a terminal's Ctrl-C reaches only the launcher,
 which then stops them in order) and die with the launcher (PR_SET_PDEATHSIG).
 """
@@ -27,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
 
+from beltgrip.bus.priority import normal_priority
 from beltgrip.pipeline import Pipeline, node_module
 from beltgrip.signals import StopSignals
 
@@ -125,6 +127,7 @@ class Child:
     proc: subprocess.Popen[bytes]
     rank: int
     on_exit: str
+    background: bool = False  # runs in the idle class (its module's BACKGROUND)
     reported: bool = False
     threads: list[threading.Thread] = field(default_factory=list)
 
@@ -189,7 +192,13 @@ class Launcher:
             preexec_fn=_child_setup,
             env=env,
         )
-        child = Child(name, proc, getattr(module, "STOP_RANK", 5), spec.on_exit)
+        child = Child(
+            name,
+            proc,
+            getattr(module, "STOP_RANK", 5),
+            spec.on_exit,
+            background=getattr(module, "BACKGROUND", False),
+        )
         t = threading.Thread(target=self._forward, args=(name, proc.stdout), daemon=True)
         t.start()
         child.threads.append(t)
@@ -237,6 +246,12 @@ class Launcher:
         self._stop.set()
         for rank in sorted({c.rank for c in self.children}):
             group = [c for c in self.children if c.rank == rank and c.proc.poll() is None]
+            for c in group:
+                if c.background:
+                    # its stop must not wait for idle time that a busy CPU may never
+                    # give it (bus/priority.py): what it records has stopped by now
+                    for problem in normal_priority(c.proc.pid):
+                        self._say(f"{c.name}: {problem}")
             deadline = time.monotonic() + GRACE_S
             while group and time.monotonic() < deadline:
                 for c in group:

@@ -180,3 +180,36 @@ def test_a_relative_recorder_output_lands_in_the_working_directory(tmp_path: Pat
     assert len(written) == 1, (sorted(p.name for p in tmp_path.rglob("*")), out)
     assert not (pipes / "runs").exists(), out
     assert str(written[0]) in out  # the recorder says where it writes
+
+
+def test_an_idle_class_node_is_put_back_in_the_normal_class_for_its_stop() -> None:
+    """bus/priority.normal_priority, which the launcher applies to a background node (the
+    recorder) before asking it to stop: every thread of the process, those started after
+    it went idle included, leaves SCHED_IDLE, so that a CPU kept busy by other work cannot
+    starve the stop (before: the recorder killed after the grace period, no file)."""
+    from beltgrip.bus.priority import normal_priority
+
+    code = (
+        "import os, sys, threading, time\n"
+        "from beltgrip.bus.priority import lower_priority\n"
+        "lower_priority()\n"
+        "threading.Thread(target=time.sleep, args=(60,), daemon=True).start()\n"
+        "print('ready', flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout is not None and child.stdout.readline().strip() == "ready"
+        tids = [int(t) for t in os.listdir(f"/proc/{child.pid}/task")]
+        assert len(tids) >= 2
+        assert {os.sched_getscheduler(t) for t in tids} == {os.SCHED_IDLE}
+        assert normal_priority(child.pid) == []
+        assert {os.sched_getscheduler(t) for t in tids} == {os.SCHED_OTHER}
+        assert normal_priority(child.pid) == []  # again: nothing to do, no problem
+    finally:
+        child.kill()
+        child.wait()
+    assert normal_priority(child.pid) == [
+        f"threads of {child.pid} not listed: [Errno 2] No such file or directory: "
+        f"'/proc/{child.pid}/task'"
+    ]

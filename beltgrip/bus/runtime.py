@@ -55,6 +55,7 @@ from typing import Any
 
 import zenoh
 
+from beltgrip.bus.priority import lower_priority
 from beltgrip.hand import ConfigError, HandConfig
 from beltgrip.recording.accounting import SeqCount
 from beltgrip.schemas import topics
@@ -522,26 +523,6 @@ def _stop_on_signal(ctx: NodeContext, signals: StopSignals, poll_s: float = 0.02
             ctx.wake()
             return
         time.sleep(poll_s)
-
-
-def lower_priority() -> None:
-    """This thread to the idle scheduling class (Linux SCHED_IDLE), or to nice 19 where
-    there is none; the threads it starts afterwards (Zenoh's, the node's) inherit it.
-
-    Idle rather than nice 19: a normal thread that wakes preempts a SCHED_IDLE one at
-    once, where a nice-19 one may keep its slice. Either holds only against threads of
-    the same session: Linux shares the CPU out between sessions first (autogroups), so
-    the launcher keeps every node in the launcher's session (beltgrip/launch.py). A failure is
-    logged, not fatal: the node still runs."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-        return
-    except (AttributeError, OSError):
-        pass
-    try:
-        os.nice(19 - os.nice(0))
-    except (AttributeError, OSError) as exc:
-        print(f"cpu priority not lowered: {exc}", file=sys.stderr, flush=True)
 
 
 # glibc's mallopt parameters (malloc.h)

@@ -4,7 +4,7 @@ Every output of the graph (the frames, camera info, hand states, observations, c
 and controller states) into one MCAP file, under our bus's keys for those topics, with
 sim.toml's recorder parameters (the same compression and the same 30 % share of a core
 as the e2e section's recorder), so that the two graphs differ in their transport alone.
-As our node, it runs in the idle scheduling class (bus/runtime.lower_priority) and never
+As our node, it runs in the idle scheduling class (bus/priority.lower_priority) and never
 holds up a sender: each input's queue keeps every message (what the recorder's own queue
 cannot take, it drops and counts, as our node's). The payload is copied out of dora's
 shared memory before it is queued, as ours is copied out of Zenoh's.
@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 from beltgrip.bench.dora_nodes import RECORDED, RECORDING, input_id, is_timeout, load_params, view
-from beltgrip.bus.runtime import lower_priority
+from beltgrip.bus.priority import lower_priority
 from beltgrip.nodes.recorder import recorder_options
 from beltgrip.pipeline import load_pipeline
 from beltgrip.recording.recorder import Recorder
