@@ -198,3 +198,34 @@ def test_an_errored_trial_is_in_no_figure() -> None:
     assert "- A/star/large/0: ConfigError: bad" in t5
     c = compare_md(compare([ran, err], [ran, {**err, "outcome": "drop"}]), "a", "b")
     assert "- A/square/large/1: error -> drop 0.0" in c and "1 in a, 0 in b" in c
+
+
+def test_demo_without_a_usable_recording_says_so_instead_of_crashing(tmp_path: Path) -> None:
+    """The demo's plot, video and summary come from the run's recording. A pipeline with
+    no recorder is refused before anything runs (exit 2); a recording with nothing in it
+    (here, a recorder that records no topic) ends the demo with the trial's outcome and
+    the reason, exit 1, and no summary (before: a RecordingError traceback after the
+    whole run, in both)."""
+    from beltgrip.pipeline import PIPELINES_DIR
+
+    text = (PIPELINES_DIR / "sim.toml").read_text()
+    text = text.replace('hand = "hand.toml"', f'hand = "{PIPELINES_DIR / "hand.toml"}"')
+    cut = text.index("[nodes.recorder]")
+    no_recorder = tmp_path / "no_recorder.toml"
+    no_recorder.write_text(text[:cut])
+    r = _beltgrip("demo", "--pipeline", str(no_recorder), "--out", str(tmp_path / "a"))
+    assert r.returncode == 2 and "has no recorder node" in r.stderr, r.stderr[-2000:]
+    assert "Traceback" not in r.stderr and not (tmp_path / "a" / "recording.mcap").exists()
+
+    empty = tmp_path / "empty.toml"
+    section = "[nodes.recorder.params]"
+    empty.write_text(text.replace(section, section + '\ninclude = ["none"]'))
+    out = tmp_path / "b"
+    r = _beltgrip(
+        "demo", "--pipeline", str(empty), "--no-video", "--object", "circle", "--size", "small",
+        "--goal-deg", str(GOAL), "--out", str(out),
+    )  # fmt: skip
+    assert r.returncode == 1, r.stderr[-2000:]
+    assert "but the recording cannot be read" in r.stderr and "no readable messages" in r.stderr
+    assert "could not write plot.png" in r.stderr and "Traceback" not in r.stderr
+    assert not (out / "summary.json").exists()

@@ -45,6 +45,7 @@ from beltgrip.eval.plots import plot_run
 from beltgrip.eval.trial import TrialSpec, trial_pipeline
 from beltgrip.hand import ConfigError
 from beltgrip.pipeline import Pipeline, load_pipeline
+from beltgrip.recording.reader import RecordingError
 from beltgrip.sim.objects import ObjectError, find_object
 
 
@@ -110,13 +111,16 @@ def _step(what: str, tty: bool) -> Iterator[None]:
     ticker = threading.Thread(target=tick, daemon=True) if tty else None
     if ticker:
         ticker.start()
+    ok = False
     try:
         yield
+        ok = True
     finally:
         stop.set()
         if ticker:
             ticker.join()
-        done = f"beltgrip demo: wrote {what} in {time.monotonic() - t0:.1f} s"
+        took = f"in {time.monotonic() - t0:.1f} s"
+        done = f"beltgrip demo: {'wrote' if ok else 'could not write'} {what} {took}"
         print(("\r" + done + " " * 8) if tty else done, file=sys.stderr, flush=True)
 
 
@@ -136,6 +140,11 @@ def main(args: argparse.Namespace) -> int:
     size = args.size if not args.shapes_file else "custom"
     try:
         base = load_pipeline(args.pipeline)
+        if not any(n.type == "recorder" for n in base.spec.nodes.values()):
+            raise ConfigError(
+                f"{base.path} has no recorder node: the demo's plot, video and summary are "
+                "made from its recording (pipelines/sim.toml has one)"
+            )
         check_goal_deg(base, args.goal_deg)
         obj = find_object(args.object, args.size, args.shapes_file or None)
         spec = TrialSpec(args.method, obj.name, size, 0, args.seed, args.shapes_file)
@@ -179,14 +188,24 @@ def main(args: argparse.Namespace) -> int:
         print(file=sys.stderr)
     mcap = out / "recording.mcap"
     outputs = {"mcap": str(mcap), "plot": str(out / "plot.png"), "log": str(out / "nodes.log")}
-    with _step("plot.png", tty):
-        plot_run(mcap, out / "plot.png", f"{obj.name} ({size}), {args.method}: {result.outcome}")
-    if not args.no_video:
-        from beltgrip.recording.tools import export_mp4
+    try:
+        with _step("plot.png", tty):
+            title = f"{obj.name} ({size}), {args.method}: {result.outcome}"
+            plot_run(mcap, out / "plot.png", title)
+        if not args.no_video:
+            from beltgrip.recording.tools import export_mp4
 
-        with _step(f"camera.mp4 ({result.frames} frames)", tty):
-            export_mp4(mcap, out / "camera.mp4")
-        outputs["video"] = str(out / "camera.mp4")
+            with _step(f"camera.mp4 ({result.frames} frames)", tty):
+                export_mp4(mcap, out / "camera.mp4")
+            outputs["video"] = str(out / "camera.mp4")
+    except RecordingError as exc:
+        # the trial ran, but what shows it cannot be made: no summary of a half run
+        print(
+            f"beltgrip demo: outcome {result.outcome} ({result.detail}), but the recording "
+            f"cannot be read: {exc} (the recorder's lines are in {out / 'nodes.log'})",
+            file=sys.stderr,
+        )
+        return 1
     summary = {
         "outcome": result.outcome,
         "final_angle_deg": result.final_angle_deg,
