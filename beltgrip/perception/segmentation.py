@@ -130,7 +130,8 @@ def ring_thresholds(
     ring's pixels converted on their own (HSV is per pixel, so the same values, to the
     bit, as converting the whole window), without converting the window inside it. What
     perception takes from the workspace while it segments a smaller tracking window."""
-    # one row of pixels: OpenCV converts row by row, and a column of 1-pixel rows cost 6x
+    # one row of pixels: OpenCV converts row by row; a column of 1-pixel rows took 14x
+    # as long (81 against 5.6 us for a 400x550 workspace's ring)
     ring = _ring(bgr, ring_px).reshape(1, -1, 3)
     chroma, v = chroma_value(cv2.cvtColor(ring, cv2.COLOR_BGR2HSV))
     return _thresholds(chroma.ravel(), v.ravel(), quantile, margin)
