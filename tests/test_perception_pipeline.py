@@ -244,3 +244,42 @@ def test_perception_accuracy_gives_the_same_figures_on_the_full_frame() -> None:
     assert (tracked["args"]["full_frame"], full["args"]["full_frame"]) == (False, True)
     assert tracked["samples"] == full["samples"] and tracked["worst"] == full["worst"]
     assert tracked["worst"]["auto"]["lost"] == 0
+
+
+@pytest.mark.parametrize("mode", ["color", "auto"])
+def test_an_object_that_jumps_out_of_the_tracking_window_is_found_as_on_the_whole_workspace(
+    mode: str,
+) -> None:
+    """The retry: an object that moved further than the tracking window's margin touches
+    the window's border, and the frame is searched again on the whole workspace; the
+    answer is the whole workspace's, in both modes (the automatic mode's thresholds come
+    from the same border ring either way)."""
+    from beltgrip.bench.perception_accuracy import camera_info
+    from beltgrip.sim.camera import Camera
+
+    g = HAND.geometry
+    seg_y = g.belt_top_y_mm - g.belt_length_mm / 12 * (np.arange(12) + 0.5)
+    zeros = (np.zeros(12), np.zeros(12))
+    obj = sample("square", "small", g.max_width_mm)
+    cam = Camera(HAND, seed=2, noise_sigma=3.0)
+    tracked = Perception(PerceptionParams(mode=mode), HAND)
+    whole = Perception(PerceptionParams(mode=mode, track=False), HAND)
+    same = {"processing_ms": 0.0, "theta_rad": 0.0, "marker_px": (0.0, 0.0)}
+    jumped = False
+    for k, x in enumerate((0.0, 0.0, 0.0, 12.0, 12.0, -10.0, -10.0)):
+        world = np.asarray(obj.outline_mm) + (x, g.belt_mid_y_mm)
+        mk = np.asarray(obj.marker_mm) + (x, g.belt_mid_y_mm)
+        ex = (float(world[:, 0].min()), float(world[:, 0].max()))
+        img, _ = cam.render(world, tuple(mk), ex, zeros, seg_y, obj.color_bgr, k, 0.0, False)
+        info = camera_info(HAND, k)
+        win = tracked.search_window
+        if win is not None and win != whole.search_window:
+            # the object's new box is not inside the window the tracker will search
+            x0, y0, x1, y1 = win
+            px = tracked.last_projection.mm_to_px(world)  # type: ignore[union-attr]
+            jumped |= bool(px[:, 0].min() < x0 or px[:, 0].max() >= x1)
+        a, b = (p.step(_img(img, k), info) for p in (tracked, whole))
+        assert a.found and b.found, (k, a.reason, b.reason)
+        a, b = (msgspec.structs.replace(o, **same) for o in (a, b))
+        assert a == b, k
+    assert jumped  # the retry was exercised, not only the tracked path
