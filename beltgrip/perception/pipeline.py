@@ -312,23 +312,22 @@ class Perception:
         is in mm, the workspace in pixels); raises SegmentationError."""
         if self._proj is None or self._roi is None:
             raise RuntimeError("segment() needs a first step's camera info (the projection)")
-        x0, y0, x1, y1 = win
-        obj, marker, auto = self._masks(bgr[y0:y1, x0:x1], bgr)
+        (x0, y0, x1, y1), (rx0, ry0, rx1, ry1) = win, self._roi
+        obj, marker, auto = self._masks(bgr[y0:y1, x0:x1], bgr[ry0:ry1, rx0:rx1])
         min_area_px = self.params.min_area_mm2 / self._proj.mm_per_px**2
         return obj, marker, auto, object_contour(obj, min_area_px, self.params.ambiguity_ratio)
 
     def _masks(
-        self, crop: np.ndarray, bgr: np.ndarray
+        self, crop: np.ndarray, workspace: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, AutoThresholds] | None]:
         """(object mask, marker mask, automatic mode's (chroma, thresholds) or None) of a
-        BGR crop of the frame `bgr`."""
+        BGR crop of the frame, whose `workspace` (BGR) the automatic mode learns on."""
         p = self.params
         hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
         marker = hsv_mask(hsv, p.marker_hsv)
         if p.mode == "color":
             return cv2.bitwise_or(hsv_mask(hsv, p.object_hsv), marker), marker, None
-        rx0, ry0, rx1, ry1 = self._roi  # type: ignore[misc]  # set: segment() checked
-        th = ring_thresholds(bgr[ry0:ry1, rx0:rx1], quantile=p.auto_quantile, margin=p.auto_margin)
+        th = ring_thresholds(workspace, quantile=p.auto_quantile, margin=p.auto_margin)
         cv = chroma_value(hsv)
         obj, th = auto_mask(crop, hsv, cv=cv, th=th)
         return obj, marker, (cv[0], th)
