@@ -178,42 +178,57 @@ def test_accuracy_against_the_simulators_truth_over_a_revolution(
         assert e["contact"]["max"] <= 0.5, (mode, e)
 
 
+def _sim_frame(cam, obj, k: int, theta_rad: float = 0.0, x_mm: float = 0.0) -> Image:
+    """Frame `k` of sample `obj` turned by `theta_rad` and moved by `x_mm`, rendered by the
+    simulator's camera with the fingers at its extremes (as the accuracy bench does)."""
+    g = HAND.geometry
+    seg_y = g.belt_top_y_mm - g.belt_length_mm / 12 * (np.arange(12) + 0.5)
+    c, s = math.cos(theta_rad), math.sin(theta_rad)
+    R = np.array([[c, -s], [s, c]])
+    at = (x_mm, g.belt_mid_y_mm)
+    world = np.asarray(obj.outline_mm) @ R.T + at
+    mk = R @ np.asarray(obj.marker_mm) + at
+    ex = (float(world[:, 0].min()), float(world[:, 0].max()))
+    zeros = (np.zeros(12), np.zeros(12))
+    img, _ = cam.render(world, tuple(mk), ex, zeros, seg_y, obj.color_bgr, k, 0.0, False)
+    return _img(img, k)
+
+
+def _assert_tracked_as_whole(tracked: Perception, whole: Perception, frame: Image) -> None:
+    """The two perceptions' observations of `frame` are the same, but for the marker's
+    pixel, which the tracked one adds up in another order (the box's offset in two
+    parts), so it and theta may differ in the last bit."""
+    from beltgrip.bench.perception_accuracy import camera_info
+
+    info = camera_info(HAND, frame.header.seq)
+    a, b = (p.step(frame, info) for p in (tracked, whole))
+    k = frame.header.seq
+    assert a.found and b.found, (k, a.reason, b.reason)
+    assert math.isclose(a.theta_rad, b.theta_rad, abs_tol=1e-12), k
+    assert math.dist(a.marker_px, b.marker_px) < 1e-9, k
+    same = {"processing_ms": 0.0, "theta_rad": 0.0, "marker_px": (0.0, 0.0)}
+    a, b = (msgspec.structs.replace(o, **same) for o in (a, b))
+    assert a == b, k
+
+
 @pytest.mark.parametrize("mode", ["color", "auto"])
 def test_the_tracking_window_answers_as_the_whole_workspace_frame_by_frame(mode: str) -> None:
     """Tracking is a saving, not a change of answer (issue 20): each noisy frame of a
     turning sample gives the observation the whole workspace gives, in both modes. The
     automatic mode learns its background on the workspace's border, not the window's; on
-    the window's, the long ellipse's contacts moved by up to 0.9 mm. Only the marker's
-    pixel is added up in another order (the box's offset in two parts), so it and theta
-    may differ in the last bit."""
-    from beltgrip.bench.perception_accuracy import camera_info
+    the window's, the long ellipse's contacts moved by up to 0.9 mm."""
     from beltgrip.sim.camera import Camera
 
-    g = HAND.geometry
-    seg_y = g.belt_top_y_mm - g.belt_length_mm / 12 * (np.arange(12) + 0.5)
-    zeros = (np.zeros(12), np.zeros(12))
     for name in ("long_ellipse", "square"):
-        obj = sample(name, "large", g.max_width_mm)
+        obj = sample(name, "large", HAND.geometry.max_width_mm)
         cam = Camera(HAND, seed=1, noise_sigma=3.0)
         tracked = Perception(PerceptionParams(mode=mode), HAND)
         whole = Perception(PerceptionParams(mode=mode, track=False), HAND)
         windows = set()
         for k in range(36):
-            th = math.radians(5.0 * k)
-            R = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
-            world = np.asarray(obj.outline_mm) @ R.T + (0.0, g.belt_mid_y_mm)
-            mk = R @ np.asarray(obj.marker_mm) + (0.0, g.belt_mid_y_mm)
-            ex = (float(world[:, 0].min()), float(world[:, 0].max()))
-            img, _ = cam.render(world, tuple(mk), ex, zeros, seg_y, obj.color_bgr, k, 0.0, False)
-            info = camera_info(HAND, k)
             windows.add(tracked.search_window)
-            a, b = (p.step(_img(img, k), info) for p in (tracked, whole))
-            assert a.found and b.found, (name, k, a.reason, b.reason)
-            assert math.isclose(a.theta_rad, b.theta_rad, abs_tol=1e-12), (name, k)
-            assert math.dist(a.marker_px, b.marker_px) < 1e-9, (name, k)
-            same = {"processing_ms": 0.0, "theta_rad": 0.0, "marker_px": (0.0, 0.0)}
-            a, b = (msgspec.structs.replace(o, **same) for o in (a, b))
-            assert a == b, (name, k)
+            frame = _sim_frame(cam, obj, k, theta_rad=math.radians(5.0 * k))
+            _assert_tracked_as_whole(tracked, whole, frame)
         # the window followed the object (tracking was on), the reference searched it all
         roi = whole.search_window
 
@@ -254,32 +269,19 @@ def test_an_object_that_jumps_out_of_the_tracking_window_is_found_as_on_the_whol
     the window's border, and the frame is searched again on the whole workspace; the
     answer is the whole workspace's, in both modes (the automatic mode's thresholds come
     from the same border ring either way)."""
-    from beltgrip.bench.perception_accuracy import camera_info
     from beltgrip.sim.camera import Camera
 
-    g = HAND.geometry
-    seg_y = g.belt_top_y_mm - g.belt_length_mm / 12 * (np.arange(12) + 0.5)
-    zeros = (np.zeros(12), np.zeros(12))
-    obj = sample("square", "small", g.max_width_mm)
+    obj = sample("square", "small", HAND.geometry.max_width_mm)
     cam = Camera(HAND, seed=2, noise_sigma=3.0)
     tracked = Perception(PerceptionParams(mode=mode), HAND)
     whole = Perception(PerceptionParams(mode=mode, track=False), HAND)
-    same = {"processing_ms": 0.0, "theta_rad": 0.0, "marker_px": (0.0, 0.0)}
     jumped = False
     for k, x in enumerate((0.0, 0.0, 0.0, 12.0, 12.0, -10.0, -10.0)):
-        world = np.asarray(obj.outline_mm) + (x, g.belt_mid_y_mm)
-        mk = np.asarray(obj.marker_mm) + (x, g.belt_mid_y_mm)
-        ex = (float(world[:, 0].min()), float(world[:, 0].max()))
-        img, _ = cam.render(world, tuple(mk), ex, zeros, seg_y, obj.color_bgr, k, 0.0, False)
-        info = camera_info(HAND, k)
         win = tracked.search_window
         if win is not None and win != whole.search_window:
-            # the object's new box is not inside the window the tracker will search
-            x0, y0, x1, y1 = win
-            px = tracked.last_projection.mm_to_px(world)  # type: ignore[union-attr]
-            jumped |= bool(px[:, 0].min() < x0 or px[:, 0].max() >= x1)
-        a, b = (p.step(_img(img, k), info) for p in (tracked, whole))
-        assert a.found and b.found, (k, a.reason, b.reason)
-        a, b = (msgspec.structs.replace(o, **same) for o in (a, b))
-        assert a == b, k
+            # the object's new place is not inside the window the tracker will search
+            at = np.asarray(obj.outline_mm) + (x, HAND.geometry.belt_mid_y_mm)
+            px = tracked.last_projection.mm_to_px(at)  # type: ignore[union-attr]
+            jumped |= bool(px[:, 0].min() < win[0] or px[:, 0].max() >= win[2])
+        _assert_tracked_as_whole(tracked, whole, _sim_frame(cam, obj, k, x_mm=x))
     assert jumped  # the retry was exercised, not only the tracked path
