@@ -214,7 +214,8 @@ def test_demo_without_a_usable_recording_says_so_instead_of_crashing(tmp_path: P
     no_recorder = tmp_path / "no_recorder.toml"
     no_recorder.write_text(text[:cut])
     r = _beltgrip("demo", "--pipeline", str(no_recorder), "--out", str(tmp_path / "a"))
-    assert r.returncode == 2 and "has no recorder node" in r.stderr, r.stderr[-2000:]
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert "needs exactly one 'recorder' node, has 0: the demo's plot" in r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "a" / "recording.mcap").exists()
 
     empty = tmp_path / "empty.toml"

@@ -42,7 +42,7 @@ from beltgrip.commands._live import (
 from beltgrip.eval.bus_trial import Progress, run_over_bus
 from beltgrip.eval.paper import METHODS
 from beltgrip.eval.plots import plot_run
-from beltgrip.eval.trial import TrialSpec, trial_pipeline
+from beltgrip.eval.trial import TrialSpec, node_of_type, trial_pipeline
 from beltgrip.hand import ConfigError
 from beltgrip.pipeline import Pipeline, load_pipeline
 from beltgrip.recording.reader import RecordingError
@@ -140,11 +140,13 @@ def main(args: argparse.Namespace) -> int:
     size = args.size if not args.shapes_file else "custom"
     try:
         base = load_pipeline(args.pipeline)
-        if not any(n.type == "recorder" for n in base.spec.nodes.values()):
+        try:  # one: every recorder would be pointed at the run's one recording.mcap
+            node_of_type(base, "recorder")
+        except ConfigError as exc:
             raise ConfigError(
-                f"{base.path} has no recorder node: the demo's plot, video and summary are "
-                "made from its recording (pipelines/sim.toml has one)"
-            )
+                f"{exc}: the demo's plot, video and summary are made from its recording "
+                "(pipelines/sim.toml has one)"
+            ) from None
         check_goal_deg(base, args.goal_deg)
         obj = find_object(args.object, args.size, args.shapes_file or None)
         spec = TrialSpec(args.method, obj.name, size, 0, args.seed, args.shapes_file)
