@@ -34,7 +34,9 @@ frame is stamped further in the past than that. Falling further behind would sta
 frame, and so every command's deadline, ever further in the past, and the bridge would
 hold the hand for the simulator's slowness, which the real world never has. Slips are
 counted (`slips`, one for each part that slipped; `slipped_us`): a run with slips ran its
-world slower than real time.
+world slower than real time. The real-time factor (simulated over wall seconds since frame
+0) is a gauge, and at the end the node logs whether its world kept real time
+(beltgrip.sim.realtime; `beltgrip info` repeats it from the recording).
 
 Stamps (`bus_clock`): true (default) puts every header's stamp_ns on the bus time base,
 CLOCK_REALTIME (the capture node's, beltgrip.capture.timing): frame k's stamp is the wall
@@ -56,7 +58,8 @@ from pathlib import Path
 
 from beltgrip.bus.runtime import NodeContext
 from beltgrip.dynamixel.hil import HilSim
-from beltgrip.nodes.sim import Frames, SourceParams
+from beltgrip.nodes.sim import Frames, SourceParams, WorldClock
+from beltgrip.sim.realtime import LATE_FRAMES, SLIPPED_US, SLIPS
 from beltgrip.sim.simulator import simulator_for
 
 # A source (camera frames) and the motors at once: it stops after the motor bridge (rank
@@ -139,12 +142,13 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
     if params.bus_clock:
         frames.offset_ns = time.time_ns()  # frame 0's exposure is now
     frames.publish()
+    clock = WorldClock(ctx, sim)
     frame_s = 0.0  # this frame's physics so far
     while not ctx.stopping.is_set():
         if sim.status != "running" and params.exit_on_end:
             tr = sim.truth()
             ctx.log(f"trial ended: {tr.status} at {tr.sim_time_s:.2f} s ({tr.detail})")
-            return 0
+            break
         n, _ = sim.part(part)
         due = t0 + sim.seq * period + (sim.sub_step + n) * h  # when this part's end is past
         wait, slip = frame_timing(due, time.monotonic(), max_lag)
@@ -156,8 +160,8 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
             due += slip_ns * 1e-9
             if params.bus_clock:
                 frames.offset_ns += slip_ns
-            ctx.count("slips")
-            ctx.count("slipped_us", round(slip * 1e6))  # a slip is often under 1 ms
+            ctx.count(SLIPS)
+            ctx.count(SLIPPED_US, round(slip * 1e6))  # a slip is often under 1 ms
         late = time.monotonic() - due
         t_step = time.perf_counter()
         done = hil.step_part(n)
@@ -165,14 +169,16 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
         if not done:
             continue
         if late > period:
-            ctx.count("late_frames")
+            ctx.count(LATE_FRAMES)
         t_pub = time.perf_counter()
         frames.publish()
         frame_s += time.perf_counter() - t_pub
+        clock.frame()
         ctx.gauge("frame_ms", frame_s * 1e3)  # the frame's physics in parts, and its publishing
         ctx.gauge("late_ms", max(0.0, late) * 1e3)
         ctx.count("frames")
         frame_s = 0.0
+    clock.report()
     return 0
 
 

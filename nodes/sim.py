@@ -29,7 +29,9 @@ Clocks
   command opened the fingers for 8 steps, enough to drop the large square). Pipeline
   latency matters as on the robot. Not the highest header.seq, as before: one forged
   command with seq 2^62 outranked every later one and kept the fingers opening until the
-  object fell (issue 18, 4a).
+  object fell (issue 18, 4a). Frames more than a period late are counted, the real-time
+  factor is a gauge, and at the end the node logs whether its world kept real time
+  (`WorldClock`, beltgrip.sim.realtime).
 
 In both clocks a command is refused (counted `commands_rejected`, the first reason
 logged) if beltgrip.validity refuses it; in lock-step, against the frame's stamp, so an
@@ -48,6 +50,7 @@ import msgspec
 
 from beltgrip.bus.runtime import Event, NodeContext, Publisher
 from beltgrip.schemas.messages import HandCommand, Header, Message, NodeStatus
+from beltgrip.sim.realtime import LATE_FRAMES, REAL_TIME_FACTOR, WorldTiming, real_time_factor
 from beltgrip.sim.simulator import SimParams, Simulator, simulator_for
 from beltgrip.validity import CommandLatch
 
@@ -161,6 +164,26 @@ class Frames:
             self.color.put(restamp(color, off))
         self.truth.put(restamp(sim.truth(), off))
         return not dropped
+
+
+class WorldClock:
+    """A world on the wall clock (the sim node's "realtime", hil_sim): its real-time factor
+    as a gauge after every frame, and at the end the one sentence saying whether it kept
+    real time (beltgrip.sim.realtime), which `beltgrip info` repeats from the recording."""
+
+    def __init__(self, ctx: NodeContext, sim: Simulator) -> None:
+        self.ctx, self.sim = ctx, sim
+        self.t0 = time.monotonic()  # frame 0 is out
+
+    def frame(self) -> None:
+        """After each frame: simulated time over wall time since frame 0."""
+        rtf = real_time_factor(self.sim.sim_time_s, time.monotonic() - self.t0)
+        if rtf is not None:
+            self.ctx.gauge(REAL_TIME_FACTOR, rtf)
+
+    def report(self) -> None:
+        timing = WorldTiming.of_status(*self.ctx.figures())
+        self.ctx.log(timing.text() if timing else "ended at frame 0: no real-time figures")
 
 
 def run(ctx: NodeContext, params: Params) -> int:
@@ -287,8 +310,8 @@ def _realtime(ctx: NodeContext, sim: Simulator, frames: Frames, params: Params) 
     period = sim.params.control_period_s
     events = ctx.events(timeout_s=0.001)
     latch = _latch(ctx)  # on simulated time (module doc), the clock the stamps are on
-    t0 = time.monotonic()
     frames.publish()
+    clock = WorldClock(ctx, sim)
     if _ended(ctx, sim, params):
         return 0
     for ev in events:
@@ -296,14 +319,16 @@ def _realtime(ctx: NodeContext, sim: Simulator, frames: Frames, params: Params) 
             problem = latch.submit(ev.msg, sim.stamp_ns)
             if problem is not None:
                 _refused(ctx, problem)
-        due = t0 + (sim.seq + 1) * period
+        due = clock.t0 + (sim.seq + 1) * period
         now = time.monotonic()
         if now < due:
             continue
         if now - due > period:
-            ctx.count("late_frames")
+            ctx.count(LATE_FRAMES)
         sim.step(latch.in_force(sim.stamp_ns))  # None: belts stop, fingers hold
         frames.publish()
+        clock.frame()
         if _ended(ctx, sim, params):
-            return 0
+            break
+    clock.report()
     return 0

@@ -97,13 +97,25 @@ def test_demo_realtime_paces_the_simulator_and_no_video_skips_the_video(tmp_path
     assert not (out / "camera.mp4").exists()
     for name in ("recording.mcap", "plot.png", "nodes.log"):
         assert (out / name).stat().st_size > 0, name
+    # whether the world kept real time (either may happen on a loaded machine), said once
+    # by the node in its log, by the demo, in the summary and by `beltgrip info`
+    world = summary["simulated_world"]["sim"]
+    assert world["frames"] == summary["frames"] + 1, world  # truths from frame 0 on
+    assert world["real_time_factor"] > 0 and isinstance(world["kept_real_time"], bool)
+    said = "the simulated world " + ("kept" if world["kept_real_time"] else "fell behind")
+    assert f"world: {said}" in r.stdout, r.stdout
+    assert f"[sim] {said}" in (out / "nodes.log").read_text()
+    r_info = _beltgrip("info", str(out / "recording.mcap"), timeout=60)
+    assert f"world:     sim: {said}" in r_info.stdout, r_info.stdout
     lockstep = tmp_path / "ls"
     r = _beltgrip(
         "demo", "--no-video", "--object", "circle", "--size", "small", "--goal-deg", str(GOAL),
         "--out", str(lockstep),
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
-    assert json.loads((lockstep / "summary.json").read_text())["clock"] == "lockstep"
+    ls_summary = json.loads((lockstep / "summary.json").read_text())
+    assert ls_summary["clock"] == "lockstep" and "simulated_world" not in ls_summary
+    assert "world:" not in r.stdout
     nodes = json.loads((lockstep / "pipeline.json").read_text())["nodes"]
     assert {n["params"].get("clock") for n in nodes.values() if n["type"] == "sim"} == {"lockstep"}
 

@@ -21,6 +21,7 @@ from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode
 from beltgrip.schemas.messages import HandState, Image, NodeStatus, SimTruth
 from beltgrip.sim.objects import sample
+from beltgrip.sim.realtime import WorldTiming
 from beltgrip.sim.simulator import SimParams, Simulator
 
 HAND = load_hand()
@@ -189,7 +190,7 @@ def test_a_simulator_that_cannot_keep_real_time_slows_its_world(tmp_path: Path) 
             with lock:
                 status.append(m)
 
-    _run_hil(
+    lines = _run_hil(
         tmp_path,
         {"sim": sim, "exit_on_end": False, "start_delay_s": 3.0},
         {topics.key("sim.truth"): on_truth, topics.wildcard("node.status"): on_status},
@@ -197,6 +198,11 @@ def test_a_simulator_that_cannot_keep_real_time_slows_its_world(tmp_path: Path) 
     )
     last = status[-1]
     assert last.counters["slipped_us"] > 0 and last.counters["slips"] >= 5
+    # and it says so: the real-time factor on its status, the sentence in its log at stop
+    world = WorldTiming.of_status(last.counters, last.gauges)
+    assert world is not None and not world.kept_real_time, last
+    assert 0 < world.real_time_factor < 1, world
+    assert any("[hil] the simulated world fell behind real time" in ln for ln in lines), lines
     period_ns = int(sim["control_period_s"] * 1e9)
     with lock:
         gaps = [truths[k + 1] - truths[k] for k in sorted(truths) if k + 1 in truths]

@@ -63,13 +63,16 @@ def controller_state(seq: int) -> bytes:
     )
 
 
-def node_status(node: str, seq: int, counters: dict[str, int]) -> bytes:
+def node_status(
+    node: str, seq: int, counters: dict[str, int], gauges: dict[str, float] | None = None
+) -> bytes:
     return encode(
         NodeStatus(
             header=Header(seq=seq, stamp_ns=1_000_000 * seq, frame_id=node),
             node=node,
             state="running",
             counters=counters,
+            gauges=gauges or {},
         )
     )
 
@@ -153,6 +156,49 @@ def test_keep_latest_skipping_is_counted_apart_from_losses(tmp_path: Path, capsy
     assert cli(["info", str(path)]) == 0  # was 3: a healthy run reported as losing data
     out = capsys.readouterr().out
     assert "losses:    0 (none)" in out and "superseded: perception skipped 3 camera.color" in out
+
+
+def test_info_says_whether_the_simulated_world_kept_real_time(tmp_path: Path, capsys) -> None:
+    """A real-time simulator's last recorded status decides: one that fell behind is
+    reported with its figures and what they mean for the latencies; one that kept real
+    time says so; a lock-step one (no real-time factor) and other nodes say nothing. The
+    timing is no loss: the exit status stays 0."""
+    behind = {"published:sim.truth": 499, "late_frames": 24, "slips": 15, "slipped_us": 350_000}
+    rtf = "real_time_factor"
+
+    def status(node: str, seq: int, counters: dict[str, int], gauges: dict) -> tuple[str, bytes]:
+        return topics.key("node.status", node=node), node_status(node, seq, counters, gauges)
+
+    msgs = [
+        (topics.key("camera.color"), image(0)),
+        status("hil", 1, {"slips": 1}, {rtf: 0.99}),
+        status("hil", 2, behind, {rtf: 0.971}),  # the last one counts
+        status("sim", 1, {"published:sim.truth": 40}, {rtf: 1.0}),
+        status("lockstep", 1, {"published:sim.truth": 9}, {}),
+        status("perception", 1, {}, {}),
+    ]
+    path = tmp_path / "hil.mcap"
+    _record(path, msgs).close()
+    rep = info(path)
+    assert set(rep.worlds) == {"hil", "sim"}
+    world = rep.to_dict()["simulated_world"]
+    assert world["hil"] == {
+        "frames": 499, "late_frames": 24, "slips": 15, "slipped_s": 0.35,
+        "real_time_factor": 0.971, "kept_real_time": False,
+    }  # fmt: skip
+    assert world["sim"]["kept_real_time"] is True
+    capsys.readouterr()
+    assert cli(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert (
+        "world:     hil: the simulated world fell behind real time: 24 of 499 frames more than"
+        " a period late, slowed 0.35 s in 15 slips (real-time factor 0.971)"
+    ) in out, out
+    assert "and the run's latencies include that lateness" in out
+    kept = "the simulated world kept real time (40 frames, real-time factor 1.000)"
+    assert f"world:     sim: {kept}" in out
+    worlds = [ln for ln in out.splitlines() if ln.startswith("world:")]
+    assert len(worlds) == 2, worlds  # not the lock-step simulator, not perception
 
 
 def test_a_recording_from_before_the_distinction_reads_copied_seq_gaps_as_skips() -> None:

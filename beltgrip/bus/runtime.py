@@ -331,6 +331,12 @@ class NodeContext:
         self.count("errors")
         self.log(f"error: {text}")
 
+    def figures(self) -> tuple[dict[str, int], dict[str, float]]:
+        """A consistent copy of the counters and gauges, as the next status carries them
+        (Zenoh's threads count too, so not a bare read of the dicts)."""
+        with self._lock:
+            return dict(self.counters), dict(self.gauges)
+
     def status(self, state: str = "running") -> NodeStatus:
         with self._lock:
             counters = dict(self.counters)

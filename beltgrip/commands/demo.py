@@ -7,7 +7,11 @@ summary.json, camera.mp4 (the camera view with the perception overlay), plot.png
 (rotation, finger width and belt velocities against time) and nodes.log. A rerun into
 the same --out first removes these files, so none is left from an earlier run (e.g. the
 old camera.mp4 under --no-video). After the live line, each output being written is
-named with its time, as the plot and the video of a long run take minutes.
+named with its time, as the plot and the video of a long run take minutes. With
+--realtime it also says whether the simulated world kept real time (a line `world:`, and
+`simulated_world` in summary.json: late frames and the real-time factor, from the
+simulator's last recorded status): a world that fell behind makes every latency of the
+run longer than the robot's would be.
 --shapes-file F --object NAME rotates the outline NAME of F (simulator JSON) as drawn;
 --size does not apply to it (its size is "custom").
 --live adds the live view (nodes/foxglove.py) to the pipeline and prints the address to
@@ -46,6 +50,7 @@ from beltgrip.eval.trial import TrialSpec, node_of_type, trial_pipeline
 from beltgrip.hand import ConfigError
 from beltgrip.pipeline import Pipeline, load_pipeline
 from beltgrip.recording.reader import RecordingError
+from beltgrip.recording.tools import simulated_worlds
 from beltgrip.sim.objects import ObjectError, find_object
 
 
@@ -191,6 +196,8 @@ def main(args: argparse.Namespace) -> int:
     mcap = out / "recording.mcap"
     outputs = {"mcap": str(mcap), "plot": str(out / "plot.png"), "log": str(out / "nodes.log")}
     try:
+        # on the wall clock: did the simulated world keep real time? (beltgrip.sim.realtime)
+        worlds = simulated_worlds(mcap) if args.realtime else {}
         with _step("plot.png", tty):
             title = f"{obj.name} ({size}), {args.method}: {result.outcome}"
             plot_run(mcap, out / "plot.png", title)
@@ -220,12 +227,15 @@ def main(args: argparse.Namespace) -> int:
         "size": size,
         "method": args.method,
         "clock": "realtime" if args.realtime else "lockstep",
+        **({"simulated_world": {k: w.to_dict() for k, w in worlds.items()}} if worlds else {}),
         **outputs,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(f"outcome: {result.outcome} ({result.detail})")
     print(f"final angle: {result.final_angle_deg:.1f} deg (max {result.max_angle_deg:.1f})")
     print(f"frames: {result.frames}, loop rate {result.loop_fps:.1f} fps")
+    for world in worlds.values():
+        print(f"world: {world.text()}")
     print(
         f"outputs in {out}: summary.json, recording.mcap, plot.png"
         + ("" if args.no_video else ", camera.mp4")

@@ -44,6 +44,7 @@ from beltgrip.schemas.messages import (
     NodeStatus,
     ObjectObservation,
 )
+from beltgrip.sim.realtime import WorldTiming
 
 if TYPE_CHECKING:
     from beltgrip.live.view import LiveView, ViewMessage
@@ -157,6 +158,9 @@ class InfoReport:
     # (HandState.command_applied_ns - command_stamp_ns): the delays a controller with
     # actuation_delay_s = "measured" plans for (the median of its last few)
     delays_ms: list[float] = field(default_factory=list)
+    # node -> its timing, from the last recorded NodeStatus of each simulator that ran on
+    # the wall clock (beltgrip.sim.realtime): whether the latencies include its lateness
+    worlds: dict[str, WorldTiming] = field(default_factory=dict)
 
     def delay_ms(self) -> dict[str, float] | None:
         """The loop's delay over the recording (n, p50, p95), or None without any."""
@@ -238,6 +242,7 @@ class InfoReport:
             },
             "recorder_counts": self.recorder_counts,
             "actuation_delay_ms": self.delay_ms(),
+            "simulated_world": {k: w.to_dict() for k, w in sorted(self.worlds.items())},
             "git_revision": self.start_meta.get("git_revision", ""),
             "project_version": self.start_meta.get("project_version", ""),
         }
@@ -306,6 +311,8 @@ class InfoReport:
                 f"loop delay: {delay['p50']:.1f} ms p50, {delay['p95']:.1f} ms p95, exposure to "
                 f"the motors over {delay['n']} commands (the hand states' command times)"
             )
+        for node, world in sorted(self.worlds.items()):
+            lines.append(f"world:     {node}: {world.text()}")
         jumps = sum(c.jumps for c in per_key.values())
         if jumps:
             lines.append(f"seq jumps: {jumps} (a source reset or a forged seq): not losses")
@@ -319,6 +326,30 @@ class InfoReport:
 SUPERSEDED = "superseded:"
 
 
+def note_world(worlds: dict[str, WorldTiming], st: NodeStatus) -> None:
+    """Keep `st`'s node's timing in `worlds` when it is a real-time simulator's (a later
+    status replaces an earlier one: the last recorded is the run's)."""
+    world = WorldTiming.of_status(st.counters, st.gauges)
+    if world is not None:
+        worlds[st.node] = world
+
+
+def simulated_worlds(path: str | Path) -> dict[str, WorldTiming]:
+    """Each real-time simulator's timing in a recording, from its last recorded status:
+    reads the node.status channels only (what `beltgrip demo --realtime` reports). A
+    status that cannot be decoded is passed over, as in `info`."""
+    worlds: dict[str, WorldTiming] = {}
+    with open_recording(path) as f:
+        for m in f.messages(TopicFilter(include=["node.status"])):
+            try:
+                st = decode_recorded(m)
+            except MessageError:
+                continue
+            if isinstance(st, NodeStatus):
+                note_world(worlds, st)
+    return worlds
+
+
 def info(path: str | Path) -> InfoReport:
     """Scan a whole file: per-channel counts, rates, bytes and seq accounting measured from
     the messages themselves, plus the recorder's own counts, the nodes' own counts of
@@ -327,6 +358,7 @@ def info(path: str | Path) -> InfoReport:
         chans: dict[str, ChannelSummary] = {}
         superseded: dict[str, dict[str, int]] = {}
         delays: dict[int, int] = {}  # command stamp -> ns until the motors were given it
+        worlds: dict[str, WorldTiming] = {}
         start = end = 0
         for m in f.messages():
             ch = m.channel
@@ -364,6 +396,7 @@ def info(path: str | Path) -> InfoReport:
                     }
                     if sup:
                         superseded[st.node] = sup
+                    note_world(worlds, st)
         rep = f.report
         return InfoReport(
             path=str(path),
@@ -383,6 +416,7 @@ def info(path: str | Path) -> InfoReport:
             stop_meta=f.meta(META_STOP) or {},
             superseded=superseded,
             delays_ms=[ns / 1e6 for ns in delays.values()],
+            worlds=worlds,
         )
 
 
