@@ -220,6 +220,15 @@ def test_hil_bench_runs_the_shipped_pipeline_and_sums_its_runs() -> None:
     assert summary["latency_p95_ms_range"] == [min(p95), max(p95)]
     period = summary["period_ms"]
     assert summary["runs_with_p95_within_a_period"] == sum(x <= period for x in p95)
+    worlds = [r["world"] for r in runs]
+    for w, r in zip(worlds, runs, strict=True):
+        assert w["late_frames"] == r["late_frames"] and w["slips"] == r["slips"], (w, r)
+        assert w["frames"] > 0 and w["real_time_factor"] > 0, w
+    kept = [r for r in runs if r["world"]["kept_real_time"]]
+    assert summary["runs_world_kept_real_time"] == len(kept)
+    assert summary["of_those_with_p95_within_a_period"] == sum(
+        r["command_latency_ms"]["p95"] <= period for r in kept
+    )
     assert len(re.findall(r"^hil run [12]/2: ", p.stderr, re.M)) == 2
     target = report.versus_hil(summary)
     assert None not in target["value"].values(), target

@@ -22,9 +22,12 @@ one JSON object:
   simulated camera: the simulator's physics and rendering after the exposure) and the
   loop's share (the frame on the bus -> the command);
 - controller phases (counters), launcher exit code;
+- world: whether the simulated world kept real time (beltgrip.sim.realtime: frames, late
+  frames, slips, the real-time factor) from hil_sim's last status;
 - machine_probe: the simulator's held physics measured just before (how fast the machine
   is now); with --runs, a summary: successes, the p95 range and how many runs had p95
-  within one frame period (the issue's goals), runs with slips.
+  within one frame period (the issue's goals), runs with slips, and how many runs' world
+  kept real time and how many of those had p95 within a period.
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode
 from beltgrip.schemas.messages import HandCommand, NodeStatus, SimTruth
 from beltgrip.sim.objects import ObjectError
+from beltgrip.sim.realtime import WorldTiming
 from beltgrip.sim.rules import CONTROL_PERIOD_S
 
 
@@ -196,6 +200,8 @@ def run(
             "slips": hil.counters.get("slips", 0) if hil else None,
             "slipped_s": round(hil.counters.get("slipped_us", 0) / 1e6, 2) if hil else None,
             "frame_ms": round(hil.gauges.get("frame_ms", math.nan), 2) if hil else None,
+            # late frames, slips and the real-time factor in one verdict (sim/realtime.py)
+            "world": _world(hil),
             "bridge": {
                 "cycles": br.counters.get("cycles"),
                 "cycle_hz": br.rates_hz.get("cycles", 0.0),
@@ -219,6 +225,12 @@ def run(
     if proc.returncode != 0 or not truths:
         out["log_tail"] = lines[-30:]
     return out
+
+
+def _world(status: NodeStatus | None) -> dict | None:
+    """Whether the run's simulated world kept real time, from hil_sim's last status."""
+    world = WorldTiming.of_status(status.counters, status.gauges) if status else None
+    return world.to_dict() if world else None
 
 
 def machine_probe(obj: str) -> dict[str, float]:
@@ -275,6 +287,7 @@ def main(argv: list[str] | None = None) -> None:
     lag95 = [x["frame_on_bus"]["p95"] for x in splits if x["frame_on_bus"]["p95"] is not None]
     loop95 = [x["loop"]["p95"] for x in splits if x["loop"]["p95"] is not None]
     period_ms = CONTROL_PERIOD_S * 1e3
+    kept = [r for r in runs if (r.get("world") or {}).get("kept_real_time")]
     summary = {
         "runs": args.runs,
         "successes": sum(r.get("outcome") == "success" for r in runs),
@@ -290,6 +303,14 @@ def main(argv: list[str] | None = None) -> None:
         "machine_probe": probe,
         # runs in which the simulator could not keep real time (its world slowed)
         "runs_with_slips": sum(bool(r.get("slips")) for r in runs),
+        # runs whose world kept real time (no frame a period late, no slip), and of those
+        # the ones with p95 within a period: the loop's verdict where the world did its part
+        "runs_world_kept_real_time": len(kept),
+        "of_those_with_p95_within_a_period": sum(
+            r["command_latency_ms"]["p95"] is not None
+            and r["command_latency_ms"]["p95"] <= period_ms
+            for r in kept
+        ),
     }
     print(json.dumps({"summary": summary, "runs": runs}, indent=2))
 

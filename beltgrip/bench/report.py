@@ -330,7 +330,9 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                 f"{h['successes']}, {h['latency_p95_ms_range']}, "
                 f"{h['runs_with_p95_within_a_period']}",
                 f"the loop's own share: p95 {h.get('loop_p95_ms_range')}, within a frame in "
-                f"{h.get('runs_with_loop_p95_within_a_period')}; probe "
+                f"{h.get('runs_with_loop_p95_within_a_period')}; the world kept real time in "
+                f"{h.get('runs_world_kept_real_time')} (p95 within a frame in "
+                f"{h.get('of_those_with_p95_within_a_period')} of those); probe "
                 f"{_get(h, 'machine_probe', 'held_physics_cpu_ms')} ms",
             )
         )
