@@ -141,44 +141,46 @@ def _run(ctx: NodeContext, params: Params, hil: HilSim) -> int:
     t0 = time.monotonic()
     if params.bus_clock:
         frames.offset_ns = time.time_ns()  # frame 0's exposure is now
-    frames.publish()
-    clock = WorldClock(ctx, sim)
-    frame_s = 0.0  # this frame's physics so far
-    while not ctx.stopping.is_set():
-        if sim.status != "running" and params.exit_on_end:
-            tr = sim.truth()
-            ctx.log(f"trial ended: {tr.status} at {tr.sim_time_s:.2f} s ({tr.detail})")
-            break
-        n, _ = sim.part(part)
-        due = t0 + sim.seq * period + (sim.sub_step + n) * h  # when this part's end is past
-        wait, slip = frame_timing(due, time.monotonic(), max_lag)
-        if wait > 0 and ctx.stopping.wait(wait):
-            break
-        if slip:  # the world slows: this frame and the ones after are due later
-            slip_ns = round(slip * 1e9)
-            t0 += slip_ns * 1e-9
-            due += slip_ns * 1e-9
-            if params.bus_clock:
-                frames.offset_ns += slip_ns
-            ctx.count(SLIPS)
-            ctx.count(SLIPPED_US, round(slip * 1e6))  # a slip is often under 1 ms
-        late = time.monotonic() - due
-        t_step = time.perf_counter()
-        done = hil.step_part(n)
-        frame_s += time.perf_counter() - t_step
-        if not done:
-            continue
-        if late > period:
-            ctx.count(LATE_FRAMES)
-        t_pub = time.perf_counter()
+    clock = WorldClock(ctx, sim, t0)  # t0 before any slip moves it
+    try:
         frames.publish()
-        frame_s += time.perf_counter() - t_pub
-        clock.frame()
-        ctx.gauge("frame_ms", frame_s * 1e3)  # the frame's physics in parts, and its publishing
-        ctx.gauge("late_ms", max(0.0, late) * 1e3)
-        ctx.count("frames")
-        frame_s = 0.0
-    clock.report()
+        frame_s = 0.0  # this frame's physics so far
+        while not ctx.stopping.is_set():
+            if sim.status != "running" and params.exit_on_end:
+                tr = sim.truth()
+                ctx.log(f"trial ended: {tr.status} at {tr.sim_time_s:.2f} s ({tr.detail})")
+                break
+            n, _ = sim.part(part)
+            due = t0 + sim.seq * period + (sim.sub_step + n) * h  # when this part's end is past
+            wait, slip = frame_timing(due, time.monotonic(), max_lag)
+            if wait > 0 and ctx.stopping.wait(wait):
+                break
+            if slip:  # the world slows: this frame and the ones after are due later
+                slip_ns = round(slip * 1e9)
+                t0 += slip_ns * 1e-9
+                due += slip_ns * 1e-9
+                if params.bus_clock:
+                    frames.offset_ns += slip_ns
+                ctx.count(SLIPS)
+                ctx.count(SLIPPED_US, round(slip * 1e6))  # a slip is often under 1 ms
+            late = time.monotonic() - due
+            t_step = time.perf_counter()
+            done = hil.step_part(n)
+            frame_s += time.perf_counter() - t_step
+            if not done:
+                continue
+            if late > period:
+                ctx.count(LATE_FRAMES)
+            t_pub = time.perf_counter()
+            frames.publish()
+            frame_s += time.perf_counter() - t_pub
+            clock.frame()
+            ctx.gauge("frame_ms", frame_s * 1e3)  # the frame's physics in parts, and its publishing
+            ctx.gauge("late_ms", max(0.0, late) * 1e3)
+            ctx.count("frames")
+            frame_s = 0.0
+    finally:
+        clock.report()  # however it ends: the trial's end, a stop, a failure
     return 0
 
 

@@ -171,9 +171,9 @@ class WorldClock:
     as a gauge after every frame, and at the end the one sentence saying whether it kept
     real time (beltgrip.sim.realtime), which `beltgrip info` repeats from the recording."""
 
-    def __init__(self, ctx: NodeContext, sim: Simulator) -> None:
+    def __init__(self, ctx: NodeContext, sim: Simulator, t0: float) -> None:
         self.ctx, self.sim = ctx, sim
-        self.t0 = time.monotonic()  # frame 0 is out
+        self.t0 = t0  # monotonic: when frame 0 was due, the schedule's start
 
     def frame(self) -> None:
         """After each frame: simulated time over wall time since frame 0."""
@@ -182,6 +182,7 @@ class WorldClock:
             self.ctx.gauge(REAL_TIME_FACTOR, rtf)
 
     def report(self) -> None:
+        """Log the sentence (at the end: what the last status carries too)."""
         timing = WorldTiming.of_status(*self.ctx.figures())
         self.ctx.log(timing.text() if timing else "ended at frame 0: no real-time figures")
 
@@ -310,25 +311,27 @@ def _realtime(ctx: NodeContext, sim: Simulator, frames: Frames, params: Params) 
     period = sim.params.control_period_s
     events = ctx.events(timeout_s=0.001)
     latch = _latch(ctx)  # on simulated time (module doc), the clock the stamps are on
-    frames.publish()
-    clock = WorldClock(ctx, sim)
-    if _ended(ctx, sim, params):
-        return 0
-    for ev in events:
-        if ev.topic == "control.command":
-            problem = latch.submit(ev.msg, sim.stamp_ns)
-            if problem is not None:
-                _refused(ctx, problem)
-        due = clock.t0 + (sim.seq + 1) * period
-        now = time.monotonic()
-        if now < due:
-            continue
-        if now - due > period:
-            ctx.count(LATE_FRAMES)
-        sim.step(latch.in_force(sim.stamp_ns))  # None: belts stop, fingers hold
+    clock = WorldClock(ctx, sim, time.monotonic())
+    try:
         frames.publish()
-        clock.frame()
         if _ended(ctx, sim, params):
-            break
-    clock.report()
-    return 0
+            return 0
+        for ev in events:
+            if ev.topic == "control.command":
+                problem = latch.submit(ev.msg, sim.stamp_ns)
+                if problem is not None:
+                    _refused(ctx, problem)
+            due = clock.t0 + (sim.seq + 1) * period
+            now = time.monotonic()
+            if now < due:
+                continue
+            if now - due > period:
+                ctx.count(LATE_FRAMES)
+            sim.step(latch.in_force(sim.stamp_ns))  # None: belts stop, fingers hold
+            frames.publish()
+            clock.frame()
+            if _ended(ctx, sim, params):
+                return 0
+        return 0
+    finally:
+        clock.report()  # however it ends: the trial's end, a stop, a failure

@@ -220,13 +220,13 @@ def test_hil_bench_runs_the_shipped_pipeline_and_sums_its_runs() -> None:
     assert summary["latency_p95_ms_range"] == [min(p95), max(p95)]
     period = summary["period_ms"]
     assert summary["runs_with_p95_within_a_period"] == sum(x <= period for x in p95)
-    worlds = [r["world"] for r in runs]
-    for w, r in zip(worlds, runs, strict=True):
-        assert w["late_frames"] == r["late_frames"] and w["slips"] == r["slips"], (w, r)
-        assert w["frames"] > 0 and w["real_time_factor"] > 0, w
+    for r in runs:  # hil_sim's own frame count leaves frame 0 out
+        w = r["world"]
+        assert w["frames_published"] == r["frames"] + 1 and w["real_time_factor"] > 0, (w, r)
+        assert w["kept_real_time"] is (r["late_frames"] == 0 and r["slips"] == 0), (w, r)
     kept = [r for r in runs if r["world"]["kept_real_time"]]
     assert summary["runs_world_kept_real_time"] == len(kept)
-    assert summary["of_those_with_p95_within_a_period"] == sum(
+    assert summary["runs_world_kept_real_time_with_p95_within_a_period"] == sum(
         r["command_latency_ms"]["p95"] <= period for r in kept
     )
     assert len(re.findall(r"^hil run [12]/2: ", p.stderr, re.M)) == 2
@@ -329,6 +329,13 @@ def test_bench_hil_target_needs_nine_turns_in_ten_and_every_p95_within_a_frame()
     rows = report.table_rows({"sections": sections, "targets": report.targets(sections)})
     assert ("hil 10 runs: turned, p95 ms, within a frame", "10, [20.0, 60.0], 0") == rows[0][:2]
     assert "the loop's own share: p95 [11.8, 15.2], within a frame in 10" in rows[0][2]
+    assert "world" not in rows[0][2]  # a summary from before the runs' world timing
+    _, sections = verdict(10, 0)
+    summary = sections["hil"]["result"]["summary"]
+    kept = "runs_world_kept_real_time"
+    summary |= {kept: 7, f"{kept}_with_p95_within_a_period": 6}
+    rows = report.table_rows({"sections": sections, "targets": report.targets(sections)})
+    assert "the world kept real time in 7 (p95 within a frame in 6 of those); probe" in rows[0][2]
     assert not suite.SECTIONS["hil"].default  # ten real-time runs: only when named
 
 

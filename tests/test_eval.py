@@ -100,13 +100,15 @@ def test_demo_realtime_paces_the_simulator_and_no_video_skips_the_video(tmp_path
     # whether the world kept real time (either may happen on a loaded machine), said once
     # by the node in its log, by the demo, in the summary and by `beltgrip info`
     world = summary["simulated_world"]["sim"]
-    assert world["frames"] == summary["frames"] + 1, world  # truths from frame 0 on
+    # from the last status recorded: node.status may drop, so up to a heartbeat older than
+    # the node's own last words; frame 0 counts
+    assert 0 < world["frames_published"] <= summary["frames"] + 1, world
     assert world["real_time_factor"] > 0 and isinstance(world["kept_real_time"], bool)
     said = "the simulated world " + ("kept" if world["kept_real_time"] else "fell behind")
     assert f"world: {said}" in r.stdout, r.stdout
-    assert f"[sim] {said}" in (out / "nodes.log").read_text()
     r_info = _beltgrip("info", str(out / "recording.mcap"), timeout=60)
     assert f"world:     sim: {said}" in r_info.stdout, r_info.stdout
+    assert "[sim] the simulated world " in (out / "nodes.log").read_text()
     lockstep = tmp_path / "ls"
     r = _beltgrip(
         "demo", "--no-video", "--object", "circle", "--size", "small", "--goal-deg", str(GOAL),
@@ -114,7 +116,7 @@ def test_demo_realtime_paces_the_simulator_and_no_video_skips_the_video(tmp_path
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     ls_summary = json.loads((lockstep / "summary.json").read_text())
-    assert ls_summary["clock"] == "lockstep" and "simulated_world" not in ls_summary
+    assert ls_summary["clock"] == "lockstep" and ls_summary["simulated_world"] == {}
     assert "world:" not in r.stdout
     nodes = json.loads((lockstep / "pipeline.json").read_text())["nodes"]
     assert {n["params"].get("clock") for n in nodes.values() if n["type"] == "sim"} == {"lockstep"}

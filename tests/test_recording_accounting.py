@@ -183,7 +183,7 @@ def test_info_says_whether_the_simulated_world_kept_real_time(tmp_path: Path, ca
     assert set(rep.worlds) == {"hil", "sim"}
     world = rep.to_dict()["simulated_world"]
     assert world["hil"] == {
-        "frames": 499, "late_frames": 24, "slips": 15, "slipped_s": 0.35,
+        "frames_published": 499, "late_frames": 24, "slips": 15, "slipped_s": 0.35,
         "real_time_factor": 0.971, "kept_real_time": False,
     }  # fmt: skip
     assert world["sim"]["kept_real_time"] is True
@@ -199,6 +199,11 @@ def test_info_says_whether_the_simulated_world_kept_real_time(tmp_path: Path, ca
     assert f"world:     sim: {kept}" in out
     worlds = [ln for ln in out.splitlines() if ln.startswith("world:")]
     assert len(worlds) == 2, worlds  # not the lock-step simulator, not perception
+    # a status made before the node's last one but received after it: the newer (by the
+    # status's own stamp) is the run's, not the one received last
+    late = tmp_path / "reordered.mcap"
+    _record(late, msgs[:3] + [status("hil", 1, {"slips": 1}, {rtf: 0.99})]).close()
+    assert info(late).worlds["hil"].real_time_factor == 0.971
 
 
 def test_a_recording_from_before_the_distinction_reads_copied_seq_gaps_as_skips() -> None:

@@ -25,8 +25,12 @@ def test_a_late_frame_or_a_slip_is_falling_behind_and_says_what_it_costs() -> No
         "(real-time factor 0.999)"
     )
     assert "the run's latencies include that lateness" in late.text()
-    slipped = WorldTiming(100, 0, 4, 0.0123, 0.98)
+    slipped = WorldTiming(100, 0, 4, 0.0123, 0.98)  # slowed, no frame late beyond a period
     assert not slipped.kept_real_time
-    assert "0 of 100 frames more than a period late, slowed 0.01 s in 4 slips" in slipped.text()
+    assert slipped.text().startswith(
+        "the simulated world fell behind real time: slowed 0.01 s in 4 slips (real-time"
+    )
+    both = WorldTiming(100, 3, 4, 0.0123, 0.98).text()
+    assert "3 of 100 frames more than a period late, slowed 0.01 s in 4 slips (" in both
     kept = WorldTiming(100, 0, 0, 0.0, 1.0)
     assert kept.text() == "the simulated world kept real time (100 frames, real-time factor 1.000)"

@@ -227,6 +227,11 @@ def run(
     return out
 
 
+def _within(p95_ms: float | None, period_ms: float) -> bool:
+    """The issue's latency goal for one run: its p95 within one frame period."""
+    return p95_ms is not None and p95_ms <= period_ms
+
+
 def _world(status: NodeStatus | None) -> dict | None:
     """Whether the run's simulated world kept real time, from hil_sim's last status."""
     world = WorldTiming.of_status(status.counters, status.gauges) if status else None
@@ -294,7 +299,7 @@ def main(argv: list[str] | None = None) -> None:
         "outcomes": [r.get("outcome") for r in runs],
         "latency_p95_ms_range": [min(p95), max(p95)] if p95 else None,
         # the issue's latency goal, run by run: p95 within one frame period
-        "runs_with_p95_within_a_period": sum(x is not None and x <= period_ms for x in p95),
+        "runs_with_p95_within_a_period": sum(_within(x, period_ms) for x in p95),
         # the same latency in two parts (latency_split): where a late command's time went
         "frame_on_bus_p95_ms_range": [min(lag95), max(lag95)] if lag95 else None,
         "loop_p95_ms_range": [min(loop95), max(loop95)] if loop95 else None,
@@ -306,10 +311,8 @@ def main(argv: list[str] | None = None) -> None:
         # runs whose world kept real time (no frame a period late, no slip), and of those
         # the ones with p95 within a period: the loop's verdict where the world did its part
         "runs_world_kept_real_time": len(kept),
-        "of_those_with_p95_within_a_period": sum(
-            r["command_latency_ms"]["p95"] is not None
-            and r["command_latency_ms"]["p95"] <= period_ms
-            for r in kept
+        "runs_world_kept_real_time_with_p95_within_a_period": sum(
+            _within(r["command_latency_ms"]["p95"], period_ms) for r in kept
         ),
     }
     print(json.dumps({"summary": summary, "runs": runs}, indent=2))

@@ -28,6 +28,17 @@ HIL_TARGET = "hil_9_of_10_turn_p95_within_a_frame"
 TARGET_HIL_SUCCESS_SHARE = 0.9
 
 
+def _world_kept(h: dict[str, Any]) -> str:
+    """The hil row's clause on the runs whose world kept real time; nothing for a summary
+    from before each run carried its world's timing (2026-12-25)."""
+    if "runs_world_kept_real_time" not in h:
+        return ""
+    return (
+        f"the world kept real time in {h['runs_world_kept_real_time']} (p95 within a frame "
+        f"in {h['runs_world_kept_real_time_with_p95_within_a_period']} of those); "
+    )
+
+
 def versus_hil(summary: dict[str, Any] | None) -> dict[str, Any]:
     """The hil section's summary (beltgrip/bench/hil.py) against its target; beside the
     verdict, not in it, the loop's own share of the latency (hil.latency_split)."""
@@ -330,10 +341,9 @@ def table_rows(doc: dict[str, Any]) -> list[tuple[str, str, str]]:
                 f"{h['successes']}, {h['latency_p95_ms_range']}, "
                 f"{h['runs_with_p95_within_a_period']}",
                 f"the loop's own share: p95 {h.get('loop_p95_ms_range')}, within a frame in "
-                f"{h.get('runs_with_loop_p95_within_a_period')}; the world kept real time in "
-                f"{h.get('runs_world_kept_real_time')} (p95 within a frame in "
-                f"{h.get('of_those_with_p95_within_a_period')} of those); probe "
-                f"{_get(h, 'machine_probe', 'held_physics_cpu_ms')} ms",
+                f"{h.get('runs_with_loop_p95_within_a_period')}; "
+                + _world_kept(h)
+                + f"probe {_get(h, 'machine_probe', 'held_physics_cpu_ms')} ms",
             )
         )
     if cl := s.get("closed_loop"):

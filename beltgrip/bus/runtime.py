@@ -342,9 +342,13 @@ class NodeContext:
             counters = dict(self.counters)
             gauges = dict(self.gauges)
             rates = dict(self.rates_hz)
-        self._status_seq += 1
+            # seq and stamp with the figures: the heartbeat's thread and the node's own last
+            # status may build one at once, and their order must be their figures' (a reader
+            # takes the newest: recording.tools._Worlds)
+            self._status_seq += 1
+            seq, stamp_ns = self._status_seq, time.time_ns()
         return NodeStatus(
-            header=Header(seq=self._status_seq, stamp_ns=time.time_ns(), frame_id=self.name),
+            header=Header(seq=seq, stamp_ns=stamp_ns, frame_id=self.name),
             node=self.name,
             state=state,  # type: ignore[arg-type]
             counters=counters,

@@ -9,9 +9,9 @@ the same --out first removes these files, so none is left from an earlier run (e
 old camera.mp4 under --no-video). After the live line, each output being written is
 named with its time, as the plot and the video of a long run take minutes. With
 --realtime it also says whether the simulated world kept real time (a line `world:`, and
-`simulated_world` in summary.json: late frames and the real-time factor, from the
-simulator's last recorded status): a world that fell behind makes every latency of the
-run longer than the robot's would be.
+`simulated_world` in summary.json, empty in lock-step: late frames and the real-time
+factor, from the simulator's last recorded status): a world that fell behind makes every
+latency of the run longer than the robot's would be.
 --shapes-file F --object NAME rotates the outline NAME of F (simulator JSON) as drawn;
 --size does not apply to it (its size is "custom").
 --live adds the live view (nodes/foxglove.py) to the pipeline and prints the address to
@@ -52,6 +52,7 @@ from beltgrip.pipeline import Pipeline, load_pipeline
 from beltgrip.recording.reader import RecordingError
 from beltgrip.recording.tools import simulated_worlds
 from beltgrip.sim.objects import ObjectError, find_object
+from beltgrip.sim.realtime import timings_dict
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -196,8 +197,6 @@ def main(args: argparse.Namespace) -> int:
     mcap = out / "recording.mcap"
     outputs = {"mcap": str(mcap), "plot": str(out / "plot.png"), "log": str(out / "nodes.log")}
     try:
-        # on the wall clock: did the simulated world keep real time? (beltgrip.sim.realtime)
-        worlds = simulated_worlds(mcap) if args.realtime else {}
         with _step("plot.png", tty):
             title = f"{obj.name} ({size}), {args.method}: {result.outcome}"
             plot_run(mcap, out / "plot.png", title)
@@ -207,6 +206,9 @@ def main(args: argparse.Namespace) -> int:
             with _step(f"camera.mp4 ({result.frames} frames)", tty):
                 export_mp4(mcap, out / "camera.mp4")
             outputs["video"] = str(out / "camera.mp4")
+        # did a simulated world on the wall clock keep real time? (beltgrip.sim.realtime;
+        # lock-step has none, and says nothing)
+        worlds = simulated_worlds(mcap)
     except RecordingError as exc:
         # the trial ran, but what shows it cannot be made: no summary of a half run
         print(
@@ -227,7 +229,7 @@ def main(args: argparse.Namespace) -> int:
         "size": size,
         "method": args.method,
         "clock": "realtime" if args.realtime else "lockstep",
-        **({"simulated_world": {k: w.to_dict() for k, w in worlds.items()}} if worlds else {}),
+        "simulated_world": timings_dict(worlds),
         **outputs,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

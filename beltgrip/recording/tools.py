@@ -44,7 +44,7 @@ from beltgrip.schemas.messages import (
     NodeStatus,
     ObjectObservation,
 )
-from beltgrip.sim.realtime import WorldTiming
+from beltgrip.sim.realtime import WorldTiming, timings_dict
 
 if TYPE_CHECKING:
     from beltgrip.live.view import LiveView, ViewMessage
@@ -242,7 +242,7 @@ class InfoReport:
             },
             "recorder_counts": self.recorder_counts,
             "actuation_delay_ms": self.delay_ms(),
-            "simulated_world": {k: w.to_dict() for k, w in sorted(self.worlds.items())},
+            "simulated_world": timings_dict(self.worlds),
             "git_revision": self.start_meta.get("git_revision", ""),
             "project_version": self.start_meta.get("project_version", ""),
         }
@@ -326,19 +326,27 @@ class InfoReport:
 SUPERSEDED = "superseded:"
 
 
-def note_world(worlds: dict[str, WorldTiming], st: NodeStatus) -> None:
-    """Keep `st`'s node's timing in `worlds` when it is a real-time simulator's (a later
-    status replaces an earlier one: the last recorded is the run's)."""
-    world = WorldTiming.of_status(st.counters, st.gauges)
-    if world is not None:
-        worlds[st.node] = world
+class _Worlds:
+    """Each real-time simulator's timing, from its newest recorded status by the status's
+    own stamp (not the order received: a heartbeat made just before a node's last status
+    can arrive after it). A status the recorder did not get (node.status may drop) leaves
+    the one before it, at most a heartbeat older."""
+
+    def __init__(self) -> None:
+        self.timing: dict[str, WorldTiming] = {}
+        self._stamp: dict[str, int] = {}
+
+    def note(self, st: NodeStatus) -> None:
+        world = WorldTiming.of_status(st.counters, st.gauges)
+        if world is not None and st.header.stamp_ns >= self._stamp.get(st.node, -1):
+            self.timing[st.node], self._stamp[st.node] = world, st.header.stamp_ns
 
 
 def simulated_worlds(path: str | Path) -> dict[str, WorldTiming]:
     """Each real-time simulator's timing in a recording, from its last recorded status:
     reads the node.status channels only (what `beltgrip demo --realtime` reports). A
     status that cannot be decoded is passed over, as in `info`."""
-    worlds: dict[str, WorldTiming] = {}
+    worlds = _Worlds()
     with open_recording(path) as f:
         for m in f.messages(TopicFilter(include=["node.status"])):
             try:
@@ -346,8 +354,8 @@ def simulated_worlds(path: str | Path) -> dict[str, WorldTiming]:
             except MessageError:
                 continue
             if isinstance(st, NodeStatus):
-                note_world(worlds, st)
-    return worlds
+                worlds.note(st)
+    return worlds.timing
 
 
 def info(path: str | Path) -> InfoReport:
@@ -358,7 +366,7 @@ def info(path: str | Path) -> InfoReport:
         chans: dict[str, ChannelSummary] = {}
         superseded: dict[str, dict[str, int]] = {}
         delays: dict[int, int] = {}  # command stamp -> ns until the motors were given it
-        worlds: dict[str, WorldTiming] = {}
+        worlds = _Worlds()
         start = end = 0
         for m in f.messages():
             ch = m.channel
@@ -396,7 +404,7 @@ def info(path: str | Path) -> InfoReport:
                     }
                     if sup:
                         superseded[st.node] = sup
-                    note_world(worlds, st)
+                    worlds.note(st)
         rep = f.report
         return InfoReport(
             path=str(path),
@@ -416,7 +424,7 @@ def info(path: str | Path) -> InfoReport:
             stop_meta=f.meta(META_STOP) or {},
             superseded=superseded,
             delays_ms=[ns / 1e6 for ns in delays.values()],
-            worlds=worlds,
+            worlds=worlds.timing,
         )
 
 

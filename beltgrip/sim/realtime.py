@@ -4,7 +4,7 @@ hil_sim node count, and the one sentence that says it: the node logs it when it 
 
 Why it must be said: a simulated world that cannot compute a period's physics within the
 period (a face flat on a belt makes ~28 contacts a side, about three times a corner's
-cost; 14-26 ms of the 22.9 ms period on the project's 2-core VM) delivers its frames late,
+cost; 12-26 ms of the 22.9 ms period on the project's 2-core VM) delivers its frames late,
 as a camera never does, and every latency measured downstream of it includes that. On the
 robot there is no such term. The figures:
 
@@ -40,7 +40,7 @@ def real_time_factor(sim_s: float, wall_s: float) -> float | None:
 class WorldTiming:
     """A real-time simulator's timing, as its NodeStatus carries it."""
 
-    frames: int
+    frames_published: int  # frame 0 included
     late_frames: int
     slips: int
     slipped_s: float
@@ -57,7 +57,7 @@ class WorldTiming:
         if rtf is None:
             return None
         return cls(
-            frames=int(counters.get(FRAMES, 0)),
+            frames_published=int(counters.get(FRAMES, 0)),
             late_frames=int(counters.get(LATE_FRAMES, 0)),
             slips=int(counters.get(SLIPS, 0)),
             slipped_s=counters.get(SLIPPED_US, 0) / 1e6,
@@ -70,16 +70,25 @@ class WorldTiming:
 
     def text(self) -> str:
         """One sentence; when the world fell behind, what that means for the figures."""
-        rtf = f"real-time factor {self.real_time_factor:.3f}"
+        n, rtf = self.frames_published, f"real-time factor {self.real_time_factor:.3f}"
         if self.kept_real_time:
-            return f"the simulated world kept real time ({self.frames} frames, {rtf})"
-        slowed = f", slowed {self.slipped_s:.2f} s in {self.slips} slips" if self.slips else ""
+            return f"the simulated world kept real time ({n} frames, {rtf})"
+        what = []
+        if self.late_frames:
+            what.append(f"{self.late_frames} of {n} frames more than a period late")
+        if self.slips:
+            what.append(f"slowed {self.slipped_s:.2f} s in {self.slips} slips")
         return (
-            f"the simulated world fell behind real time: {self.late_frames} of "
-            f"{self.frames} frames more than a period late{slowed} ({rtf}): its physics "
-            "took longer than a period at times on this machine, and the run's latencies "
-            "include that lateness"
+            f"the simulated world fell behind real time: {', '.join(what)} ({rtf}): its "
+            "physics took longer than a period at times on this machine, and the run's "
+            "latencies include that lateness"
         )
 
     def to_dict(self) -> dict[str, float | int | bool]:
         return {**asdict(self), "kept_real_time": self.kept_real_time}
+
+
+def timings_dict(worlds: Mapping[str, WorldTiming]) -> dict[str, dict[str, float | int | bool]]:
+    """Node -> its timing as JSON, by node name: what `beltgrip info --json` and the demo's
+    summary.json carry (`simulated_world`; empty when no world ran on the wall clock)."""
+    return {node: worlds[node].to_dict() for node in sorted(worlds)}
