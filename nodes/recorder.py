@@ -20,6 +20,7 @@ from typing import Literal
 
 import msgspec
 
+from beltgrip.bus.priority import scheduling_class
 from beltgrip.bus.runtime import NodeContext
 from beltgrip.recording.mcap_writer import WriterError, WriterOptions
 from beltgrip.recording.provenance import provenance
@@ -200,6 +201,8 @@ def run(ctx: NodeContext, params: Params) -> int:
         if time.monotonic() - last_progress >= params.progress_every_s:
             last_progress = time.monotonic()
             ctx.log(progress_line(stats, rec.max_queue_bytes))
+    # the launcher puts a recorder back in the normal class for its stop (bus/priority.py)
+    ctx.log(f"stopping in the {scheduling_class()} scheduling class")
     summary = rec.close()
     for line in summary.lines():
         ctx.log(line)

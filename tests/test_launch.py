@@ -180,6 +180,9 @@ def test_a_relative_recorder_output_lands_in_the_working_directory(tmp_path: Pat
     assert len(written) == 1, (sorted(p.name for p in tmp_path.rglob("*")), out)
     assert not (pipes / "runs").exists(), out
     assert str(written[0]) in out  # the recorder says where it writes
+    # the source's end stops the pipeline: the launcher put the recorder, in the idle class
+    # while it ran, back in the normal one before it asked it to stop
+    assert "[recorder] stopping in the normal scheduling class" in out, out
 
 
 def test_an_idle_class_node_is_put_back_in_the_normal_class_for_its_stop() -> None:

@@ -36,6 +36,17 @@ def lower_priority() -> None:
         print(f"cpu priority not lowered: {exc}", file=sys.stderr, flush=True)
 
 
+def scheduling_class() -> str:
+    """This thread's scheduling class in a word ("idle", "normal", else the policy's
+    number): what a background node says as it stops, so that its log shows whether it
+    was put back in the normal class first (`normal_priority`, the launcher's)."""
+    try:
+        policy = os.sched_getscheduler(0)
+    except (AttributeError, OSError):
+        return "unknown"
+    return {os.SCHED_IDLE: "idle", os.SCHED_OTHER: "normal"}.get(policy, str(policy))
+
+
 def normal_priority(pid: int) -> list[str]:
     """Every thread of process `pid` back in the normal scheduling class (SCHED_OTHER);
     the problems, one line each (none: done). A thread that exits meanwhile is no
