@@ -52,7 +52,7 @@ from beltgrip.schemas import topics
 from beltgrip.schemas.codec import decode
 from beltgrip.schemas.messages import HandCommand, NodeStatus, SimTruth
 from beltgrip.sim.objects import ObjectError
-from beltgrip.sim.realtime import WorldTiming
+from beltgrip.sim.realtime import LATE_FRAMES, SLIPPED_US, SLIPS, WorldTiming
 from beltgrip.sim.rules import CONTROL_PERIOD_S
 
 
@@ -195,10 +195,10 @@ def run(
             "sim_s": round(last.sim_time_s, 2) if last else None,
             "wall_s": round(wall, 1),
             "frames": hil.counters.get("frames") if hil else None,
-            "late_frames": hil.counters.get("late_frames", 0) if hil else None,
+            "late_frames": hil.counters.get(LATE_FRAMES, 0) if hil else None,
             # the world ran slower than real time (nodes/hil_sim.py): how often, how long
-            "slips": hil.counters.get("slips", 0) if hil else None,
-            "slipped_s": round(hil.counters.get("slipped_us", 0) / 1e6, 2) if hil else None,
+            "slips": hil.counters.get(SLIPS, 0) if hil else None,
+            "slipped_s": round(hil.counters.get(SLIPPED_US, 0) / 1e6, 2) if hil else None,
             "frame_ms": round(hil.gauges.get("frame_ms", math.nan), 2) if hil else None,
             # late frames, slips and the real-time factor in one verdict (sim/realtime.py)
             "world": _world(hil),

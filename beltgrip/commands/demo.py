@@ -10,7 +10,7 @@ old camera.mp4 under --no-video). After the live line, each output being written
 named with its time, as the plot and the video of a long run take minutes. With
 --realtime it also says whether the simulated world kept real time (a line `world:`, and
 `simulated_world` in summary.json, empty in lock-step: late frames and the real-time
-factor, from the simulator's last recorded status): a world that fell behind makes every
+factor, from the simulator's newest recorded status): a world that fell behind makes every
 latency of the run longer than the robot's would be.
 --shapes-file F --object NAME rotates the outline NAME of F (simulator JSON) as drawn;
 --size does not apply to it (its size is "custom").

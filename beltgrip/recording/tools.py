@@ -158,8 +158,9 @@ class InfoReport:
     # (HandState.command_applied_ns - command_stamp_ns): the delays a controller with
     # actuation_delay_s = "measured" plans for (the median of its last few)
     delays_ms: list[float] = field(default_factory=list)
-    # node -> its timing, from the last recorded NodeStatus of each simulator that ran on
-    # the wall clock (beltgrip.sim.realtime): whether the latencies include its lateness
+    # node -> its timing, from the newest recorded NodeStatus (_Worlds) of each simulator
+    # that ran on the wall clock (beltgrip.sim.realtime): whether the latencies include
+    # its lateness
     worlds: dict[str, WorldTiming] = field(default_factory=dict)
 
     def delay_ms(self) -> dict[str, float] | None:
@@ -343,7 +344,7 @@ class _Worlds:
 
 
 def simulated_worlds(path: str | Path) -> dict[str, WorldTiming]:
-    """Each real-time simulator's timing in a recording, from its last recorded status:
+    """Each real-time simulator's timing in a recording, from its newest recorded status:
     reads the node.status channels only (what `beltgrip demo --realtime` reports). A
     status that cannot be decoded is passed over, as in `info`."""
     worlds = _Worlds()

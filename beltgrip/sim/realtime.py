@@ -1,6 +1,6 @@
 """Did a real-time simulator keep real time? What the sim node (clock "realtime") and the
 hil_sim node count, and the one sentence that says it: the node logs it when it ends, and
-`beltgrip info` prints it from the node's last recorded status.
+`beltgrip info` prints it from the node's newest recorded status.
 
 Why it must be said: a simulated world that cannot compute a period's physics within the
 period (a face flat on a belt makes ~28 contacts a side, about three times a corner's
