@@ -183,6 +183,7 @@ def run(ctx: NodeContext, params: Params) -> int:
         ctx.error(f"cannot serve the live view on {params.host}:{params.port}: {exc}")
         return 2
     ctx.log(f"live view on ws://{params.host}:{server.port} (Foxglove: open connection)")
+    ctx.ready()  # serving: the idle class from now on (BACKGROUND), the server's threads too
     encoder = _Encoder(ctx, view, channels["image"], params.jpeg_quality)
     try:
         _loop(ctx, params, view, channels, encoder)

@@ -182,6 +182,7 @@ def run(ctx: NodeContext, params: Params) -> int:
     # until every recorder of its pipeline reports `subscribed` (nodes/sim.py).
     ctx.count("subscribed")
     ctx.publish_status()
+    ctx.ready()  # subscribed: the idle class from now on (BACKGROUND)
     ctx.log(f"recording {topics.namespace_wildcard(ns)} to {out}")
     shown: dict[str, int] = {}
     last_progress = time.monotonic()

@@ -185,6 +185,35 @@ def test_a_relative_recorder_output_lands_in_the_working_directory(tmp_path: Pat
     assert "[recorder] stopping in the normal scheduling class" in out, out
 
 
+def test_a_recorder_enters_the_idle_class_once_subscribed_every_thread(tmp_path: Path) -> None:
+    """Under `beltgrip launch`, the recorder (BACKGROUND) starts in the normal class, so a
+    busy CPU cannot hold its start-up back past the sources' first frames, and moves to
+    the idle class once it has subscribed: every thread, Zenoh's started before that
+    included (bus/priority.idle_priority)."""
+    from helpers import stop_launch, wait_until
+
+    out = tmp_path / "rec.mcap"
+    pipeline, _ = write_pipeline(
+        tmp_path, {"recorder": {"type": "recorder", "params": {"output": str(out)}}}
+    )
+    proc = launch(pipeline)
+    lines, reader = _collect(proc)
+    try:
+        assert wait_until(lambda: any("[recorder] recording" in ln for ln in lines), 30), lines
+        pid = _pids(lines)["recorder"]
+
+        def classes() -> set[int]:
+            return {os.sched_getscheduler(int(t)) for t in os.listdir(f"/proc/{pid}/task")}
+
+        assert len(os.listdir(f"/proc/{pid}/task")) > 1  # Zenoh's threads, the writer's
+        assert wait_until(lambda: classes() == {os.SCHED_IDLE}, 10), classes()
+    finally:
+        code = stop_launch(proc, lines)
+        reader.join(2)
+    assert code == 0, lines
+    assert any("[recorder] stopping in the normal scheduling class" in ln for ln in lines)
+
+
 def test_an_idle_class_node_is_put_back_in_the_normal_class_for_its_stop() -> None:
     """bus/priority.normal_priority, which the launcher applies to a background node (the
     recorder) before asking it to stop: every thread of the process, those started after

@@ -55,7 +55,7 @@ from typing import Any
 
 import zenoh
 
-from beltgrip.bus.priority import lower_priority
+from beltgrip.bus.priority import idle_priority
 from beltgrip.hand import ConfigError, HandConfig
 from beltgrip.recording.accounting import SeqCount
 from beltgrip.schemas import topics
@@ -254,8 +254,11 @@ class NodeContext:
         hand_path: Path | None = None,
         pipeline_nodes: Mapping[str, str] | None = None,
         calibration_path: Path | None = None,
+        background: bool = False,
     ) -> None:
         self.name = name
+        # a node off the control path (its module's BACKGROUND): idle class once ready()
+        self.background = background
         self.session = session
         self.namespace = namespace
         self.hand = hand
@@ -330,6 +333,15 @@ class NodeContext:
         self.last_error = text
         self.count("errors")
         self.log(f"error: {text}")
+
+    def ready(self) -> None:
+        """The node has made its subscriptions: a background node (the recorder, the live
+        view) now moves to the idle scheduling class, every thread of it (bus/priority.py:
+        its start ran in the normal class, so that a busy CPU could not hold it back
+        until after the first frames). Nothing for any other node."""
+        if self.background:
+            for problem in idle_priority(os.getpid()):
+                self.log(f"cpu priority not lowered: {problem}")
 
     def figures(self) -> tuple[dict[str, int], dict[str, float]]:
         """A consistent copy of the counters and gauges, as the next status carries them
@@ -600,17 +612,16 @@ def run_node(
 ) -> int:
     """Open the session, run the node until it returns or a signal stops it, close cleanly.
 
-    `background`: the node runs at the lowest CPU priority (lower_priority), set before the
-    session opens so that Zenoh's threads and the node's own inherit it. For a node off
-    the control path that must never take CPU time from it (the recorder, whose
-    compression would otherwise take a core's time slices from perception on two cores):
-    it still gets every cycle the loop leaves idle, and its queue absorbs the rest.
+    `background`: the node runs at the lowest CPU priority once it calls `ctx.ready()`
+    (every thread, Zenoh's too; bus/priority.py). For a node off the control path that
+    must never take CPU time from it (the recorder, whose compression would otherwise
+    take a core's time slices from perception on two cores): it still gets every cycle
+    the loop leaves idle, and its queue absorbs the rest. Its start-up before ready() runs
+    in the normal class, so that it is subscribed before the sources' first frames.
 
     A bus that cannot be opened (router unreachable, a TLS key file missing or refused)
     is reported in one line naming the node and exits 2, not with a traceback."""
     keep_freed_memory()
-    if background:
-        lower_priority()
     try:
         session = zenoh.open(zenoh_config(bus))
     except Exception as exc:
@@ -626,6 +637,7 @@ def run_node(
         hand_path=hand_path,
         pipeline_nodes=pipeline_nodes,
         calibration_path=calibration_path,
+        background=background,
     )
 
     signals = StopSignals().install()
